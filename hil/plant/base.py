@@ -1,0 +1,89 @@
+"""The plant interface every actuator model implements (IEPB now, FIXEWB later).
+
+Template method: `Plant.step()` validates the input and books time; `_advance()`
+is the model's physics. Plants are plain, bus-free code: they never read the
+wall clock, `dt` is always given.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class PlantInput:
+    """What the H-bridge gets from the ECU's command frame.
+
+    duty: signed PWM duty as a fraction in [-1, 1] (+ apply, - release); 0 with
+          enable=True shorts the motor (bridge braking).
+    enable: False opens the bridge (no voltage applied, current decays to 0).
+    """
+
+    duty: float = 0.0
+    enable: bool = False
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """True physical state, in SI units (the sensors measure from it).
+
+    shaft_angle: the angle the controller tracks [rad] (IEPB: motor angle; FIXEWB: drive shaft)
+    speed: d(shaft_angle)/dt [rad/s]
+    current: motor current [A]
+    clamp_force: [N], >= 0
+    stage: 0 REST, 1 I1 gap travel, 2 I2 clamping, 3 I3 releasing, 4 I4 return
+    voltage: motor terminal voltage [V]
+    extra: model-specific quantities for the log (e.g. nut travel), name -> float
+    """
+
+    t: float
+    shaft_angle: float
+    speed: float
+    current: float
+    clamp_force: float
+    stage: int
+    voltage: float = 0.0
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+class Plant(ABC):
+    """A brake actuator model advanced in explicit time steps."""
+
+    #: registry name ("iepb", "fixewb")
+    name: str = ""
+
+    def __init__(self) -> None:
+        self._t = 0.0
+
+    @property
+    def t(self) -> float:
+        """Simulated time since reset [s]."""
+        return self._t
+
+    def step(self, u: PlantInput, dt: float) -> PlantState:
+        """Advance the model by dt seconds with input u held constant; return the new state."""
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+        if not math.isfinite(u.duty):
+            raise ValueError(f"duty must be finite, got {u.duty!r}")
+        duty = min(1.0, max(-1.0, u.duty))
+        if duty != u.duty:
+            u = PlantInput(duty=duty, enable=u.enable)
+        self._advance(u, dt)
+        self._t += dt
+        return self.state
+
+    @abstractmethod
+    def _advance(self, u: PlantInput, dt: float) -> None:
+        """Integrate the physics over dt (substeps or exact discretisation inside)."""
+
+    @property
+    @abstractmethod
+    def state(self) -> PlantState:
+        """The current true state."""
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Back to the initial point A0: angle 0, at rest, no force."""
