@@ -1,0 +1,212 @@
+"""The virtual ECU's logic, bus-free: state machine, safety monitors, controller dispatch.
+
+States IDLE -> APPLY -> HOLD -> RELEASE -> IDLE, and FAULT from anywhere.
+- IDLE: bridge off. An APPLY request with a valid target starts the requested
+  (or default) controller: APPLY.
+- APPLY: the controller runs on every accepted sensor frame; once it reports
+  `done` (target reached, power cut: duty 0 with the bridge shorted, the screw
+  self-locks) the ECU enters HOLD. A new target while holding applies again.
+- RELEASE: the release controller drives back to the release angle; done -> IDLE.
+- FAULT (safe state: bridge off, duty 0, fault code set) on: sensor or force
+  stream timeout, request stream timeout, more than `max_e2e_errors` rejected
+  input frames in a row, over-current for longer than `overcurrent_time`, or a
+  target it cannot serve. FAULT latches: it is left only by an OFF request
+  while every input stream is healthy (then IDLE).
+
+Inputs are frames already decoded (physical units) with their counter and CRC
+verdict; times are given, never read: the process loop owns the clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+from ecu_sim.controllers.base import ControlOutput, Controller, Measurement
+from hil.can.e2e import E2EReceiver
+
+# value-table labels of the DBC (numbers are looked up from the DBC by the process)
+STATES = ("IDLE", "APPLY", "HOLD", "RELEASE", "FAULT")
+FAULTS = ("NONE", "SENSOR_TIMEOUT", "FORCE_TIMEOUT", "REQUEST_TIMEOUT", "E2E_ERRORS", "OVERCURRENT",
+          "IMPLAUSIBLE_SENSORS", "TARGET_OUT_OF_RANGE")
+MODES = ("OFF", "APPLY", "HOLD", "RELEASE")
+#: request Controller label -> controller registry name
+CONTROLLER_OF_LABEL = {"SMC": "smc", "BANGBANG": "bangbang", "NONLINEAR_P": "np", "CASCADE_PID": "cascade"}
+LABEL_OF_CONTROLLER = {v: k for k, v in CONTROLLER_OF_LABEL.items()}
+
+
+@dataclass(frozen=True)
+class EcuSettings:
+    period: float = 1e-3
+    default_controller: str = "smc"
+    sensor_timeout: float = 20e-3
+    request_timeout: float = 100e-3
+    overcurrent: float = 40.0
+    overcurrent_time: float = 20e-3
+    max_e2e_errors: int = 10
+    max_target: float = 2000.0  # rad: beyond this an angle target is refused
+    release_target: float = 0.0  # rad
+
+
+@dataclass(frozen=True)
+class Command:
+    duty: float  # fraction, signed
+    enable: bool
+
+
+class EcuCore:
+    """One brake ECU. `make_controller(name)` builds a fresh controller by registry name."""
+
+    def __init__(self, settings: EcuSettings, make_controller: Callable[[str], Controller]):
+        self.s = settings
+        self._make = make_controller
+        self.state = "IDLE"
+        self.fault = "NONE"
+        self.fault_time: float | None = None
+        self.controller: Controller | None = None
+        self.controller_name = "NONE"
+        self.target = 0.0
+        self.target_type = "MOTOR_ANGLE"
+        self.command = Command(0.0, False)
+        self.internals: dict[str, float] = {}
+        self.last_meas: Measurement | None = None
+        self.force = 0.0
+        self.tracking_error = 0.0
+        self.rejected = 0
+        self._consecutive_rejects = 0
+        self._over_since: float | None = None
+        self._last_request: tuple | None = None
+        to = settings.sensor_timeout
+        self.rx = {
+            "sensors": E2EReceiver("sensors", to),
+            "force": E2EReceiver("force", to),
+            "request": E2EReceiver("request", settings.request_timeout),
+        }
+        self.transitions: list[tuple[float, str, str]] = []  # (time, state, fault)
+
+    # ------------------------------------------------------------ inputs
+    def _accept(self, stream: str, counter: int | None, crc_ok: bool, now: float) -> bool:
+        if counter is None:  # E2E off for this stream
+            self.rx[stream].last_ok_time = now
+            self._consecutive_rejects = 0
+            return True
+        ok = self.rx[stream].check(counter, crc_ok, now).accepted
+        if ok:
+            self._consecutive_rejects = 0
+        else:
+            self.rejected += 1
+            self._consecutive_rejects += 1
+            if self._consecutive_rejects > self.s.max_e2e_errors:
+                self._enter_fault("E2E_ERRORS", now)
+        return ok
+
+    def on_request(self, fields: Mapping[str, float], counter: int | None, crc_ok: bool, now: float,
+                   mode: str, controller_label: str, target_type: str) -> None:
+        if not self._accept("request", counter, crc_ok, now):
+            return
+        target = float(fields.get("target", 0.0))
+        key = (mode, target, controller_label, target_type)
+        if key == self._last_request and self.state != "FAULT":
+            return  # the periodic repeat of the request in force
+        self._last_request = key
+        if self.state == "FAULT":
+            if mode == "OFF" and self._inputs_healthy(now):
+                self._set_state("IDLE", now, fault="NONE")
+            return
+        if mode == "OFF":
+            self._set_state("IDLE", now)
+        elif mode == "APPLY":
+            if target_type not in ("MOTOR_ANGLE", "SHAFT_ANGLE") or not (0.0 <= target <= self.s.max_target):
+                self._enter_fault("TARGET_OUT_OF_RANGE", now)
+                return
+            name = CONTROLLER_OF_LABEL.get(controller_label, self.s.default_controller)
+            if controller_label in ("DEFAULT", "NONE"):
+                name = self.s.default_controller
+            self.controller = self._make(name)
+            self.controller.reset()
+            self.controller_name = LABEL_OF_CONTROLLER.get(name, "NONE")
+            self.target, self.target_type = target, target_type
+            self._set_state("APPLY", now)
+        elif mode == "HOLD":
+            if self.state in ("APPLY", "RELEASE"):
+                self._set_state("HOLD", now)
+        elif mode == "RELEASE":
+            self.controller = self._make("release")
+            self.controller.reset()
+            self.controller_name = "NONE"
+            self.target = self.s.release_target
+            self._set_state("RELEASE", now)
+
+    def on_force(self, fields: Mapping[str, float], counter: int | None, crc_ok: bool, now: float) -> None:
+        if self._accept("force", counter, crc_ok, now):
+            self.force = float(fields["force"])
+
+    def on_sensors(self, fields: Mapping[str, float], counter: int | None, crc_ok: bool,
+                   now: float) -> Command | None:
+        """An accepted sensor frame runs one control period; returns the command to send (None if rejected)."""
+        if not self._accept("sensors", counter, crc_ok, now):
+            return None
+        meas = Measurement(shaft_angle=float(fields["angle"]), motor_current=float(fields["current"]),
+                           clamp_force=self.force)
+        self.last_meas = meas
+        self._monitor_current(meas.motor_current, now)
+        self.tick(now)
+        if self.state in ("APPLY", "RELEASE") and self.controller is not None:
+            out: ControlOutput = self.controller.step(meas, self.target, self.s.period)
+            self.internals = dict(out.internals)
+            if out.done:
+                self._set_state("HOLD" if self.state == "APPLY" else "IDLE", now)
+            if self.state in ("APPLY", "RELEASE"):
+                duty = out.duty if math.isfinite(out.duty) else 0.0
+                self.command = Command(max(-1.0, min(1.0, duty)), bool(out.enable))
+        self.tracking_error = self.target - meas.shaft_angle if self.state != "IDLE" else 0.0
+        return self.command
+
+    # ------------------------------------------------------------ monitors
+    def _monitor_current(self, current: float, now: float) -> None:
+        if abs(current) > self.s.overcurrent:
+            if self._over_since is None:
+                self._over_since = now
+            elif now - self._over_since >= self.s.overcurrent_time:
+                self._enter_fault("OVERCURRENT", now)
+        else:
+            self._over_since = None
+
+    def _inputs_healthy(self, now: float) -> bool:
+        return not any(self._stream_timed_out(k, now) for k in ("sensors", "force"))
+
+    def _stream_timed_out(self, stream: str, now: float) -> bool:
+        rx = self.rx[stream]
+        return rx.last_ok_time is not None and now - rx.last_ok_time > rx.timeout
+
+    def tick(self, now: float) -> None:
+        """Check the stream timeouts (armed once a stream has delivered its first frame)."""
+        if self.state == "FAULT":
+            return
+        if self._stream_timed_out("sensors", now):
+            self._enter_fault("SENSOR_TIMEOUT", now)
+        elif self._stream_timed_out("force", now):
+            self._enter_fault("FORCE_TIMEOUT", now)
+        elif self._stream_timed_out("request", now):
+            self._enter_fault("REQUEST_TIMEOUT", now)
+
+    # ------------------------------------------------------------ state
+    def _enter_fault(self, code: str, now: float) -> None:
+        if self.state == "FAULT":
+            return
+        self._set_state("FAULT", now, fault=code)
+
+    def _set_state(self, state: str, now: float, fault: str | None = None) -> None:
+        if fault is not None:
+            self.fault = fault
+        if state in ("IDLE", "FAULT"):
+            self.command = Command(0.0, False)
+            if state == "FAULT":
+                self.fault_time = now
+                self.controller = None
+        elif state == "HOLD":
+            self.command = Command(0.0, True)  # power cut, bridge shorted: the screw self-locks
+        if state != self.state or fault is not None:
+            self.state = state
+            self.transitions.append((now, state, self.fault))

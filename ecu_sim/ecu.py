@@ -1,0 +1,138 @@
+"""The virtual ECU process loop: bus I/O around `EcuCore`.
+
+Event-driven like a real ECU's 1 ms task triggered by the sensor frame: every
+accepted PLANT_Sensors frame runs one control period and the command goes out
+at once; ECU_Status and ECU_Internals go out every `status_period` on the ECU's
+own clock, and in FAULT (no sensor frames to answer) the safe command is sent
+every frame period on that clock too.
+"""
+
+from __future__ import annotations
+
+import time
+
+import can
+
+from ecu_sim.controllers import make_controller
+from ecu_sim.core import CONTROLLER_OF_LABEL, FAULTS, MODES, STATES, EcuCore, EcuSettings
+from hil.bench.profile import Profile
+from hil.can.codec import FrameCodec, enum_value
+from hil.can.e2e import AliveCounter
+from hil.proc import StopFlag
+
+
+def settings_from_profile(p: Profile) -> EcuSettings:
+    e = p.ecu
+    return EcuSettings(period=p.plant.frame_period, default_controller=e.controller,
+                       sensor_timeout=e.sensor_timeout, request_timeout=e.request_timeout,
+                       overcurrent=e.overcurrent, overcurrent_time=e.overcurrent_time,
+                       max_e2e_errors=e.max_e2e_errors)
+
+
+class EcuProcess:
+    def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec):
+        self.p = profile
+        self.bus = bus
+        self.codec = codec
+        params = profile.ecu.controller_params
+        self.core = EcuCore(settings_from_profile(profile),
+                            lambda name: make_controller(name, params.get(name)))
+        db = codec.db
+        st = codec["status"].name
+        self._state_num = {s: enum_value(db, st, codec["status"].spec.signals["state"], s) for s in STATES}
+        self._fault_num = {f: enum_value(db, st, codec["status"].spec.signals["fault_code"], f) for f in FAULTS}
+        rq = codec["request"]
+        self._mode_label = {enum_value(db, rq.name, rq.spec.signals["mode"], m): m for m in MODES}
+        sig = rq.dbc_message.get_signal_by_name(rq.spec.signals["controller"])
+        self._ctrl_label = {int(v): str(n) for v, n in (sig.choices or {}).items()}
+        sig = rq.dbc_message.get_signal_by_name(rq.spec.signals["target_type"])
+        self._ttype_label = {int(v): str(n) for v, n in (sig.choices or {}).items()}
+        sig = codec["status"].dbc_message.get_signal_by_name(codec["status"].spec.signals["active_controller"])
+        self._active_num = {str(n): int(v) for v, n in (sig.choices or {}).items()}
+        self._cmd_counter = AliveCounter()
+        self._status_counter = AliveCounter()
+        self.sent = 0
+        self.received = 0
+        self.unknown = 0
+        self.last_cmd_time = 0.0
+
+    # -------------------------------------------------------------- frames out
+    def send_command(self, now: float) -> None:
+        c = self.core.command
+        rc = self.codec["command"]
+        self.bus.send(rc.encode({"duty": c.duty * 100.0, "enable": 1 if c.enable else 0},
+                                self._cmd_counter.next()))
+        self.sent += 1
+        self.last_cmd_time = now
+
+    def send_status(self) -> None:
+        core = self.core
+        rc = self.codec["status"]
+        self.bus.send(rc.encode({
+            "state": self._state_num[core.state], "fault_code": self._fault_num[core.fault],
+            "active_controller": self._active_num.get(core.controller_name, 0),
+            "rejected": min(core.rejected, 4095), "tracking_error": core.tracking_error,
+        }, self._status_counter.next()))
+        ic = self.codec.get("internals")
+        if ic is not None:
+            vals = {k: core.internals[k] for k in ("s1", "s2", "i_desired", "speed") if k in core.internals
+                    and k in ic.spec.signals}
+            self.bus.send(ic.encode(vals))
+        self.sent += 2
+
+    # -------------------------------------------------------------- frames in
+    def handle(self, msg: can.Message, now: float) -> None:
+        rc = self.codec.lookup(msg)
+        if rc is None:
+            self.unknown += 1
+            return
+        self.received += 1
+        try:
+            d = rc.decode(msg)
+        except Exception:  # wrong DLC or garbage: count it like a corrupt frame
+            self.core.rejected += 1
+            return
+        core = self.core
+        if rc.role == "sensors":
+            if core.on_sensors(d.values, d.counter, d.crc_ok, now) is not None:
+                self.send_command(now)
+        elif rc.role == "force":
+            core.on_force(d.values, d.counter, d.crc_ok, now)
+        elif rc.role == "request":
+            mode = self._mode_label.get(int(d.values.get("mode", 0)), "OFF")
+            ctrl = self._ctrl_label.get(int(d.values.get("controller", 0)), "DEFAULT")
+            ttype = self._ttype_label.get(int(d.values.get("target_type", 0)), "MOTOR_ANGLE")
+            core.on_request(d.values, d.counter, d.crc_ok, now, mode, ctrl, ttype)
+
+    def run(self, stop: StopFlag) -> dict[str, float]:
+        period = self.p.plant.frame_period
+        status_period = self.p.ecu.status_period
+        clock = time.monotonic
+        next_status = clock()
+        cpu0 = time.process_time()
+        wall0 = clock()
+        bus = self.bus
+        while not stop.set:
+            now = clock()
+            timeout = max(0.0, min(period, next_status - now))
+            msg = bus.recv(timeout)
+            now = clock()
+            if msg is not None:
+                self.handle(msg, now)
+            self.core.tick(now)
+            if self.core.state == "FAULT" and now - self.last_cmd_time >= period:
+                self.send_command(now)
+            if now >= next_status:
+                self.send_status()
+                next_status += status_period
+                if next_status < now:
+                    next_status = now + status_period
+                stop.check_parent()
+        wall = clock() - wall0
+        return {"frames_sent": self.sent, "frames_received": self.received, "frames_unknown": self.unknown,
+                "rejected": self.core.rejected, "cpu_s": time.process_time() - cpu0, "wall_s": wall,
+                "final_state": self.core.state, "fault": self.core.fault,
+                "transitions": [[t - wall0, s, f] for t, s, f in self.core.transitions]}
+
+
+__all__ = ["EcuProcess", "settings_from_profile", "CONTROLLER_OF_LABEL"]

@@ -1,0 +1,112 @@
+"""Child processes of the bench (virtual ECU, plant emulator): start, watch, stop, reap.
+
+Each child is started by module name (`python -m ecu_sim`, `python -m hil.plant`),
+exactly as any other ECU program would be; it prints one HIL-READY line when it
+is on the bus and one HIL-REPORT line with its statistics when it stops. A reader
+thread collects its stdout; stderr goes to a temporary file so a crash's message
+can be shown. Stopping is by the child's own PID: SIGTERM, then SIGKILL after a
+grace period; the child is always reaped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+
+from hil.errors import HilTimeout, ProcessDied
+from hil.proc import READY_PREFIX, parse_report_lines
+
+
+class ChildProcess:
+    def __init__(self, name: str, module: str, args: Sequence[str]):
+        self.name = name
+        self.argv = [sys.executable, "-m", module, *args]
+        self.proc: subprocess.Popen[str] | None = None
+        self._stdout: list[str] = []
+        self._ready = threading.Event()
+        self.ready_info: dict = {}
+        self._stderr = tempfile.TemporaryFile(mode="w+t")
+        self._reader: threading.Thread | None = None
+        self.started_at: float | None = None
+        self.exited_at: float | None = None
+        self.stopping = False
+
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid if self.proc else None
+
+    def start(self) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=self._stderr, text=True,
+                                     stdin=subprocess.DEVNULL, env=env, start_new_session=False)
+        self.started_at = time.time()
+        self._reader = threading.Thread(target=self._read, name=f"{self.name}-stdout", daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self._stdout.append(line)
+            if line.startswith(READY_PREFIX):
+                try:
+                    self.ready_info = json.loads(line[len(READY_PREFIX):])
+                except json.JSONDecodeError:
+                    pass
+                self._ready.set()
+
+    def wait_ready(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self._ready.wait(0.05):
+                return
+            if self.poll() is not None:
+                raise ProcessDied(f"{self.name} (pid {self.pid}) exited with code {self.proc.returncode} "
+                                  f"before it was ready: {self.stderr_tail()}")
+        raise HilTimeout(f"{self.name} (pid {self.pid}) was not ready within {timeout:g} s: {self.stderr_tail()}")
+
+    def poll(self) -> int | None:
+        if self.proc is None:
+            return None
+        rc = self.proc.poll()
+        if rc is not None and self.exited_at is None:
+            self.exited_at = time.time()
+        return rc
+
+    def stderr_tail(self, n: int = 600) -> str:
+        self._stderr.flush()
+        self._stderr.seek(0)
+        text = self._stderr.read().strip()
+        return (text[-n:] if text else "(no output on stderr)")
+
+    def stop(self, grace: float = 3.0) -> int | None:
+        """SIGTERM by PID, SIGKILL after `grace`; always reaps. Returns the exit code."""
+        if self.proc is None:
+            return None
+        self.stopping = True
+        if self.proc.poll() is None:
+            try:
+                self.proc.terminate()
+                self.proc.wait(grace)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(grace)
+        rc = self.proc.wait()
+        if self._reader is not None:
+            self._reader.join(2.0)
+        if self.exited_at is None:
+            self.exited_at = time.time()
+        return rc
+
+    def report(self) -> dict:
+        reports = parse_report_lines("".join(self._stdout))
+        return reports[-1] if reports else {}
+
+    def close(self) -> None:
+        self.stop()
+        self._stderr.close()

@@ -1,0 +1,104 @@
+"""ECU and plant endpoints: virtual (a child process the bench starts) or external.
+
+The runner asks for an ECU endpoint and a plant endpoint; which kind satisfies
+each is decided when the bench is assembled (`make_endpoint`), never by `if`
+chains inside the runner. An external endpoint is whatever already talks on the
+bus (a real ECU on an adapter, a real actuator rig): the bench starts nothing
+and only waits for its frames.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from pathlib import Path
+
+from hil.bench.children import ChildProcess
+from hil.can.bus import BusSpec
+
+
+class Endpoint(ABC):
+    #: "ecu" or "plant"
+    role: str
+    #: the frame role that proves the endpoint is alive on the bus
+    alive_role: str
+
+    @abstractmethod
+    def start(self, profile_path: Path, spec: BusSpec, ready_timeout: float) -> None: ...
+
+    @abstractmethod
+    def dead(self) -> str | None:
+        """None while alive (or not ours to watch); else what happened."""
+
+    @abstractmethod
+    def stop(self) -> dict:
+        """Stop it (if ours) and return its closing report."""
+
+    @property
+    def pid(self) -> int | None:
+        return None
+
+    @property
+    def kind(self) -> str:
+        return "external"
+
+
+class VirtualEndpoint(Endpoint):
+    def __init__(self, role: str, module: str, alive_role: str):
+        self.role = role
+        self.module = module
+        self.alive_role = alive_role
+        self.child: ChildProcess | None = None
+
+    @property
+    def kind(self) -> str:
+        return "virtual"
+
+    @property
+    def pid(self) -> int | None:
+        return self.child.pid if self.child else None
+
+    def start(self, profile_path: Path, spec: BusSpec, ready_timeout: float) -> None:
+        self.child = ChildProcess(self.role, self.module, ["--profile", str(profile_path), *spec.to_argv()])
+        self.child.start()
+        self.child.wait_ready(ready_timeout)
+
+    def dead(self) -> str | None:
+        if self.child is None:
+            return None
+        rc = self.child.poll()
+        if rc is None or self.child.stopping:
+            return None
+        return f"{self.role} process (pid {self.child.pid}) exited with code {rc}: {self.child.stderr_tail(300)}"
+
+    def stop(self) -> dict:
+        if self.child is None:
+            return {}
+        rc = self.child.stop()
+        rep = self.child.report()
+        rep["exit_code"] = rc
+        self.child.close()
+        return rep
+
+
+class ExternalEndpoint(Endpoint):
+    def __init__(self, role: str, alive_role: str):
+        self.role = role
+        self.alive_role = alive_role
+
+    def start(self, profile_path: Path, spec: BusSpec, ready_timeout: float) -> None:
+        return None
+
+    def dead(self) -> str | None:
+        return None
+
+    def stop(self) -> dict:
+        return {}
+
+
+def make_endpoint(role: str, kind: str) -> Endpoint:
+    if role == "ecu":
+        return VirtualEndpoint("ecu", "ecu_sim", "status") if kind == "internal" else ExternalEndpoint("ecu", "status")
+    if role == "plant":
+        return (VirtualEndpoint("plant", "hil.plant", "sensors") if kind == "internal"
+                else ExternalEndpoint("plant", "sensors"))
+    raise ValueError(f"unknown endpoint role {role!r}")

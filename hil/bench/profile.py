@@ -1,0 +1,419 @@
+"""Bench profiles: strict TOML into frozen dataclasses.
+
+Every key is known (an unknown key is an error, not a warning), every quantity
+carries its unit, paths resolve against the profile's folder, and an error names
+the file, the line, the key and what was expected. Station data (bus, DBC,
+bitrate) sits apart from the test flow (requests, verdicts).
+
+The same loader is used by the bench, the plant process and the ECU process, so
+all three read one file the same way.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from hil.bench.units import UnitError, parse_quantity
+from hil.can.codec import DEFAULT_DBC
+from hil.errors import ProfileError
+
+MODES = ("off", "apply", "hold", "release")
+TARGET_TYPES = {"motor_angle": "angle", "shaft_angle": "angle", "clamp_force": "force", "brake_torque": "torque"}
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """One sensor's quality on the bench (SI units)."""
+
+    resolution: float | None = None  # None: the model's default
+    range_min: float | None = None
+    range_max: float | None = None
+    noise_std: float = 0.0
+    lag: float = 0.0  # first-order time constant [s]
+
+
+@dataclass(frozen=True)
+class RequestStep:
+    """A brake request the bench sends from time `at` on (until the next one)."""
+
+    at: float  # s after the run starts
+    mode: str  # off | apply | hold | release
+    target: float = 0.0  # SI unit of target_type
+    target_type: str = "motor_angle"
+    controller: str | None = None  # None: the ECU's default
+
+
+@dataclass(frozen=True)
+class VerdictSpec:
+    """A metric's limits; the run passes when every verdict holds."""
+
+    metric: str
+    min: float | None = None
+    max: float | None = None
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class StationConfig:
+    dbc: Path = DEFAULT_DBC
+    bitrate: float = 1_000_000.0
+    e2e: bool = True
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    actuator: str = "iepb"
+    params: Mapping[str, Any] = field(default_factory=dict)  # overrides of the model's parameters (SI)
+    sensors: Mapping[str, SensorConfig] = field(default_factory=dict)
+    frame_period: float = 1e-3
+    truth_period: float = 10e-3
+    command_timeout: float = 20e-3  # no valid command for this long -> duty 0
+
+
+@dataclass(frozen=True)
+class EcuConfig:
+    controller: str = "smc"
+    controller_params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    sensor_timeout: float = 20e-3
+    request_timeout: float = 100e-3
+    status_period: float = 10e-3
+    overcurrent: float = 40.0  # A
+    overcurrent_time: float = 20e-3  # s above the limit before FAULT
+    max_e2e_errors: int = 10  # rejected input frames in a row before FAULT
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    path: Path
+    description: str
+    duration: float
+    seed: int
+    station: StationConfig
+    plant: PlantConfig
+    ecu: EcuConfig
+    requests: tuple[RequestStep, ...]
+    verdicts: tuple[VerdictSpec, ...]
+    text: str  # the file as read, for the log's attachment
+
+    @property
+    def actuator(self) -> str:
+        return self.plant.actuator
+
+
+# ---------------------------------------------------------------- locating keys
+
+def _key_line(text: str, dotted: str) -> int | None:
+    """Best-effort line number of a dotted key in TOML text (tomllib gives none)."""
+    parts = dotted.split(".")
+    leaf = re.sub(r"\[\d+\]$", "", parts[-1])
+    section = ".".join(re.sub(r"\[\d+\]$", "", p) for p in parts[:-1])
+    index = None
+    m = re.search(r"\[(\d+)\]", dotted)
+    if m:
+        index = int(m.group(1))
+    current, seen = "", -1
+    for no, line in enumerate(text.splitlines(), 1):
+        s = line.strip()
+        h = re.match(r"^\[\[?\s*([^\]]+?)\s*\]\]?", s)
+        if h:
+            current = h.group(1)
+            if s.startswith("[[") and section.startswith(current):
+                seen += 1
+            continue
+        if re.match(rf"^{re.escape(leaf)}\s*=", s) or re.match(rf'^"{re.escape(leaf)}"\s*=', s):
+            if current == section and (index is None or seen == index):
+                return no
+            if not section and not current:
+                return no
+    return None
+
+
+class _Reader:
+    """Walks one table, consuming keys; whatever is left over is an unknown key."""
+
+    def __init__(self, loader: _Loader, table: Mapping[str, Any], prefix: str):
+        self.loader, self.table, self.prefix = loader, dict(table), prefix
+        self.used: set[str] = set()
+
+    def key(self, k: str) -> str:
+        return f"{self.prefix}.{k}" if self.prefix else k
+
+    def err(self, k: str, message: str, expected: str | None = None) -> ProfileError:
+        return self.loader.error(self.key(k), message, expected)
+
+    def has(self, k: str) -> bool:
+        return k in self.table
+
+    def raw(self, k: str, default: Any = None) -> Any:
+        self.used.add(k)
+        return self.table.get(k, default)
+
+    def str_(self, k: str, default: str | None = None, choices: tuple[str, ...] | None = None) -> str:
+        v = self.raw(k, default)
+        if v is None:
+            raise self.err(k, "missing", "a string")
+        if not isinstance(v, str):
+            raise self.err(k, f"got {type(v).__name__} {v!r}", "a string")
+        if choices is not None and v not in choices:
+            raise self.err(k, f"got {v!r}", f"one of {', '.join(choices)}")
+        return v
+
+    def int_(self, k: str, default: int) -> int:
+        v = self.raw(k, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.err(k, f"got {type(v).__name__} {v!r}", "an integer")
+        return v
+
+    def bool_(self, k: str, default: bool) -> bool:
+        v = self.raw(k, default)
+        if not isinstance(v, bool):
+            raise self.err(k, f"got {type(v).__name__} {v!r}", "true or false")
+        return v
+
+    def number(self, k: str, default: float | None = None, *, lo: float | None = None,
+               hi: float | None = None) -> float | None:
+        v = self.raw(k, default)
+        if v is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.err(k, f"got {type(v).__name__} {v!r}", "a plain number")
+        return self._check_range(k, float(v), lo, hi)
+
+    def qty(self, k: str, dimension: str, default: float | None = None, *, lo: float | None = None,
+            hi: float | None = None, required: bool = False) -> float | None:
+        if k not in self.table:
+            if required:
+                raise self.err(k, "missing", f"a {dimension} with its unit")
+            self.used.add(k)
+            return default
+        v = self.raw(k)
+        try:
+            q = parse_quantity(v, dimension)
+        except UnitError as exc:
+            raise self.err(k, str(exc)) from None
+        return self._check_range(k, q, lo, hi)
+
+    def _check_range(self, k: str, v: float, lo: float | None, hi: float | None) -> float:
+        if lo is not None and v < lo:
+            raise self.err(k, f"{v:g} is below the allowed minimum", f"at least {lo:g} (SI units)")
+        if hi is not None and v > hi:
+            raise self.err(k, f"{v:g} is above the allowed maximum", f"at most {hi:g} (SI units)")
+        return v
+
+    def table_(self, k: str) -> _Reader:
+        v = self.raw(k, {})
+        if not isinstance(v, dict):
+            raise self.err(k, f"got {type(v).__name__}", "a table")
+        return _Reader(self.loader, v, self.key(k))
+
+    def finish(self) -> None:
+        unknown = [k for k in self.table if k not in self.used]
+        if unknown:
+            k = unknown[0]
+            known = sorted(self.used)
+            raise self.err(k, "unknown key", f"one of {', '.join(known)}" if known else "no keys here")
+
+
+class _Loader:
+    def __init__(self, path: Path, text: str):
+        self.path, self.text = path, text
+
+    def error(self, key: str, message: str, expected: str | None = None) -> ProfileError:
+        return ProfileError(message, file=str(self.path), key=key, expected=expected,
+                            line=_key_line(self.text, key))
+
+
+# ---------------------------------------------------------------- the schema
+
+def _sensor(r: _Reader, dimension: str) -> SensorConfig:
+    rng = r.raw("range")
+    lo = hi = None
+    if rng is not None:
+        if not (isinstance(rng, list) and len(rng) == 2):
+            raise r.err("range", f"got {rng!r}", f"[min, max] with units, e.g. ['-100 rad', '1000 rad']")
+        try:
+            lo, hi = parse_quantity(rng[0], dimension), parse_quantity(rng[1], dimension)
+        except UnitError as exc:
+            raise r.err("range", str(exc)) from None
+        if lo >= hi:
+            raise r.err("range", f"min {rng[0]} is not below max {rng[1]}", "min < max")
+    cfg = SensorConfig(
+        resolution=r.qty("resolution", dimension, None, lo=1e-12),
+        range_min=lo, range_max=hi,
+        noise_std=r.qty("noise", dimension, 0.0, lo=0.0),
+        lag=r.qty("lag", "time", 0.0, lo=0.0, hi=1.0),
+    )
+    r.finish()
+    return cfg
+
+
+SENSOR_DIMENSIONS = {"shaft_angle": "angle", "motor_current": "current", "clamp_force": "force"}
+
+
+def _plant_params(r: _Reader, actuator: str) -> dict[str, Any]:
+    """Model parameter overrides, converted with the unit each model parameter declares."""
+    from hil.plant.registry import parameter_dimensions
+
+    dims = parameter_dimensions(actuator)  # name -> dimension or None (dimensionless)
+    out: dict[str, Any] = {}
+    for k in list(r.table):
+        if k not in dims:
+            continue
+        dim = dims[k]
+        out[k] = r.number(k) if dim is None else r.qty(k, dim)
+    return out
+
+
+def _load(path: Path, text: str) -> Profile:
+    ld = _Loader(path, text)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        raise ProfileError(f"not valid TOML: {exc}", file=str(path), line=int(m.group(1)) if m else None) from None
+    top = _Reader(ld, data, "")
+
+    prof = top.table_("profile")
+    name = prof.str_("name", path.stem)
+    description = prof.str_("description", "")
+    actuator = prof.str_("actuator", "iepb")
+    duration = prof.qty("duration", "time", required=True, lo=1e-3, hi=3600.0)
+    seed = prof.int_("seed", 0)
+    prof.finish()
+
+    st = top.table_("station")
+    dbc_raw = st.raw("dbc")
+    if dbc_raw is None:
+        dbc = DEFAULT_DBC
+    elif isinstance(dbc_raw, str):
+        dbc = (path.parent / dbc_raw).resolve()
+        if not dbc.is_file():
+            raise st.err("dbc", f"file {dbc} does not exist", "a path to a DBC file, relative to the profile")
+    else:
+        raise st.err("dbc", f"got {type(dbc_raw).__name__}", "a path string")
+    station = StationConfig(dbc=dbc, bitrate=st.qty("bitrate", "bitrate", 1e6, lo=10e3, hi=8e6),
+                            e2e=st.bool_("e2e", True))
+    st.finish()
+
+    from hil.plant.registry import PLANTS
+
+    pl = top.table_("plant")
+    if actuator not in PLANTS:
+        raise prof.err("actuator", f"unknown actuator {actuator!r}", f"one of {', '.join(sorted(PLANTS))}")
+    frame_period = pl.qty("frame_period", "time", 1e-3, lo=1e-4, hi=0.1)
+    truth_period = pl.qty("truth_period", "time", 10e-3, lo=frame_period, hi=1.0)
+    command_timeout = pl.qty("command_timeout", "time", 20e-3, lo=frame_period, hi=10.0)
+    params = _plant_params(pl, actuator)
+    pl.finish()
+
+    se = top.table_("sensors")
+    sensors = {}
+    for sname, dim in SENSOR_DIMENSIONS.items():
+        if se.has(sname):
+            sensors[sname] = _sensor(se.table_(sname), dim)
+    se.finish()
+    plant = PlantConfig(actuator=actuator, params=params, sensors=sensors, frame_period=frame_period,
+                        truth_period=truth_period, command_timeout=command_timeout)
+
+    from ecu_sim.controllers import CONTROLLERS, controller_param_names
+
+    ec = top.table_("ecu")
+    controller = ec.str_("controller", "smc", tuple(sorted(CONTROLLERS)))
+    cparams: dict[str, dict[str, Any]] = {}
+    for cname in sorted(CONTROLLERS):
+        if ec.has(cname):
+            cr = ec.table_(cname)
+            names = controller_param_names(cname)
+            vals = {}
+            for k in list(cr.table):
+                if k in names:
+                    v = cr.raw(k)
+                    if isinstance(v, bool) or not isinstance(v, (int, float)):
+                        raise cr.err(k, f"got {type(v).__name__} {v!r}", "a plain number in the parameter's SI unit "
+                                     "(docs/parameters.md)")
+                    vals[k] = float(v)
+            cr.finish()
+            cparams[cname] = vals
+    ecu = EcuConfig(
+        controller=controller, controller_params=cparams,
+        sensor_timeout=ec.qty("sensor_timeout", "time", 20e-3, lo=frame_period, hi=10.0),
+        request_timeout=ec.qty("request_timeout", "time", 100e-3, lo=1e-3, hi=60.0),
+        status_period=ec.qty("status_period", "time", 10e-3, lo=1e-3, hi=1.0),
+        overcurrent=ec.qty("overcurrent", "current", 40.0, lo=0.1),
+        overcurrent_time=ec.qty("overcurrent_time", "time", 20e-3, lo=0.0, hi=10.0),
+        max_e2e_errors=ec.int_("max_e2e_errors", 10),
+    )
+    ec.finish()
+
+    reqs_raw = top.raw("requests", [])
+    if not isinstance(reqs_raw, list) or not all(isinstance(x, dict) for x in reqs_raw):
+        raise ld.error("requests", "must be an array of tables", "[[requests]] entries")
+    requests = []
+    for i, rq in enumerate(reqs_raw):
+        rr = _Reader(ld, rq, f"requests[{i}]")
+        mode = rr.str_("mode", None, MODES)
+        ttype = rr.str_("target_type", "motor_angle", tuple(TARGET_TYPES))
+        dim = TARGET_TYPES[ttype]
+        needs_target = mode == "apply"
+        target = rr.qty("target", dim, 0.0, required=needs_target)
+        ctrl = rr.raw("controller")
+        if ctrl is not None and (not isinstance(ctrl, str) or ctrl not in CONTROLLERS):
+            raise rr.err("controller", f"got {ctrl!r}", f"one of {', '.join(sorted(CONTROLLERS))}")
+        at = rr.qty("at", "time", required=True, lo=0.0)
+        if at > duration:
+            raise rr.err("at", f"{at:g} s is after the end of the run ({duration:g} s)", "a time within the run")
+        if requests and at < requests[-1].at:
+            raise rr.err("at", f"{at:g} s is before the previous request's {requests[-1].at:g} s",
+                         "requests in time order")
+        rr.finish()
+        requests.append(RequestStep(at=at, mode=mode, target=target, target_type=ttype, controller=ctrl))
+
+    from hil.bench.metrics import METRICS
+
+    verd_raw = top.raw("verdicts", [])
+    if not isinstance(verd_raw, list) or not all(isinstance(x, dict) for x in verd_raw):
+        raise ld.error("verdicts", "must be an array of tables", "[[verdicts]] entries")
+    verdicts = []
+    for i, vd in enumerate(verd_raw):
+        vr = _Reader(ld, vd, f"verdicts[{i}]")
+        metric = vr.str_("metric", None)
+        if metric not in METRICS:
+            raise vr.err("metric", f"unknown metric {metric!r}", f"one of {', '.join(sorted(METRICS))}")
+        dim = METRICS[metric].dimension
+        if dim is None:
+            lo, hi = vr.number("min"), vr.number("max")
+        else:
+            lo, hi = vr.qty("min", dim), vr.qty("max", dim)
+        if lo is None and hi is None:
+            raise vr.err("max", "a verdict needs a limit", "min and/or max")
+        desc = vr.str_("description", "")
+        vr.finish()
+        verdicts.append(VerdictSpec(metric=metric, min=lo, max=hi, description=desc))
+    top.finish()
+    return Profile(name=name, path=path, description=description, duration=duration, seed=seed,
+                   station=station, plant=plant, ecu=ecu, requests=tuple(requests), verdicts=tuple(verdicts),
+                   text=text)
+
+
+def load_profile(path: str | Path) -> Profile:
+    """Read and validate a profile; any problem is a ProfileError (exit 2) naming file, key and expectation."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ProfileError("profile not found", file=str(path), expected="a TOML file, e.g. "
+                           "bench_profiles/iepb_smc_492.toml") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProfileError(f"cannot read profile: {exc}", file=str(path)) from None
+    return _load(path.resolve(), text)

@@ -1,0 +1,368 @@
+"""`hil run`: assemble the bench for one profile, run it in real time, judge it, log it.
+
+Assembly: the bus (given, or vcan0, or an embedded bus the bench starts in its
+own process), the ECU and plant endpoints (virtual child processes or external
+hardware), the MCAP writer. The run: a logger thread records every frame on the
+bus; the main thread sends the profile's brake requests (every 10 ms and on
+change), shows progress and a live line, and watches the children. At the end:
+children stopped by PID and reaped, metrics and verdicts computed, the verdict
+written to the log and the log finished, whatever happened before.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import math
+import platform
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import can
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from hil import __version__
+from hil.bench.endpoints import Endpoint, make_endpoint
+from hil.bench.metrics import METRICS, compute_metrics
+from hil.bench.profile import Profile, RequestStep
+from hil.bench.record import RunRecord
+from hil.bench.verdicts import ABORTED, ERROR, FAIL, PASS, VerdictResult, evaluate, outcome
+from hil.can.bus import BusSpec, default_bus_spec, open_bus
+from hil.can.busload import nominal_load
+from hil.can.codec import FrameCodec, enum_value, load_dbc
+from hil.can.e2e import AliveCounter
+from hil.can.roles import RoleMap
+from hil.errors import EXIT_BENCH, EXIT_FAIL, EXIT_PASS, BusError, HilError, HilTimeout
+from hil.log.writer import RunLogWriter
+
+MODE_LABEL = {"off": "OFF", "apply": "APPLY", "hold": "HOLD", "release": "RELEASE"}
+TTYPE_LABEL = {"motor_angle": "MOTOR_ANGLE", "shaft_angle": "SHAFT_ANGLE", "clamp_force": "CLAMP_FORCE",
+               "brake_torque": "BRAKE_TORQUE"}
+CTRL_LABEL = {None: "DEFAULT", "smc": "SMC", "bangbang": "BANGBANG", "np": "NONLINEAR_P", "cascade": "CASCADE_PID"}
+STATE_NAMES = {0: "IDLE", 1: "APPLY", 2: "HOLD", 3: "RELEASE", 4: "FAULT"}
+
+
+@dataclass
+class RunOptions:
+    out_dir: Path = Path("runs")
+    bus: BusSpec | None = None
+    ecu: str = "internal"
+    plant: str = "internal"
+    ready_timeout: float = 20.0
+    first_frames_timeout: float = 10.0
+    live: bool = True
+    console: Console | None = None
+
+
+@dataclass
+class RunResult:
+    outcome: str
+    exit_code: int
+    log_path: Path
+    metrics: dict[str, float] = field(default_factory=dict)
+    verdicts: list[VerdictResult] = field(default_factory=list)
+    error: str | None = None
+    reports: dict[str, dict] = field(default_factory=dict)
+
+
+def _versions() -> dict[str, str]:
+    out = {"hil": __version__, "python": platform.python_version()}
+    for dist in ("python-can", "cantools", "mcap", "numpy", "python-can-remote", "rich"):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out[dist] = "?"
+    return out
+
+
+class _Logger(threading.Thread):
+    """Receives every frame on the bench's bus connection: to the MCAP log and the run record."""
+
+    def __init__(self, bus: can.BusABC, codec: FrameCodec, writer: RunLogWriter, record: RunRecord,
+                 senders: dict[int, str], lock: threading.Lock):
+        super().__init__(name="hil-logger", daemon=True)
+        self.bus, self.codec, self.writer, self.record = bus, codec, writer, record
+        self.senders, self.lock = senders, lock
+        self.running = True
+        self.error: BaseException | None = None
+        self.first_seen: dict[str, float] = {}
+        self.latest: dict[str, dict[str, float]] = {}
+        self.state_changes: list[tuple[float, int, int]] = []
+        self._last_state: tuple[int, int] | None = None
+
+    def run(self) -> None:
+        try:
+            while self.running:
+                msg = self.bus.recv(0.05)
+                if msg is not None:
+                    self.handle(msg)
+        except (can.CanError, OSError, ValueError) as exc:  # the bus went away under us
+            if self.running:
+                self.error = exc
+
+    def handle(self, msg: can.Message, sender: str | None = None) -> None:
+        rc = self.codec.lookup(msg)
+        decoded = self.codec.decode(msg) if rc is not None else None
+        with self.lock:
+            self.writer.write_frame(msg, sender or self.senders.get(msg.arbitration_id))
+            self.record.add(msg.timestamp, msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
+                            rc.name if rc else None, decoded)
+        if decoded is None:
+            return
+        role = decoded.role
+        if role not in self.first_seen:
+            self.first_seen[role] = msg.timestamp
+        self.latest[role] = decoded.values
+        if role == "status":
+            key = (int(decoded.values.get("state", 0)), int(decoded.values.get("fault_code", 0)))
+            if key != self._last_state:
+                self._last_state = key
+                self.state_changes.append((msg.timestamp, *key))
+
+
+class BenchRun:
+    def __init__(self, profile: Profile, opts: RunOptions):
+        self.p = profile
+        self.o = opts
+        self.console = opts.console or Console(stderr=True)
+        self.db = load_dbc(profile.station.dbc)
+        self.codec = FrameCodec(self.db, RoleMap().with_e2e(profile.station.e2e), dbc_path=str(profile.station.dbc))
+        self.ecu: Endpoint = make_endpoint("ecu", opts.ecu)
+        self.plant: Endpoint = make_endpoint("plant", opts.plant)
+        self.lock = threading.Lock()
+        self.record = RunRecord()
+        self.embedded = None
+        self.sent_requests: list[tuple[float, str, float]] = []
+        self._req_counter = AliveCounter()
+        rq = self.codec["request"]
+        sig = rq.spec.signals
+        self._mode_num = {k: enum_value(self.db, rq.name, sig["mode"], v) for k, v in MODE_LABEL.items()}
+        self._ttype_num = {k: enum_value(self.db, rq.name, sig["target_type"], v) for k, v in TTYPE_LABEL.items()}
+        self._ctrl_num = {k: enum_value(self.db, rq.name, sig["controller"], v) for k, v in CTRL_LABEL.items()}
+
+    # ------------------------------------------------------------ pieces
+    def _senders(self) -> dict[int, str]:
+        out = {}
+        for m in self.db.messages:
+            if m.senders:
+                out[m.frame_id] = m.senders[0].lower()
+        return out
+
+    def _request_msg(self, step: RequestStep) -> can.Message:
+        vals = {"mode": self._mode_num[step.mode], "target": step.target,
+                "target_type": self._ttype_num[step.target_type], "controller": self._ctrl_num[step.controller]}
+        msg = self.codec["request"].encode(vals, self._req_counter.next(), timestamp=time.time())
+        return msg
+
+    def _event(self, kind: str, **fields) -> None:
+        t = time.time()
+        with self.lock:
+            self.writer.write_json("/bench/events", int(t * 1e9), {"kind": kind, "t": t, **fields})
+
+    def _live_line(self, logger: _Logger) -> str:
+        s = logger.latest.get("sensors", {})
+        f = logger.latest.get("force", {})
+        c = logger.latest.get("command", {})
+        st = logger.latest.get("status", {})
+        state = STATE_NAMES.get(int(st.get("state", -1)), "?") if st else "-"
+        return (f"angle {s.get('angle', math.nan):8.2f} rad  force {f.get('force', math.nan):8.0f} N  "
+                f"current {s.get('current', math.nan):6.2f} A  duty {c.get('duty', math.nan):6.1f} %  {state}")
+
+    # ------------------------------------------------------------ the run
+    def run(self) -> RunResult:
+        p, o = self.p, self.o
+        o.out_dir.mkdir(parents=True, exist_ok=True)
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        log_path = o.out_dir / f"{p.name}_{stamp}.mcap"
+        n = 1
+        while log_path.exists():
+            n += 1
+            log_path = o.out_dir / f"{p.name}_{stamp}_{n}.mcap"
+        load = nominal_load(self.db, p.station.bitrate)
+        if load > 0.5:
+            self.console.print(f"[yellow]warning:[/] the DBC's periodic frames need {load:.0%} of "
+                               f"{p.station.bitrate / 1e6:g} Mbit/s (worst case), above the 50 % budget")
+        spec = o.bus or default_bus_spec()
+        if spec is None:
+            from hil.can.embedded import start_embedded_bus_process
+
+            self.embedded = start_embedded_bus_process()
+            spec = self.embedded.spec
+        metadata = {"hil_version": __version__, "bus": str(spec), "embedded_bus": str(self.embedded is not None).lower(),
+                    "mode": "realtime", "seed": str(p.seed), "profile": p.name, "profile_path": str(p.path),
+                    "actuator": p.actuator, "ecu": o.ecu, "plant": o.plant, "bitrate": f"{p.station.bitrate:g}",
+                    "frame_period_s": f"{p.plant.frame_period:g}", "started": datetime.now(timezone.utc).isoformat(),
+                    "host": platform.node()}
+        metadata.update({f"version.{k}": v for k, v in _versions().items()})
+        attachments = [(p.station.dbc.name, "text/x-dbc", p.station.dbc.read_bytes()),
+                       (p.path.name, "application/toml", p.text.encode())]
+        result = RunResult(outcome=ERROR, exit_code=EXIT_BENCH, log_path=log_path)
+        self.writer = RunLogWriter(log_path, self.db, metadata=metadata, attachments=attachments,
+                                   topic_aliases={self.codec["truth"].name: "/plant/truth",
+                                                  self.codec["internals"].name: "/ecu/internals"}
+                                   if self.codec.get("truth") and self.codec.get("internals") else None,
+                                   profile_name=p.name)
+        logger = None
+        aborted = False
+        try:
+            with open_bus(spec) as bus:
+                logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
+                logger.start()
+                try:
+                    error = self._run_on_bus(bus, spec, logger)
+                except KeyboardInterrupt:
+                    aborted, error = True, "interrupted (Ctrl-C)"
+                finally:
+                    reports = {}
+                    for ep in (self.ecu, self.plant):
+                        rep = ep.stop()
+                        reports[ep.role] = rep
+                        if ep.kind == "virtual":
+                            self._event("process_stop", process=ep.role, pid=ep.pid, report=rep)
+                    logger.running = False
+                    logger.join(2.0)
+                result.reports = reports
+                if logger.error is not None and error is None:
+                    error = f"bus failed during the run: {logger.error}"
+            result.metrics = compute_metrics(self.record, self.sent_requests, p.duration, p.station.bitrate,
+                                             p.plant.frame_period)
+            for role, rep in result.reports.items():
+                for k in ("late_p50_s", "late_p99_s", "late_max_s", "missed_cycles", "cpu_s"):
+                    if k in rep:
+                        result.metrics[f"{role}_loop_{k}"] = float(rep[k])
+            result.verdicts = evaluate(p.verdicts, result.metrics)
+            if aborted:
+                result.outcome, result.exit_code, result.error = ABORTED, 130, error
+            elif error is not None:
+                result.outcome, result.exit_code, result.error = ERROR, EXIT_BENCH, error
+            else:
+                result.outcome = outcome(result.verdicts)
+                result.exit_code = EXIT_PASS if result.outcome == PASS else EXIT_FAIL
+        except HilError as exc:
+            result.outcome, result.exit_code, result.error = ERROR, exc.exit_code, str(exc)
+            raise
+        finally:
+            self._finish_log(result)
+            if self.embedded is not None:
+                self.embedded.stop()
+        return result
+
+    def _run_on_bus(self, bus: can.BusABC, spec: BusSpec, logger: _Logger) -> str | None:
+        """The timed part; returns an error text if the bench failed (a process died, no frames)."""
+        p, o = self.p, self.o
+        for ep in (self.plant, self.ecu):
+            ep.start(p.path, spec, o.ready_timeout)
+            if ep.kind == "virtual":
+                self._event("process_start", process=ep.role, pid=ep.pid, module=getattr(ep, "module", ""))
+        deadline = time.monotonic() + o.first_frames_timeout
+        need = {self.plant.alive_role, self.ecu.alive_role}
+        while not need <= set(logger.first_seen):
+            for ep in (self.plant, self.ecu):
+                why = ep.dead()
+                if why:
+                    return why
+            if time.monotonic() > deadline:
+                heard = ", ".join(f"{k}" for k in sorted(logger.first_seen)) or "nothing"
+                missing = ", ".join(sorted(need - set(logger.first_seen)))
+                raise HilTimeout(f"no {missing} frames within {o.first_frames_timeout:g} s of start "
+                                 f"(heard on the bus: {heard})")
+            time.sleep(0.01)
+        t0 = time.time()
+        self.record.t0 = t0
+        self._event("run_start", t0=t0)
+        steps = list(p.requests)
+        current: RequestStep | None = None
+        next_send = 0.0
+        period = 0.01
+        live = o.live and self.console.is_terminal
+        progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                            TimeElapsedColumn(), TextColumn("{task.fields[live]}"), console=self.console,
+                            disable=not live, transient=False)
+        with progress:
+            task = progress.add_task(p.name, total=p.duration, live="")
+            while True:
+                now = time.time()
+                t = now - t0
+                if t >= p.duration:
+                    break
+                if logger.error is not None:
+                    return f"bus failed during the run: {logger.error}"
+                for ep in (self.plant, self.ecu):
+                    why = ep.dead()
+                    if why:
+                        self._event("process_died", process=ep.role, pid=ep.pid, t=t, detail=why)
+                        return why
+                changed = False
+                while steps and steps[0].at <= t:
+                    current = steps.pop(0)
+                    changed = True
+                if current is not None and (changed or t >= next_send):
+                    msg = self._request_msg(current)
+                    bus.send(msg)
+                    logger.handle(msg, "bench")
+                    next_send = t + period
+                    if changed:
+                        self.sent_requests.append((t, current.mode, current.target))
+                        self._event("request", t=t, mode=current.mode, target=current.target,
+                                    target_type=current.target_type, controller=current.controller)
+                progress.update(task, completed=min(t, p.duration), live=self._live_line(logger))
+                time.sleep(max(0.0, min(0.002, next_send - (time.time() - t0))))
+            progress.update(task, completed=p.duration, live=self._live_line(logger))
+        return None
+
+    def _finish_log(self, result: RunResult) -> None:
+        t = int(time.time() * 1e9)
+        metrics = []
+        for name, value in sorted(result.metrics.items()):
+            unit = METRICS[name].unit if name in METRICS else ("s" if name.endswith("_s") else "1")
+            v = value * 100.0 if unit == "%" else value
+            metrics.append({"name": name, "value": v if math.isfinite(v) else None, "unit": unit})
+        verdict = {"outcome": result.outcome, "exit_code": result.exit_code, "error": result.error,
+                   "profile": self.p.name, "verdicts": [v.as_dict() for v in result.verdicts],
+                   "metrics": metrics, "e2e_bench": self.record.e2e_counters(),
+                   "ecu_state_changes": []}
+        try:
+            with self.lock:
+                self.writer.write_json("/bench/verdict", t, verdict)
+        finally:
+            self.writer.close()
+
+
+def print_result(console: Console, profile: Profile, res: RunResult) -> None:
+    table = Table(title=f"{profile.name}: {res.outcome}", title_style="bold green" if res.outcome == PASS
+                  else "bold red")
+    table.add_column("verdict / metric")
+    table.add_column("value", justify="right")
+    table.add_column("limits")
+    table.add_column("", justify="center")
+    for v in res.verdicts:
+        lim = " ".join(x for x in (f">= {v.min:g}" if v.min is not None else "",
+                                   f"<= {v.max:g}" if v.max is not None else "") if x)
+        table.add_row(v.metric, f"{v.value:.4g} {v.unit}", lim, "[green]PASS[/]" if v.passed else "[red]FAIL[/]")
+    judged = {v.metric for v in res.verdicts}
+    for name in ("final_angle_error", "overshoot", "settling_time", "time_to_contact", "power_cut_time",
+                 "peak_current", "peak_speed", "final_force", "force_hold_drift", "release_final_angle",
+                 "release_time", "e2e_rejected_bench", "e2e_rejected_ecu", "frames_total", "bus_load",
+                 "plant_jitter_p50", "plant_jitter_p99", "plant_jitter_max", "latency_p50", "latency_p99"):
+        if name in judged or name not in res.metrics:
+            continue
+        v = res.metrics[name]
+        unit = METRICS[name].unit
+        if unit == "%":
+            v *= 100.0
+        if unit == "s" and ("jitter" in name or "latency" in name):
+            table.add_row(name, f"{v * 1e3:.3f} ms", "", "")
+        else:
+            table.add_row(name, f"{v:.4g} {unit}", "", "")
+    console.print(table)
+    if res.error:
+        console.print(f"[red]bench error:[/] {res.error}")
+    console.print(f"log: {res.log_path}")
+
+
+__all__ = ["BenchRun", "RunOptions", "RunResult", "print_result", "BusError", "FAIL"]

@@ -1,0 +1,77 @@
+"""The role map: which DBC message and signals carry each quantity on the bus.
+
+Code never names a CAN ID: it asks for a role ("command", "sensors", ...) and a
+field ("duty", "angle", ...); this map says which message and signal that is.
+The defaults map onto `dbc/brake_hil.dbc`; a user with a foreign ECU supplies
+their own DBC and map (profile `[roles]`), checked against the DBC at start.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from hil.errors import DbcError
+
+
+@dataclass(frozen=True)
+class MessageRole:
+    """One role: a DBC message, the signal of each field, and its E2E protection."""
+
+    message: str
+    signals: Mapping[str, str]
+    #: alive counter + CRC-8 on this message (signals "counter" and "crc" must exist)
+    e2e: bool = False
+    #: data ID for the CRC; None = the DBC's E2EDataID attribute
+    data_id: int | None = None
+    #: which fields must be present (others are optional in a foreign DBC)
+    required: tuple[str, ...] = ()
+
+
+def _role(message: str, e2e: bool, required: tuple[str, ...], **signals: str) -> MessageRole:
+    if e2e:
+        signals = {"counter": "AliveCounter", "crc": "Crc8", **signals}
+    return MessageRole(message=message, signals=signals, e2e=e2e, required=required)
+
+
+#: role name -> MessageRole for the bench's own DBC
+DEFAULT_ROLES: dict[str, MessageRole] = {
+    "command": _role("ECU_MotorCommand", True, ("duty",), duty="MotorDuty", enable="MotorEnable"),
+    "sensors": _role("PLANT_Sensors", True, ("angle", "current"), angle="ShaftAngle", current="MotorCurrent"),
+    "force": _role("PLANT_ClampForce", True, ("force",), force="ClampForce"),
+    "request": _role("BENCH_BrakeRequest", True, ("mode", "target"), mode="Mode", target_type="TargetType",
+                     target="Target", controller="Controller"),
+    "status": _role("ECU_Status", True, ("state",), state="State", fault_code="FaultCode",
+                    active_controller="ActiveController", rejected="RejectedFrames",
+                    tracking_error="TrackingError"),
+    "internals": _role("ECU_Internals", False, (), s1="SlidingSurface1", s2="SlidingSurface2",
+                       i_desired="DesiredCurrent", speed="SpeedEstimate"),
+    "truth": _role("PLANT_Truth", False, (), stage="Stage", angle="TrueAngle", force="TrueForce",
+                   speed="MotorSpeed"),
+}
+
+#: the roles a closed loop cannot run without
+REQUIRED_ROLES = ("command", "sensors", "force", "request", "status")
+
+
+@dataclass(frozen=True)
+class RoleMap:
+    roles: Mapping[str, MessageRole] = field(default_factory=lambda: dict(DEFAULT_ROLES))
+
+    def __getitem__(self, role: str) -> MessageRole:
+        try:
+            return self.roles[role]
+        except KeyError:
+            raise DbcError(f"no role '{role}' in the role map", expected=f"one of {sorted(self.roles)}") from None
+
+    def __contains__(self, role: str) -> bool:
+        return role in self.roles
+
+    def with_e2e(self, enabled: bool) -> RoleMap:
+        """The same map with E2E generation/checks switched on or off for every role that has it."""
+        out = {}
+        for name, r in self.roles.items():
+            has = "counter" in r.signals and "crc" in r.signals
+            out[name] = MessageRole(r.message, r.signals, e2e=enabled and has, data_id=r.data_id,
+                                    required=r.required)
+        return RoleMap(out)

@@ -1,0 +1,37 @@
+"""`hil run PROFILE`: run one bench profile in real time, log it to MCAP, judge it."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.console import Console
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from hil.can.bus import add_bus_arguments
+
+    p = subparsers.add_parser("run", help="run a bench profile", description=__doc__)
+    p.add_argument("profile", type=Path, help="bench profile (TOML), e.g. bench_profiles/iepb_smc_492.toml")
+    p.add_argument("--out", type=Path, default=Path("runs"), help="folder for the MCAP log (default: runs/)")
+    p.add_argument("--ecu", choices=("internal", "external"), default="internal",
+                   help="internal: start the virtual ECU; external: a real ECU is on the bus")
+    p.add_argument("--plant", choices=("internal", "external"), default="internal",
+                   help="internal: start the plant emulator; external: a real actuator rig is on the bus")
+    p.add_argument("--no-live", action="store_true", help="no progress bar or live line")
+    add_bus_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.bench.profile import load_profile
+    from hil.bench.runner import BenchRun, RunOptions, print_result
+    from hil.can.bus import bus_spec_from_args
+
+    profile = load_profile(args.profile)
+    console = Console(stderr=True)
+    opts = RunOptions(out_dir=args.out, bus=bus_spec_from_args(args), ecu=args.ecu, plant=args.plant,
+                      live=not args.no_live, console=console)
+    result = BenchRun(profile, opts).run()
+    print_result(Console(), profile, result)
+    return result.exit_code

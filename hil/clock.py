@@ -1,0 +1,61 @@
+"""The real-time clock of the process loops: absolute deadlines, sleep then spin.
+
+`PeriodicClock` keeps deadlines on an absolute grid (t0 + k*period) so errors do
+not accumulate; `wait(poll)` sleeps in `poll(timeout)` (a bus receive, so frames
+are handled while waiting) until `spin` seconds before the deadline and then
+polls with timeout 0 until it passes. Lateness statistics are kept per cycle.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+
+class PeriodicClock:
+    def __init__(self, period: float, spin: float = 200e-6, clock: Callable[[], float] = time.perf_counter):
+        self.period = period
+        self.spin = spin
+        self._clock = clock
+        self.t0 = clock()
+        self.k = 0
+        self.deadline = self.t0
+        self.late: list[float] = []  # seconds past each deadline at wake-up
+        self.missed = 0  # periods skipped because a wake-up came more than a period late
+
+    def now(self) -> float:
+        return self._clock()
+
+    def wait(self, poll: Callable[[float], None]) -> int:
+        """Wait for the next deadline, calling poll(timeout) meanwhile; return periods elapsed (>= 1)."""
+        self.k += 1
+        self.deadline = self.t0 + self.k * self.period
+        clock = self._clock
+        while True:
+            remaining = self.deadline - clock()
+            if remaining <= 0:
+                break
+            if remaining > self.spin:
+                poll(remaining - self.spin)
+            else:
+                poll(0.0)
+        now = clock()
+        late = now - self.deadline
+        steps = 1
+        if late >= self.period:
+            extra = int(late // self.period)
+            self.missed += extra
+            self.k += extra
+            self.deadline = self.t0 + self.k * self.period
+            late = now - self.deadline
+            steps += extra
+        self.late.append(late)
+        return steps
+
+    def stats(self) -> dict[str, float]:
+        a = np.asarray(self.late) if self.late else np.zeros(1)
+        return {"cycles": float(self.k), "late_p50_s": float(np.percentile(a, 50)),
+                "late_p99_s": float(np.percentile(a, 99)), "late_p999_s": float(np.percentile(a, 99.9)),
+                "late_max_s": float(a.max()), "missed_cycles": float(self.missed)}

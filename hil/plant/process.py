@@ -1,0 +1,119 @@
+"""The plant-emulator process loop: the physics clock of a real-time run.
+
+Every frame period, on an absolute grid: apply the newest accepted command
+(none for `command_timeout` -> duty 0, bridge off: the plant's safe state),
+advance the model by the elapsed periods, measure through the sensor models and
+send PLANT_ClampForce then PLANT_Sensors (the ECU's control step is triggered
+by the sensor frame, so the force it uses is of the same cycle); PLANT_Truth
+every `truth_period`. Between deadlines the loop waits in the bus receive, so
+commands are taken as soon as they arrive; the last 0.2 ms it spins.
+"""
+
+from __future__ import annotations
+
+import time
+
+import can
+import numpy as np
+
+from hil.bench.profile import Profile
+from hil.can.codec import FrameCodec
+from hil.can.e2e import AliveCounter, E2EReceiver
+from hil.clock import PeriodicClock
+from hil.plant.base import Plant, PlantInput
+from hil.plant.registry import make_plant
+from hil.plant.sensors import Sensor, build_sensors
+from hil.proc import StopFlag
+
+SAFE_INPUT = PlantInput(duty=0.0, enable=False)
+
+
+class PlantProcess:
+    def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec, plant: Plant | None = None):
+        self.p = profile
+        self.bus = bus
+        self.codec = codec
+        self.plant = plant or make_plant(profile.plant.actuator, profile.plant.params)
+        rng = np.random.default_rng(profile.seed)
+        self.sensors: dict[str, Sensor] = build_sensors(profile.plant.actuator, profile.plant.sensors, rng)
+        self.cmd_rx = E2EReceiver("command", profile.plant.command_timeout)
+        self.u = SAFE_INPUT
+        self.last_cmd: float | None = None
+        self._sensor_counter = AliveCounter()
+        self._force_counter = AliveCounter()
+        self._cmd = codec["command"]
+        self._sens = codec["sensors"]
+        self._force = codec["force"]
+        self._truth = codec.get("truth")
+        self.commands = 0
+        self.rejected = 0
+        self.timeouts = 0
+        self.unknown = 0
+        self._timed_out = True
+
+    def _poll(self, timeout: float) -> None:
+        msg = self.bus.recv(timeout)
+        if msg is None:
+            return
+        if msg.arbitration_id != self._cmd.frame_id or msg.is_extended_id != self._cmd.is_extended:
+            self.unknown += 1
+            return
+        try:
+            d = self._cmd.decode(msg)
+        except Exception:  # wrong DLC / garbage
+            self.rejected += 1
+            return
+        if d.counter is not None and not self.cmd_rx.check(d.counter, d.crc_ok, time.perf_counter()).accepted:
+            self.rejected += 1
+            return
+        self.commands += 1
+        self.last_cmd = time.perf_counter()
+        self.u = PlantInput(duty=float(d.values["duty"]) / 100.0, enable=bool(round(d.values.get("enable", 1))))
+
+    def step(self, periods: int, now: float) -> None:
+        dt = self.p.plant.frame_period
+        if self.last_cmd is None or now - self.last_cmd > self.p.plant.command_timeout:
+            if not self._timed_out and self.last_cmd is not None:
+                self.timeouts += 1
+            self._timed_out = True
+            u = SAFE_INPUT
+        else:
+            self._timed_out = False
+            u = self.u
+        for _ in range(periods):
+            state = self.plant.step(u, dt)
+        s = self.sensors
+        force = s["clamp_force"].measure(state.clamp_force, dt * periods)
+        angle = s["shaft_angle"].measure(state.shaft_angle, dt * periods)
+        current = s["motor_current"].measure(state.current, dt * periods)
+        bus = self.bus
+        bus.send(self._force.encode({"force": force}, self._force_counter.next()))
+        bus.send(self._sens.encode({"angle": angle, "current": current}, self._sensor_counter.next()))
+
+    def send_truth(self) -> None:
+        if self._truth is None:
+            return
+        st = self.plant.state
+        self.bus.send(self._truth.encode({"stage": st.stage, "angle": st.shaft_angle,
+                                          "force": max(0.0, st.clamp_force), "speed": st.speed}))
+
+    def run(self, stop: StopFlag) -> dict[str, float]:
+        period = self.p.plant.frame_period
+        truth_every = max(1, round(self.p.plant.truth_period / period))
+        clock = PeriodicClock(period)
+        cpu0 = time.process_time()
+        n = 0
+        while not stop.set:
+            periods = clock.wait(self._poll)
+            self.step(periods, clock.now())
+            n += 1
+            if n % truth_every == 0:
+                self.send_truth()
+                if n % 100 == 0:
+                    stop.check_parent()
+        stats = clock.stats()
+        stats.update({"frames_sent": 2 * n + n // truth_every, "commands": self.commands,
+                      "rejected": self.rejected, "command_timeouts": self.timeouts, "frames_unknown": self.unknown,
+                      "cpu_s": time.process_time() - cpu0, "wall_s": clock.now() - clock.t0,
+                      "sim_time_s": self.plant.t})
+        return stats
