@@ -1,0 +1,164 @@
+"""`hil info LOG.mcap`: what a run log holds (status, metadata, attachments, topics, verdict)."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from hil.log.reader import RunLogReader
+
+VERDICT_TOPIC = "/bench/verdict"
+# The `hil` metadata keys shown first, in this order; versions next, any others after them.
+_HIL_KEYS = ("profile", "mode", "bus", "seed")
+
+
+def _key_order(key: str) -> tuple[int, str]:
+    if key in _HIL_KEYS:
+        return (0, f"{_HIL_KEYS.index(key):02d}")
+    return (1 if "version" in key else 2, key)
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "info", help="show what an MCAP run log holds",
+        description="Show a run log's status (complete or recovered), duration, metadata, attachments, "
+                    "topics with message counts and rates, and the verdict.")
+    parser.add_argument("log", metavar="LOG.mcap", help="the MCAP log of a run")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace, console: Console | None = None) -> int:
+    console = console or Console(highlight=False)
+    with RunLogReader(args.log) as log:
+        start, end = log.time_range()
+        duration_s = (end - start) / 1e9
+        topics = log.topics()
+        verdict = None
+        for _, obj in log.iter_json(VERDICT_TOPIC):
+            verdict = obj  # the last one counts
+        size = log.path.stat().st_size
+
+        head = Table.grid(padding=(0, 2))
+        head.add_column(style="bold", no_wrap=True)
+        head.add_column(overflow="fold")
+        head.add_row("File", f"{log.path} ({_size(size)})")
+        if log.complete:
+            head.add_row("Status", "[green]complete[/green] (summary and index present)")
+        else:
+            head.add_row("Status", "[yellow]recovered[/yellow]: not finished, read by scanning")
+        if sum(topics.values()):
+            head.add_row("Duration", f"{duration_s:.3f} s")
+            head.add_row("Start", _when(start))
+            head.add_row("End", _when(end))
+        else:
+            head.add_row("Duration", "- (no messages)")
+        if log.profile:
+            head.add_row("MCAP profile", log.profile)
+        head.add_row("Writer", log.library or "-")
+        metadata = log.metadata
+        stats = metadata.get("hil.log.stats")
+        if stats:
+            head.add_row("Frames", f"{stats.get('frames', '?')} logged, "
+                                   f"{stats.get('undecodable', '?')} not decodable with the DBC")
+        console.print(head)
+
+        hil = metadata.get("hil")
+        console.print()
+        if hil is None:
+            console.print("[bold]Metadata 'hil'[/bold]: none")
+        else:
+            console.print("[bold]Metadata 'hil'[/bold]")
+            table = Table.grid(padding=(0, 2))
+            table.add_column(style="bold", no_wrap=True)
+            table.add_column(overflow="fold")
+            for key in sorted(hil, key=_key_order):
+                table.add_row(f"  {key}", hil[key])
+            console.print(table)
+        others = sorted(k for k in metadata if k not in ("hil", "hil.log", "hil.log.stats"))
+        if others:
+            console.print(f"[bold]Other metadata records[/bold]: {', '.join(others)}", markup=True)
+        console.print()
+
+        attachments = log.attachments
+        if attachments:
+            table = Table(title="attachments", title_justify="left")
+            table.add_column("name")
+            table.add_column("type")
+            table.add_column("size", justify="right")
+            for name, media_type, data in attachments:
+                table.add_row(name, media_type, _size(len(data)))
+            console.print(table)
+        else:
+            console.print("[bold]Attachments[/bold]: none")
+
+        table = Table(title="topics", title_justify="left")
+        table.add_column("topic")
+        table.add_column("messages", justify="right")
+        table.add_column("rate", justify="right")
+        for topic in sorted(topics):
+            count = topics[topic]
+            rate = f"{count / duration_s:.1f} Hz" if duration_s > 0 and count > 1 else "-"
+            table.add_row(topic, str(count), rate)
+        console.print(table)
+
+        if verdict is not None:
+            _print_verdict(console, verdict)
+        elif VERDICT_TOPIC in topics:
+            console.print("[bold]Verdict[/bold]: none readable")
+        else:
+            console.print("[bold]Verdict[/bold]: none logged")
+
+        if log.problems:
+            console.print("[bold yellow]Problems[/bold yellow]")
+            for problem in log.problems:
+                console.print(f"  - {problem}", markup=False)
+    return 0
+
+
+def _print_verdict(console: Console, verdict: dict[str, Any]) -> None:
+    outcome = str(verdict.get("outcome", "?"))
+    style = {"PASS": "green", "FAIL": "red"}.get(outcome.upper(), "yellow")
+    console.print(f"[bold]Verdict[/bold]: [{style}]{outcome}[/{style}]")
+    metrics = verdict.get("metrics")
+    if not isinstance(metrics, list) or not metrics:
+        return
+    table = Table(title="metrics", title_justify="left")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    table.add_column("passed")
+    for metric in metrics:
+        if not isinstance(metric, dict):
+            continue
+        value = metric.get("value")
+        shown = f"{value:.6g}" if isinstance(value, float) else ("-" if value is None else str(value))
+        passed = metric.get("passed")
+        if passed is True:
+            mark = "[green]yes[/green]"
+        elif passed is False:
+            mark = "[red]no[/red]"
+        else:
+            mark = "-" if passed is None else str(passed)
+        table.add_row(str(metric.get("name", "?")), shown, str(metric.get("unit") or ""), mark)
+    console.print(table)
+
+
+def _size(n: int) -> str:
+    if n < 1024:
+        return f"{n} B"
+    if n < 1024 * 1024:
+        return f"{n / 1024:.1f} KiB"
+    return f"{n / (1024 * 1024):.1f} MiB"
+
+
+def _when(ns: int) -> str:
+    """Wall-clock (UTC) for epoch log times, seconds for bench-relative ones."""
+    seconds = ns / 1e9
+    if seconds > 946684800:  # after 2000-01-01: an epoch timestamp
+        when = dt.datetime.fromtimestamp(seconds, dt.timezone.utc)
+        return f"{when:%Y-%m-%d %H:%M:%S}.{when.microsecond // 1000:03d} UTC  ({seconds:.6f} s)"
+    return f"{seconds:.3f} s"
