@@ -318,10 +318,16 @@ class BenchRun:
     def _finish_log(self, result: RunResult) -> None:
         t = int(time.time() * 1e9)
         metrics = []
+        judged: dict[str, bool] = {}
+        for vr in result.verdicts:
+            judged[vr.metric] = judged.get(vr.metric, True) and vr.passed
         for name, value in sorted(result.metrics.items()):
             unit = METRICS[name].unit if name in METRICS else ("s" if name.endswith("_s") else "1")
             v = value * 100.0 if unit == "%" else value
-            metrics.append({"name": name, "value": v if math.isfinite(v) else None, "unit": unit})
+            entry = {"name": name, "value": v if math.isfinite(v) else None, "unit": unit}
+            if name in judged:
+                entry["passed"] = judged[name]
+            metrics.append(entry)
         verdict = {"outcome": result.outcome, "exit_code": result.exit_code, "error": result.error,
                    "profile": self.p.name, "verdicts": [v.as_dict() for v in result.verdicts],
                    "metrics": metrics, "e2e_bench": self.record.e2e_counters(),
