@@ -1,0 +1,424 @@
+"""The embedded bus: a python-can-remote server hosting a ``virtual`` bus.
+
+Where there is no SocketCAN (no vcan0), the bench's processes meet on this bus:
+each connects with ``can.Bus(interface="remote", channel="ws://127.0.0.1:PORT/")``
+(``--bus remote:ws://127.0.0.1:PORT/``) and sees every frame the others send.
+
+Differences from ``python -m can_remote``, on purpose:
+
+- binds 127.0.0.1 only unless a host is given (python-can-remote binds 0.0.0.0);
+- each server hosts its own virtual channel, so two servers in one process
+  never share frames;
+- port 0 asks the OS for a free port; accepted connections get TCP_NODELAY;
+- a client that vanishes mid-stream does not leave its server-side virtual bus
+  (and a queue that grows forever) behind; ``stop()`` closes every connection
+  and joins every handler thread.
+
+Two forms: :class:`EmbeddedBusServer` in this process, and the process form
+``python -m hil.can.embedded [--host H] [--port N]`` (prints ``READY <url>``,
+serves until SIGTERM/SIGINT or until its parent dies), started and stopped by
+:func:`start_embedded_bus_process`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import ipaddress
+import itertools
+import logging
+import os
+import select
+import signal
+import socket
+import socketserver
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from types import TracebackType
+
+import can
+from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerProtocol
+from can_remote.websocket import WebSocket, WebsocketClosed, get_accept_key
+
+import hil
+from hil.can.bus import BusSpec
+from hil.errors import BusError, HilError, HilTimeout, InputError
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_HOST = "127.0.0.1"
+_channel_numbers = itertools.count(1)
+
+
+def is_loopback(host: str) -> bool:
+    """True for a host name or address that only this machine can reach."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _url_host(host: str) -> str:
+    if host in ("", "0.0.0.0"):
+        return "127.0.0.1"
+    if host == "::":
+        return "[::1]"
+    return f"[{host}]" if ":" in host else host
+
+
+def _check_port(port: int) -> int:
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise InputError(f"bad port {port!r}", key="port", expected="an integer 0..65535 (0 = a free port)")
+    return port
+
+
+# ---------------------------------------------------------------- the server (python-can-remote, hardened)
+
+class _Protocol(RemoteServerProtocol):
+    """One client's session; always releases its virtual bus, even when the client vanished."""
+
+    #: how often the sending thread looks whether the session ended (bounds stop() time)
+    poll_interval = 0.05
+
+    def _send_to_client(self) -> None:
+        # as RemoteServerProtocol._send_to_client, but a failed send ends the session and the
+        # virtual bus is always shut down (else its queue keeps filling after the client is gone)
+        try:
+            while self.running:
+                msg = self.bus.recv(self.poll_interval)
+                if msg is not None:
+                    self.send_msg(msg)
+        except (OSError, WebsocketClosed) as exc:  # the client went away while we were sending to it
+            logger.info("embedded bus: client gone while sending: %s", exc)
+        except can.CanError as exc:
+            logger.warning("embedded bus: virtual bus failed: %s", exc)
+        finally:
+            self.running = False
+            self.bus.shutdown()  # idempotent
+
+
+class _Handler(ClientRequestHandler):
+    """python-can-remote's handler, with _Protocol (start_websocket as in can_remote.server 0.3.0)."""
+
+    def start_websocket(self) -> None:
+        logger.info("embedded bus: connection from %s", self.address_string())
+        self.send_response(101)
+        self.send_header("Upgrade", "WebSocket")
+        self.send_header("Connection", "Upgrade")
+        self.send_header("Sec-WebSocket-Accept", get_accept_key(self.headers["Sec-WebSocket-Key"]))
+        protocols = [p.strip() for p in self.headers.get("Sec-WebSocket-Protocol", "can.json.v1").split(",")]
+        name = "can.binary+json.v1" if "can.binary+json.v1" in protocols else "can.json.v1"
+        self.send_header("Sec-WebSocket-Protocol", name)
+        self.end_headers()
+        protocol = _Protocol(self.server.config, WebSocket(None, name, sock=self.request))
+        self.server.clients.append(protocol)
+        try:
+            protocol.run()
+        finally:
+            self.server.clients.remove(protocol)
+            logger.info("embedded bus: closed connection to %s", self.address_string())
+
+
+class _Server(RemoteServer):
+    # Handler threads are joined by server_close() (after stop() closed their sockets).
+    daemon_threads = False
+    block_on_close = True
+
+    def __init__(self, host: str, port: int, **config: object) -> None:
+        self.address_family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        self._connections: set[socket.socket] = set()
+        self._connections_lock = threading.Lock()
+        self.stopping = False
+        super().__init__(host, port, **config)
+        self.RequestHandlerClass = _Handler
+
+    def server_bind(self) -> None:
+        # HTTPServer.server_bind resolves the host's FQDN (a DNS query); we need none.
+        socketserver.TCPServer.server_bind(self)
+        self.server_name, self.server_port = self.server_address[:2]
+
+    def get_request(self) -> tuple[socket.socket, object]:
+        sock, address = super().get_request()
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        with self._connections_lock:
+            self._connections.add(sock)
+        return sock, address
+
+    def shutdown_request(self, request: socket.socket) -> None:  # type: ignore[override]
+        with self._connections_lock:
+            self._connections.discard(request)
+        super().shutdown_request(request)
+
+    def close_connections(self) -> None:
+        with self._connections_lock:
+            connections = list(self._connections)
+        for sock in connections:
+            try:
+                sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+
+    def handle_error(self, request: object, client_address: object) -> None:
+        exc = sys.exc_info()[1]
+        if self.stopping or isinstance(exc, (ConnectionError, WebsocketClosed)):
+            logger.info("embedded bus: connection %s ended: %s", client_address, exc)
+            return
+        super().handle_error(request, client_address)
+
+
+class EmbeddedBusServer:
+    """The embedded bus in this process: ``with EmbeddedBusServer() as server: ... server.spec``."""
+
+    def __init__(self, host: str = DEFAULT_HOST, port: int = 0) -> None:
+        self.host = host
+        self.requested_port = _check_port(port)
+        #: the virtual channel this server hosts (unique per server)
+        self.channel = f"hil-embedded-{os.getpid()}-{next(_channel_numbers)}"
+        self._server: _Server | None = None
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> EmbeddedBusServer:
+        if self._server is not None:
+            raise BusError(f"embedded bus server {self.url} is already running")
+        where = f"{self.host}:{self.requested_port}"
+        try:
+            server = _Server(self.host, self.requested_port,
+                             interface="virtual", channel=self.channel, ignore_config=True)
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise BusError(f"cannot start the embedded bus on {where}: port {self.requested_port} is in use "
+                               f"(another `hil bus serve`? choose another --port, or 0 for a free one)") from exc
+            raise BusError(f"cannot start the embedded bus on {where}: {exc}") from exc
+        self._server = server
+        self._thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05},
+                                        name=f"embedded-bus:{self.port}", daemon=True)
+        self._thread.start()
+        logger.info("embedded bus %s listening (virtual channel %s)", self.url, self.channel)
+        return self
+
+    def stop(self) -> None:
+        """Stop accepting, close every connection, join every thread. Safe to call twice."""
+        server, thread = self._server, self._thread
+        if server is None:
+            return
+        server.stopping = True
+        server.shutdown()
+        server.close_connections()
+        server.server_close()
+        if thread is not None:
+            thread.join()
+        self._server = self._thread = None
+
+    @property
+    def running(self) -> bool:
+        return self._server is not None
+
+    def _require(self) -> _Server:
+        if self._server is None:
+            raise BusError("embedded bus server is not started")
+        return self._server
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """The listening socket's bound (host, port)."""
+        return self._require().socket.getsockname()[:2]
+
+    @property
+    def port(self) -> int:
+        return self.address[1]
+
+    @property
+    def url(self) -> str:
+        return f"ws://{_url_host(self.host)}:{self.port}/"
+
+    @property
+    def spec(self) -> BusSpec:
+        return BusSpec("remote", self.url)
+
+    def __enter__(self) -> EmbeddedBusServer:
+        if self._server is None:
+            self.start()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.stop()
+
+
+def serve_until_stopped(*, watch_parent: bool = False, on_ready: Callable[[], None] | None = None,
+                        poll: float = 0.2) -> str:
+    """Block until SIGTERM/SIGINT (or, with watch_parent, until the parent process is gone).
+
+    ``on_ready`` runs once the signal handlers are in place (so a SIGTERM right after
+    "READY" is a clean stop, not a kill). Returns what ended the wait: "SIGTERM", "SIGINT" or "parent gone". Call from the main thread.
+    The parent is watched by polling os.getppid() (not PR_SET_PDEATHSIG, which fires when the
+    *thread* that started us ends, e.g. a worker thread of the bench).
+    """
+    stop = threading.Event()
+    reason: list[str] = []
+
+    def _on_signal(signum: int, _frame: object) -> None:
+        reason.append(signal.Signals(signum).name)
+        stop.set()
+
+    parent = os.getppid()
+    previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        if on_ready is not None:
+            on_ready()
+        while not stop.wait(poll):
+            if watch_parent and os.getppid() != parent:
+                reason.append("parent gone")
+                break
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return reason[0] if reason else "stopped"
+
+
+# ---------------------------------------------------------------- the process form
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hil.can.embedded",
+                                     description="Serve the embedded CAN bus (a virtual bus over python-can-remote). "
+                                                 "Prints 'READY <url>' when listening.")
+    parser.add_argument("--host", default=DEFAULT_HOST, help="address to listen on (default 127.0.0.1 only)")
+    parser.add_argument("--port", type=int, default=0, help="TCP port (default 0: a free port)")
+    args = parser.parse_args(argv)
+    if not is_loopback(args.host):
+        print(f"warning: the embedded bus on {args.host} is reachable from the network and has no authentication",
+              file=sys.stderr)
+    try:
+        server = EmbeddedBusServer(args.host, args.port).start()
+    except HilError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return exc.exit_code
+    with server:
+        why = serve_until_stopped(watch_parent=True, on_ready=lambda: print(f"READY {server.url}", flush=True))
+        logger.info("embedded bus %s stopping: %s", server.url, why)
+    return 0
+
+
+class EmbeddedBusProcess:
+    """A running ``python -m hil.can.embedded``; stop it with ``.stop()`` or ``with``."""
+
+    def __init__(self, popen: subprocess.Popen[bytes], stderr_file: object) -> None:
+        self._popen = popen
+        self._stderr = stderr_file
+        #: ws://HOST:PORT/ as the process reported it ("" until it is ready)
+        self.url = ""
+
+    @property
+    def spec(self) -> BusSpec:
+        return BusSpec("remote", self.url)
+
+    @property
+    def pid(self) -> int:
+        return self._popen.pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self._popen.poll()
+
+    def stderr_text(self) -> str:
+        return _read_all(self._stderr)
+
+    def stop(self, timeout: float = 5.0) -> int:
+        """SIGTERM to its PID, SIGKILL after ``timeout`` s, reap. Returns the exit code."""
+        popen = self._popen
+        if popen.poll() is None:
+            popen.terminate()
+            try:
+                popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                popen.kill()
+                popen.wait()
+        if popen.stdout is not None:
+            popen.stdout.close()
+        return popen.returncode
+
+    def close(self) -> None:
+        self.stop()
+        self._stderr.close()
+
+    def __enter__(self) -> EmbeddedBusProcess:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+def _read_all(file: object) -> str:
+    try:
+        file.seek(0)
+        return file.read().decode(errors="replace").strip()
+    except (OSError, ValueError):
+        return ""
+
+
+def _read_line(popen: subprocess.Popen[bytes], deadline: float) -> bytes | None:
+    """One line of the child's stdout; b"" if it closed stdout; None at the deadline."""
+    fd = popen.stdout.fileno()
+    buffer = b""
+    while b"\n" not in buffer:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return None
+        ready, _, _ = select.select([fd], [], [], left)
+        if ready:
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                return buffer
+            buffer += chunk
+    return buffer.split(b"\n", 1)[0]
+
+
+def start_embedded_bus_process(host: str = DEFAULT_HOST, port: int = 0, timeout: float = 10.0) -> EmbeddedBusProcess:
+    """Start the embedded bus in its own process and wait for it to listen.
+
+    It runs in its own session, so a Ctrl-C at the terminal reaches the bench, which
+    then stops it in order. Raises HilTimeout (with its stderr) if it is not ready in
+    ``timeout`` s, BusError if it ends first (e.g. the port is in use).
+    """
+    _check_port(port)
+    root = str(Path(hil.__file__).resolve().parent.parent)  # so `-m hil.can.embedded` imports this very package
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    stderr_file = tempfile.TemporaryFile()
+    command = [sys.executable, "-m", "hil.can.embedded", "--host", host, "--port", str(port)]
+    popen = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=stderr_file,
+                             env=env, start_new_session=True)
+    process = EmbeddedBusProcess(popen, stderr_file)
+    try:
+        line = _read_line(popen, time.monotonic() + timeout)
+        if line is None:
+            process.stop(timeout=1.0)
+            raise HilTimeout(f"embedded bus process (pid {popen.pid}, {host}:{port}) did not report READY within "
+                             f"{timeout:g} s; its stderr: {process.stderr_text() or '(empty)'}")
+        text = line.decode(errors="replace").strip()
+        if not text.startswith("READY "):
+            code = process.stop(timeout=1.0)
+            stderr = process.stderr_text() or "(empty)"
+            raise BusError(f"embedded bus process for {host}:{port} ended (exit code {code}) before it was ready: "
+                           f"{stderr}" + (f"; stdout: {text}" if text else ""))
+    except BaseException:
+        process.close()
+        raise
+    process.url = text.split(" ", 1)[1]
+    return process
+
+
+__all__ = ["EmbeddedBusServer", "EmbeddedBusProcess", "start_embedded_bus_process", "serve_until_stopped",
+           "is_loopback", "DEFAULT_HOST", "main"]
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.WARNING, format="embedded bus: %(levelname)s %(message)s")
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""Shared fixtures."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+
+import can
+import pytest
+
+
+def _child_pids() -> set[int]:
+    """PIDs whose parent is this process (Linux /proc; empty elsewhere)."""
+    me, pids = os.getpid(), set()
+    with contextlib.suppress(OSError):
+        for name in os.listdir("/proc"):
+            if name.isdigit():
+                with contextlib.suppress(OSError, IndexError, ValueError):
+                    with open(f"/proc/{name}/stat") as f:
+                        if int(f.read().rsplit(")", 1)[1].split()[1]) == me:
+                            pids.add(int(name))
+    return pids
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_buses_or_processes():
+    """Fail a test that leaves a python-can bus open or a child process (running or unreaped) behind.
+
+    What it finds it cleans up (shuts the bus down; kills that child by its PID and reaps it),
+    so one leaking test does not break the next.
+    """
+    opened: list[can.BusABC] = []
+    original_init = can.BusABC.__init__
+
+    def tracking_init(self, *args, **kwargs):
+        original_init(self, *args, **kwargs)
+        opened.append(self)
+
+    before = _child_pids()
+    can.BusABC.__init__ = tracking_init
+    try:
+        yield
+    finally:
+        can.BusABC.__init__ = original_init
+    leaked_buses = [bus for bus in opened if not bus._is_shutdown]
+    for bus in leaked_buses:
+        with contextlib.suppress(Exception):
+            bus.shutdown()
+    leaked_pids = sorted(_child_pids() - before)
+    for pid in leaked_pids:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(pid, 0)
+    problems = [f"bus left open: {type(bus).__name__} {bus.channel_info}" for bus in leaked_buses]
+    problems += [f"child process left behind: pid {pid}" for pid in leaked_pids]
+    if problems:
+        pytest.fail("; ".join(problems), pytrace=False)
