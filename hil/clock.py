@@ -25,6 +25,12 @@ class PeriodicClock:
         self.late: list[float] = []  # seconds past each deadline at wake-up
         self.missed = 0  # periods skipped because a wake-up came more than a period late
 
+    def reset_stats(self) -> None:
+        """Start the lateness statistics afresh (e.g. once the loop is closed, after start-up)."""
+        self.late = []
+        self.missed = 0
+        self._k_stats = self.k
+
     def now(self) -> float:
         return self._clock()
 
@@ -56,6 +62,6 @@ class PeriodicClock:
 
     def stats(self) -> dict[str, float]:
         a = np.asarray(self.late) if self.late else np.zeros(1)
-        return {"cycles": float(self.k), "late_p50_s": float(np.percentile(a, 50)),
+        return {"cycles": float(self.k - getattr(self, "_k_stats", 0)), "late_p50_s": float(np.percentile(a, 50)),
                 "late_p99_s": float(np.percentile(a, 99)), "late_p999_s": float(np.percentile(a, 99.9)),
                 "late_max_s": float(a.max()), "missed_cycles": float(self.missed)}

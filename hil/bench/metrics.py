@@ -76,10 +76,15 @@ def _at(t: np.ndarray, v: np.ndarray, when: float) -> float:
     return float(v[i]) if i >= 0 else math.nan
 
 
-def compute_metrics(rec: RunRecord, requests: list[tuple[float, str, float]], duration: float,
+def compute_metrics(rec: RunRecord, requests: list[tuple[float, str, float]], *, start: float, end: float,
                     bitrate: float, frame_period: float) -> dict[str, float]:
-    """requests: (t, mode, target) as the bench sent them, mode in off/apply/hold/release."""
+    """requests: (t, mode, target) as the bench sent them, mode in off/apply/hold/release.
+
+    All times are the record's (seconds after its t0); [start, end] is the timed run, the
+    part the timing and load figures are taken over.
+    """
     out: dict[str, float] = {}
+    duration = end
     ts, ang, cur = rec.series["sensors"].arrays("angle", "current")
     tf, force = rec.series["force"].arrays("force")
     tst, state, rejected = rec.series["status"].arrays("state", "rejected")
@@ -136,8 +141,9 @@ def compute_metrics(rec: RunRecord, requests: list[tuple[float, str, float]], du
     out["sensor_frames"] = float(len(ts))
     tc, = rec.series["command"].arrays()
     out["command_frames"] = float(len(tc))
-    span = (rec.last_time - rec.first_time) if rec.first_time is not None and rec.last_time is not None else 0.0
-    out["bus_load"] = rec.bits / span / bitrate if span > 0 else math.nan
+    out["bus_load"] = rec.bits_between(start, end) / (end - start) / bitrate if end > start else math.nan
+    ts = ts[(ts >= start) & (ts <= end)]
+    tc = tc[(tc >= start) & (tc <= end)]
     if ts.size > 2:
         d = np.diff(ts)
         j = np.abs(d - frame_period)

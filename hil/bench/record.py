@@ -43,6 +43,8 @@ class RunRecord:
         self.series: dict[str, Series] = defaultdict(Series)
         self.frame_counts: Counter[str] = Counter()
         self.bits = 0
+        self._bits_t: list[float] = []  # (relative time) and bits per frame, for the load over a window
+        self._bits_n: list[int] = []
         self.unknown_frames = 0
         self.undecodable_frames = 0
         self.first_time: float | None = None
@@ -60,7 +62,10 @@ class RunRecord:
         if self.first_time is None:
             self.first_time = timestamp
         self.last_time = timestamp
-        self.bits += frame_bits(arbitration_id, data, is_extended)
+        nbits = frame_bits(arbitration_id, data, is_extended)
+        self.bits += nbits
+        self._bits_t.append(self.rel(timestamp))
+        self._bits_n.append(nbits)
         if name is None:
             self.unknown_frames += 1
             return
@@ -75,6 +80,11 @@ class RunRecord:
             if not rx.check(decoded.counter, decoded.crc_ok, timestamp).accepted:
                 return
         self.series[decoded.role].append(self.rel(timestamp), decoded.values)
+
+    def bits_between(self, start: float, end: float) -> int:
+        t = np.asarray(self._bits_t)
+        n = np.asarray(self._bits_n)
+        return int(n[(t >= start) & (t <= end)].sum()) if t.size else 0
 
     def e2e_counters(self) -> dict[str, dict[str, int]]:
         return {role: vars(rx.counters).copy() for role, rx in self._e2e.items()}

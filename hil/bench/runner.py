@@ -101,7 +101,7 @@ class _Logger(threading.Thread):
                 msg = self.bus.recv(0.05)
                 if msg is not None:
                     self.handle(msg)
-        except (can.CanError, OSError, ValueError) as exc:  # the bus went away under us
+        except Exception as exc:  # the bus went away under us (python-can-remote raises its own WebsocketClosed)
             if self.running:
                 self.error = exc
 
@@ -209,6 +209,7 @@ class BenchRun:
                                    profile_name=p.name)
         logger = None
         aborted = False
+        self.record.t0 = time.time()  # record times are relative to this; the run's t0 comes later
         try:
             with open_bus(spec) as bus:
                 logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
@@ -229,8 +230,10 @@ class BenchRun:
                 result.reports = reports
                 if logger.error is not None and error is None:
                     error = f"bus failed during the run: {logger.error}"
-            result.metrics = compute_metrics(self.record, self.sent_requests, p.duration, p.station.bitrate,
-                                             p.plant.frame_period)
+            off = getattr(self, "run_offset", 0.0)
+            result.metrics = compute_metrics(self.record, [(t + off, m, v) for t, m, v in self.sent_requests],
+                                             start=off, end=off + p.duration, bitrate=p.station.bitrate,
+                                             frame_period=p.plant.frame_period)
             for role, rep in result.reports.items():
                 for k in ("late_p50_s", "late_p99_s", "late_max_s", "missed_cycles", "cpu_s"):
                     if k in rep:
@@ -273,7 +276,7 @@ class BenchRun:
                                  f"(heard on the bus: {heard})")
             time.sleep(0.01)
         t0 = time.time()
-        self.record.t0 = t0
+        self.run_offset = t0 - self.record.t0
         self._event("run_start", t0=t0)
         steps = list(p.requests)
         current: RequestStep | None = None
@@ -354,14 +357,16 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
     for name in ("final_angle_error", "overshoot", "settling_time", "time_to_contact", "power_cut_time",
                  "peak_current", "peak_speed", "final_force", "force_hold_drift", "release_final_angle",
                  "release_time", "e2e_rejected_bench", "e2e_rejected_ecu", "frames_total", "bus_load",
-                 "plant_jitter_p50", "plant_jitter_p99", "plant_jitter_max", "latency_p50", "latency_p99"):
+                 "plant_jitter_p50", "plant_jitter_p99", "plant_jitter_max", "latency_p50", "latency_p99",
+                 "plant_loop_late_p50_s", "plant_loop_late_p99_s", "plant_loop_late_max_s",
+                 "plant_loop_missed_cycles", "plant_loop_cpu_s", "ecu_loop_cpu_s"):
         if name in judged or name not in res.metrics:
             continue
         v = res.metrics[name]
-        unit = METRICS[name].unit
+        unit = METRICS[name].unit if name in METRICS else ("s" if name.endswith("_s") else "1")
         if unit == "%":
             v *= 100.0
-        if unit == "s" and ("jitter" in name or "latency" in name):
+        if unit == "s" and ("jitter" in name or "latency" in name or "late" in name):
             table.add_row(name, f"{v * 1e3:.3f} ms", "", "")
         else:
             table.add_row(name, f"{v:.4g} {unit}", "", "")

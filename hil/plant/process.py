@@ -22,10 +22,26 @@ from hil.can.e2e import AliveCounter, E2EReceiver
 from hil.clock import PeriodicClock
 from hil.plant.base import Plant, PlantInput
 from hil.plant.registry import make_plant
-from hil.plant.sensors import Sensor, build_sensors
+from hil.plant.sensors import IEPB_DEFAULT_SENSORS, SensorSet, SensorSpec
 from hil.proc import StopFlag
 
 SAFE_INPUT = PlantInput(duty=0.0, enable=False)
+
+#: the model's default sensors per actuator
+DEFAULT_SENSORS = {"iepb": IEPB_DEFAULT_SENSORS}
+
+
+def build_sensors(actuator: str, configs, rng: np.random.Generator) -> SensorSet:
+    """The profile's [sensors] over the actuator's defaults (a setting not given keeps the default)."""
+    specs = dict(DEFAULT_SENSORS[actuator])
+    for name, cfg in configs.items():
+        base = specs[name]
+        specs[name] = SensorSpec(
+            resolution=base.resolution if cfg.resolution is None else cfg.resolution,
+            range_min=base.range_min if cfg.range_min is None else cfg.range_min,
+            range_max=base.range_max if cfg.range_max is None else cfg.range_max,
+            noise_std=cfg.noise_std, lag=cfg.lag)
+    return SensorSet(specs, rng)
 
 
 class PlantProcess:
@@ -35,7 +51,7 @@ class PlantProcess:
         self.codec = codec
         self.plant = plant or make_plant(profile.plant.actuator, profile.plant.params)
         rng = np.random.default_rng(profile.seed)
-        self.sensors: dict[str, Sensor] = build_sensors(profile.plant.actuator, profile.plant.sensors, rng)
+        self.sensors = build_sensors(profile.plant.actuator, profile.plant.sensors, rng)
         self.cmd_rx = E2EReceiver("command", profile.plant.command_timeout)
         self.u = SAFE_INPUT
         self.last_cmd: float | None = None
@@ -50,6 +66,7 @@ class PlantProcess:
         self.timeouts = 0
         self.unknown = 0
         self._timed_out = True
+        self.loop_closed = False
 
     def _poll(self, timeout: float) -> None:
         msg = self.bus.recv(timeout)
@@ -67,6 +84,8 @@ class PlantProcess:
             self.rejected += 1
             return
         self.commands += 1
+        if self.commands == 1:
+            self.loop_closed = True
         self.last_cmd = time.perf_counter()
         self.u = PlantInput(duty=float(d.values["duty"]) / 100.0, enable=bool(round(d.values.get("enable", 1))))
 
@@ -82,13 +101,11 @@ class PlantProcess:
             u = self.u
         for _ in range(periods):
             state = self.plant.step(u, dt)
-        s = self.sensors
-        force = s["clamp_force"].measure(state.clamp_force, dt * periods)
-        angle = s["shaft_angle"].measure(state.shaft_angle, dt * periods)
-        current = s["motor_current"].measure(state.current, dt * periods)
+        m = self.sensors.measure(state, dt * periods)
         bus = self.bus
-        bus.send(self._force.encode({"force": force}, self._force_counter.next()))
-        bus.send(self._sens.encode({"angle": angle, "current": current}, self._sensor_counter.next()))
+        bus.send(self._force.encode({"force": m["clamp_force"]}, self._force_counter.next()))
+        bus.send(self._sens.encode({"angle": m["shaft_angle"], "current": m["motor_current"]},
+                                   self._sensor_counter.next()))
 
     def send_truth(self) -> None:
         if self._truth is None:
@@ -103,8 +120,13 @@ class PlantProcess:
         clock = PeriodicClock(period)
         cpu0 = time.process_time()
         n = 0
+        startup_missed = None
         while not stop.set:
             periods = clock.wait(self._poll)
+            if self.loop_closed and startup_missed is None:
+                # timing figures count from the first command: the loop is closed, start-up is over
+                startup_missed = clock.missed
+                clock.reset_stats()
             self.step(periods, clock.now())
             n += 1
             if n % truth_every == 0:
@@ -115,5 +137,5 @@ class PlantProcess:
         stats.update({"frames_sent": 2 * n + n // truth_every, "commands": self.commands,
                       "rejected": self.rejected, "command_timeouts": self.timeouts, "frames_unknown": self.unknown,
                       "cpu_s": time.process_time() - cpu0, "wall_s": clock.now() - clock.t0,
-                      "sim_time_s": self.plant.t})
+                      "sim_time_s": self.plant.t, "startup_missed_cycles": startup_missed or 0})
         return stats
