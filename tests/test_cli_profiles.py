@@ -123,5 +123,6 @@ def test_every_loader_table_rejects_an_unknown_key(tmp_path):
               "verdicts[0]": "[[verdicts]]"}
     for key, header in tables.items():
         text = full.replace(header, header + "\nzzz_unknown = 1", 1)
-        with pytest.raises(ProfileError, match=rf"{key.replace('[', '.').replace(']', '.')}zzz_unknown"):
+        with pytest.raises(ProfileError) as ei:
             load_profile(write(tmp_path, text))
+        assert f"key '{key}.zzz_unknown': unknown key" in str(ei.value)

@@ -123,6 +123,9 @@ class _Logger(threading.Thread):
             if key != self._last_state:
                 self._last_state = key
                 self.state_changes.append((msg.timestamp, *key))
+                self.writer.write_json("/bench/events", int(msg.timestamp * 1e9),
+                                       {"kind": "ecu_state", "t": msg.timestamp,
+                                        "state": STATE_NAMES.get(key[0], str(key[0])), "fault_code": key[1]})
 
 
 class BenchRun:
