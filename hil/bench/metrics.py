@@ -85,10 +85,16 @@ def compute_metrics(rec: RunRecord, requests: list[tuple[float, str, float]], *,
     """
     out: dict[str, float] = {}
     duration = end
-    ts, ang, cur = rec.series["sensors"].arrays("angle", "current")
-    tf, force = rec.series["force"].arrays("force")
-    tst, state, rejected = rec.series["status"].arrays("state", "rejected")
-    ttr, tspeed = rec.series["truth"].arrays("speed")
+    def window(role: str, *names: str) -> tuple[np.ndarray, ...]:
+        arrays = rec.series[role].arrays(*names)
+        keep = (arrays[0] >= start) & (arrays[0] <= end)
+        return tuple(a[keep] for a in arrays)
+
+    # the timed run only: what the endpoints do before the start or after the stop is not judged
+    ts, ang, cur = window("sensors", "angle", "current")
+    tf, force = window("force", "force")
+    tst, state, rejected = window("status", "state", "rejected")
+    ttr, tspeed = window("truth", "speed")
 
     applies = [(t, tgt) for t, mode, tgt in requests if mode == "apply"]
     end_phase = duration
@@ -139,11 +145,9 @@ def compute_metrics(rec: RunRecord, requests: list[tuple[float, str, float]], *,
     out["frames_total"] = float(sum(rec.frame_counts.values()) + rec.unknown_frames)
     out["frames_unknown"] = float(rec.unknown_frames)
     out["sensor_frames"] = float(len(ts))
-    tc, = rec.series["command"].arrays()
+    tc, = window("command")
     out["command_frames"] = float(len(tc))
     out["bus_load"] = rec.bits_between(start, end) / (end - start) / bitrate if end > start else math.nan
-    ts = ts[(ts >= start) & (ts <= end)]
-    tc = tc[(tc >= start) & (tc <= end)]
     if ts.size > 2:
         d = np.diff(ts)
         j = np.abs(d - frame_period)
