@@ -11,7 +11,6 @@ all three read one file the same way.
 
 from __future__ import annotations
 
-import dataclasses
 import re
 import sys
 from collections.abc import Mapping
@@ -24,7 +23,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from hil.bench.units import UNITS, UnitError, parse_quantity
+from hil.units import UnitError, parse_quantity
 from hil.can.codec import DEFAULT_DBC
 from hil.errors import ProfileError
 
@@ -262,26 +261,11 @@ def _sensor(r: _Reader, dimension: str) -> SensorConfig:
 SENSOR_DIMENSIONS = {"shaft_angle": "angle", "motor_current": "current", "clamp_force": "force"}
 
 
-def parameter_dimensions(params_type: type) -> dict[str, str | None]:
-    """Field name -> dimension for a model's params dataclass, from each field's metadata unit.
-
-    A field in a plain SI unit the profile can spell ("V", "rad", "N") must be given
-    with its unit; a dimensionless one ("1") or one in a compound unit (kg*m^2, N*s/m)
-    is a plain number in the SI unit docs/parameters.md lists.
-    """
-    out: dict[str, str | None] = {}
-    for f in dataclasses.fields(params_type):
-        unit = str(f.metadata.get("unit", "1"))
-        dim = UNITS.get(unit)
-        out[f.name] = dim[0] if dim is not None and dim[1] == 1.0 and dim[0] != "ratio" else None
-    return out
-
-
 def _plant_params(r: _Reader, actuator: str) -> dict[str, Any]:
     """Model parameter overrides, converted with the unit each model parameter declares."""
-    from hil.plant.registry import PLANTS
+    from hil.plant.registry import parameter_dimensions
 
-    dims = parameter_dimensions(PLANTS[actuator].params_type)  # type: ignore[attr-defined]
+    dims = parameter_dimensions(actuator)  # name -> dimension, or None for a plain SI number
     out: dict[str, Any] = {}
     for k in list(r.table):
         if k not in dims:
@@ -292,12 +276,6 @@ def _plant_params(r: _Reader, actuator: str) -> dict[str, Any]:
         else:
             out[k] = r.qty(k, dim)
     return out
-
-
-def controller_param_names(name: str) -> set[str]:
-    from ecu_sim.controllers import CONTROLLERS
-
-    return {f.name for f in dataclasses.fields(CONTROLLERS[name].params_type)}  # type: ignore[attr-defined]
 
 
 def _load(path: Path, text: str) -> Profile:
@@ -351,7 +329,7 @@ def _load(path: Path, text: str) -> Profile:
     plant = PlantConfig(actuator=actuator, params=params, sensors=sensors, frame_period=frame_period,
                         truth_period=truth_period, command_timeout=command_timeout)
 
-    from ecu_sim.controllers import CONTROLLERS
+    from ecu_sim.controllers import CONTROLLERS, controller_param_names
 
     ec = top.table_("ecu")
     controller = ec.str_("controller", "smc", tuple(sorted(CONTROLLERS)))

@@ -22,27 +22,10 @@ from hil.can.e2e import AliveCounter, E2EReceiver
 from hil.clock import PeriodicClock
 from hil.plant.base import Plant, PlantInput
 from hil.plant.registry import make_plant
-from hil.plant.sensors import IEPB_DEFAULT_SENSORS, SensorSet, SensorSpec
+from hil.plant.sensors import build_sensors
 from hil.proc import StopFlag
 
 SAFE_INPUT = PlantInput(duty=0.0, enable=False)
-
-#: the model's default sensors per actuator
-DEFAULT_SENSORS = {"iepb": IEPB_DEFAULT_SENSORS}
-
-
-def build_sensors(actuator: str, configs, rng: np.random.Generator) -> SensorSet:
-    """The profile's [sensors] over the actuator's defaults (a setting not given keeps the default)."""
-    specs = dict(DEFAULT_SENSORS[actuator])
-    for name, cfg in configs.items():
-        base = specs[name]
-        specs[name] = SensorSpec(
-            resolution=base.resolution if cfg.resolution is None else cfg.resolution,
-            range_min=base.range_min if cfg.range_min is None else cfg.range_min,
-            range_max=base.range_max if cfg.range_max is None else cfg.range_max,
-            noise_std=cfg.noise_std, lag=cfg.lag)
-    return SensorSet(specs, rng)
-
 
 class PlantProcess:
     def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec, plant: Plant | None = None):
@@ -101,11 +84,13 @@ class PlantProcess:
             u = self.u
         for _ in range(periods):
             state = self.plant.step(u, dt)
-        m = self.sensors.measure(state, dt * periods)
+        s, span = self.sensors, dt * periods
+        force = s["clamp_force"].measure(state.clamp_force, span)
+        angle = s["shaft_angle"].measure(state.shaft_angle, span)
+        current = s["motor_current"].measure(state.current, span)
         bus = self.bus
-        bus.send(self._force.encode({"force": m["clamp_force"]}, self._force_counter.next()))
-        bus.send(self._sens.encode({"angle": m["shaft_angle"], "current": m["motor_current"]},
-                                   self._sensor_counter.next()))
+        bus.send(self._force.encode({"force": force}, self._force_counter.next()))
+        bus.send(self._sens.encode({"angle": angle, "current": current}, self._sensor_counter.next()))
 
     def send_truth(self) -> None:
         if self._truth is None:

@@ -12,17 +12,14 @@ import dataclasses
 from collections.abc import Mapping
 
 from hil.errors import ProfileError
+from hil.units import UNITS
 from hil.plant.base import Plant
 from hil.plant.iepb import IepbPlant
 
 PLANTS: dict[str, type[Plant]] = {}
 
-#: parameter unit (field metadata) -> the profile's quantity dimension (hil.bench.units);
+#: parameter unit (field metadata) -> the profile's quantity dimension (hil.units);
 #: compound units are given as plain numbers in SI
-UNIT_DIMENSIONS: dict[str, str] = {
-    "rad": "angle", "s": "time", "V": "voltage", "A": "current", "N": "force", "N m": "torque",
-    "rad/s": "speed", "ohm": "resistance", "m": "length",
-}
 
 
 def register_plant(cls: type[Plant]) -> type[Plant]:
@@ -64,8 +61,13 @@ def _plant_class(name: str) -> type[Plant]:
 def parameter_dimensions(name: str) -> dict[str, str | None]:
     """Each parameter of plant `name` -> its quantity dimension, or None for a plain SI number."""
     cls = _plant_class(name)
-    return {f.name: UNIT_DIMENSIONS.get(f.metadata.get("unit", "")) for f in
-            dataclasses.fields(cls.params_type)}  # type: ignore[attr-defined]
+    out: dict[str, str | None] = {}
+    for f in dataclasses.fields(cls.params_type):  # type: ignore[attr-defined]
+        # a plain SI unit a profile can spell ("V", "rad") must be given with it; "1" and
+        # compound units (kg m^2, N s/m) are plain numbers in the SI unit of the table
+        dim = UNITS.get(str(f.metadata.get("unit", "")))
+        out[f.name] = dim[0] if dim is not None and dim[1] == 1.0 and dim[0] != "ratio" else None
+    return out
 
 
 def make_plant(name: str, overrides: Mapping[str, object] | None = None) -> Plant:
