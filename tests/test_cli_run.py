@@ -18,6 +18,7 @@ def test_asking_for_a_missing_vcan0_prints_the_ip_link_commands(tmp_path, capsys
     err = capsys.readouterr().err
     assert rc == 2
     assert "ip link add dev vcan0 type vcan" in err and "ip link set up vcan0" in err
+    assert not list(tmp_path.glob("*.mcap"))  # bad input: nothing was started, no empty log left
 
 
 def test_info_on_a_file_that_is_not_mcap(tmp_path, capsys):

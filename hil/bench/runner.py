@@ -196,6 +196,12 @@ class BenchRun:
 
             self.embedded = start_embedded_bus_process()
             spec = self.embedded.spec
+        try:
+            bus = open_bus(spec)  # before any file is written: a bus that is not there is bad input
+        except BaseException:
+            if self.embedded is not None:
+                self.embedded.stop()
+            raise
         metadata = {"hil_version": __version__, "bus": str(spec), "embedded_bus": str(self.embedded is not None).lower(),
                     "mode": "realtime", "seed": str(p.seed), "profile": p.name, "profile_path": str(p.path),
                     "actuator": p.actuator, "ecu": o.ecu, "plant": o.plant, "bitrate": f"{p.station.bitrate:g}",
@@ -205,16 +211,21 @@ class BenchRun:
         attachments = [(p.station.dbc.name, "text/x-dbc", p.station.dbc.read_bytes()),
                        (p.path.name, "application/toml", p.text.encode())]
         result = RunResult(outcome=ERROR, exit_code=EXIT_BENCH, log_path=log_path)
-        self.writer = RunLogWriter(log_path, self.db, metadata=metadata, attachments=attachments,
-                                   topic_aliases={self.codec["truth"].name: "/plant/truth",
-                                                  self.codec["internals"].name: "/ecu/internals"}
-                                   if self.codec.get("truth") and self.codec.get("internals") else None,
-                                   profile_name=p.name)
+        aliases = {self.codec[r].name: topic for r, topic in (("truth", "/plant/truth"),
+                                                               ("internals", "/ecu/internals")) if self.codec.get(r)}
+        try:
+            self.writer = RunLogWriter(log_path, self.db, metadata=metadata, attachments=attachments,
+                                       topic_aliases=aliases, profile_name=p.name)
+        except BaseException:
+            bus.shutdown()
+            if self.embedded is not None:
+                self.embedded.stop()
+            raise
         logger = None
         aborted = False
         self.record.t0 = time.time()  # record times are relative to this; the run's t0 comes later
         try:
-            with open_bus(spec) as bus:
+            with bus:
                 logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
                 logger.start()
                 try:
