@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 from ecu_sim.controllers.base import ControlOutput, Controller, Measurement
 from hil.can.e2e import E2EReceiver
+from hil.profile import CONTROLLER_LABELS
 
 # value-table labels of the DBC (numbers are looked up from the DBC by the process)
 STATES = ("IDLE", "APPLY", "HOLD", "RELEASE", "FAULT")
@@ -32,8 +33,8 @@ FAULTS = ("NONE", "SENSOR_TIMEOUT", "FORCE_TIMEOUT", "REQUEST_TIMEOUT", "E2E_ERR
           "IMPLAUSIBLE_SENSORS", "TARGET_OUT_OF_RANGE")
 MODES = ("OFF", "APPLY", "HOLD", "RELEASE")
 #: request Controller label -> controller registry name
-CONTROLLER_OF_LABEL = {"SMC": "smc", "BANGBANG": "bangbang", "NONLINEAR_P": "np", "CASCADE_PID": "cascade"}
-LABEL_OF_CONTROLLER = {v: k for k, v in CONTROLLER_OF_LABEL.items()}
+CONTROLLER_OF_LABEL = {label: name for name, label in CONTROLLER_LABELS.items()}
+LABEL_OF_CONTROLLER = dict(CONTROLLER_LABELS)
 
 
 @dataclass(frozen=True)

@@ -14,10 +14,11 @@ import time
 import can
 
 from ecu_sim.controllers import make_controller
-from ecu_sim.core import CONTROLLER_OF_LABEL, FAULTS, MODES, STATES, EcuCore, EcuSettings
-from hil.bench.profile import Profile
+from ecu_sim.core import FAULTS, MODES, STATES, EcuCore, EcuSettings
+from hil.profile import Profile
 from hil.can.codec import FrameCodec, enum_value
 from hil.can.e2e import AliveCounter
+from hil.errors import ProfileError
 from hil.proc import StopFlag
 
 
@@ -35,6 +36,12 @@ class EcuProcess:
         self.bus = bus
         self.codec = codec
         params = profile.ecu.controller_params
+        # the profile's controller settings are this program's to check: fail at start, not mid-run
+        for name in {profile.ecu.controller, "release", *params}:
+            try:
+                make_controller(name, params.get(name))
+            except ProfileError as exc:
+                raise ProfileError(f"[ecu.{name}] {exc}", file=str(profile.path)) from None
         self.core = EcuCore(settings_from_profile(profile),
                             lambda name: make_controller(name, params.get(name)))
         db = codec.db
@@ -135,4 +142,4 @@ class EcuProcess:
                 "transitions": [[t - wall0, s, f] for t, s, f in self.core.transitions]}
 
 
-__all__ = ["EcuProcess", "settings_from_profile", "CONTROLLER_OF_LABEL"]
+__all__ = ["EcuProcess", "settings_from_profile"]

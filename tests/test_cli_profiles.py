@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.bench.profile import load_profile
+from hil.profile import load_profile
 from hil.cli.main import main
 from hil.errors import ProfileError
 
@@ -126,3 +126,26 @@ def test_every_loader_table_rejects_an_unknown_key(tmp_path):
         with pytest.raises(ProfileError) as ei:
             load_profile(write(tmp_path, text))
         assert f"key '{key}.zzz_unknown': unknown key" in str(ei.value)
+
+
+def test_hil_itself_never_imports_ecu_sim():
+    """DESIGN.md: `hil` starts the ECU as a program by module name; it never imports it."""
+    import subprocess
+    import sys
+
+    code = ("import sys, hil.cli.main, hil.bench.runner, hil.profile, hil.plant.process, hil.plant.__main__;"
+            "hil.cli.main.build_parser();"
+            "bad = [m for m in sys.modules if m == 'ecu_sim' or m.startswith('ecu_sim.')];"
+            "print(bad); sys.exit(1 if bad else 0)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stdout + res.stderr
+
+
+@pytest.mark.slow
+def test_bad_controller_gain_is_refused_by_the_ecu_program_with_exit_2(tmp_path, capsys):
+    path = write(tmp_path, GOOD.replace('controller = "smc"', 'controller = "smc"\n[ecu.smc]\ngee = 0.03'))
+    load_profile(path)  # the bench does not know the ECU's gains...
+    rc = main(["run", str(path), "--out", str(tmp_path / "runs"), "--no-live"])
+    err = capsys.readouterr().err
+    assert rc == 2  # ...the ECU program refuses them before the run starts
+    assert "gee" in err and "p.toml" in err

@@ -12,7 +12,7 @@ import can
 import pytest
 
 from ecu_sim.ecu import EcuProcess
-from hil.bench.profile import load_profile
+from hil.profile import load_profile
 from hil.can.codec import FrameCodec
 from hil.plant.process import SAFE_INPUT, PlantProcess
 

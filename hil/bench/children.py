@@ -19,7 +19,7 @@ import threading
 import time
 from collections.abc import Sequence
 
-from hil.errors import HilTimeout, ProcessDied
+from hil.errors import EXIT_USAGE, HilTimeout, InputError, ProcessDied
 from hil.proc import READY_PREFIX, parse_report_lines
 
 
@@ -66,6 +66,9 @@ class ChildProcess:
             if self._ready.wait(0.05):
                 return
             if self.poll() is not None:
+                if self.proc.returncode == EXIT_USAGE:  # the program refused its input: the user's to fix
+                    raise InputError(f"{self.name} (python -m {self.argv[2]}) refused its input: "
+                                     f"{self.stderr_tail()}")
                 raise ProcessDied(f"{self.name} (pid {self.pid}) exited with code {self.proc.returncode} "
                                   f"before it was ready: {self.stderr_tail()}")
         raise HilTimeout(f"{self.name} (pid {self.pid}) was not ready within {timeout:g} s: {self.stderr_tail()}")

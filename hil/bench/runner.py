@@ -28,8 +28,9 @@ from rich.table import Table
 
 from hil import __version__
 from hil.bench.endpoints import Endpoint, make_endpoint
-from hil.bench.metrics import METRICS, compute_metrics
-from hil.bench.profile import Profile, RequestStep
+from hil.bench.metrics import compute_metrics
+from hil.measures import METRICS
+from hil.profile import CONTROLLER_LABELS, Profile, RequestStep
 from hil.bench.record import RunRecord
 from hil.bench.verdicts import ABORTED, ERROR, FAIL, PASS, VerdictResult, evaluate, outcome
 from hil.can.bus import BusSpec, default_bus_spec, open_bus
@@ -43,7 +44,7 @@ from hil.log.writer import RunLogWriter
 MODE_LABEL = {"off": "OFF", "apply": "APPLY", "hold": "HOLD", "release": "RELEASE"}
 TTYPE_LABEL = {"motor_angle": "MOTOR_ANGLE", "shaft_angle": "SHAFT_ANGLE", "clamp_force": "CLAMP_FORCE",
                "brake_torque": "BRAKE_TORQUE"}
-CTRL_LABEL = {None: "DEFAULT", "smc": "SMC", "bangbang": "BANGBANG", "np": "NONLINEAR_P", "cascade": "CASCADE_PID"}
+CTRL_LABEL = {None: "DEFAULT", **CONTROLLER_LABELS}
 STATE_NAMES = {0: "IDLE", 1: "APPLY", 2: "HOLD", 3: "RELEASE", 4: "FAULT"}
 
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from hil.bench.metrics import METRICS
-from hil.bench.profile import VerdictSpec
+from hil.measures import METRICS
+from hil.profile import VerdictSpec
 
 PASS, FAIL, ERROR, ABORTED = "PASS", "FAIL", "ERROR", "ABORTED"
 

@@ -24,7 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.bench.profile import load_profile
+    from hil.profile import load_profile
     from hil.bench.runner import BenchRun, RunOptions, print_result
     from hil.can.bus import bus_spec_from_args
 

@@ -9,7 +9,7 @@ from hil.errors import HilError
 
 
 def main(argv: list[str] | None = None) -> int:
-    from hil.bench.profile import load_profile
+    from hil.profile import load_profile
     from hil.can.bus import add_bus_arguments, bus_spec_from_args, default_bus_spec, open_bus
     from hil.can.codec import FrameCodec, load_dbc
     from hil.can.roles import RoleMap

@@ -16,7 +16,7 @@ import time
 import can
 import numpy as np
 
-from hil.bench.profile import Profile
+from hil.profile import Profile
 from hil.can.codec import FrameCodec
 from hil.can.e2e import AliveCounter, E2EReceiver
 from hil.clock import PeriodicClock

@@ -28,6 +28,12 @@ from hil.can.codec import DEFAULT_DBC
 from hil.errors import ProfileError
 
 MODES = ("off", "apply", "hold", "release")
+#: controllers a brake request can name -> the label in the DBC's Controller value table.
+#: Their gains are the ECU's business: `[ecu.<name>]` tables go to the ECU program, which
+#: checks them when it starts (a virtual ECU exits 2 naming the key).
+CONTROLLER_LABELS = {"smc": "SMC", "bangbang": "BANGBANG", "np": "NONLINEAR_P", "cascade": "CASCADE_PID"}
+#: [ecu.<name>] tables the virtual ECU also reads (controllers no request names)
+ECU_ONLY_CONTROLLERS = ("release",)
 TARGET_TYPES = {"motor_angle": "angle", "shaft_angle": "angle", "clamp_force": "force", "brake_torque": "torque"}
 
 
@@ -329,24 +335,19 @@ def _load(path: Path, text: str) -> Profile:
     plant = PlantConfig(actuator=actuator, params=params, sensors=sensors, frame_period=frame_period,
                         truth_period=truth_period, command_timeout=command_timeout)
 
-    from ecu_sim.controllers import CONTROLLERS, controller_param_names
-
     ec = top.table_("ecu")
-    controller = ec.str_("controller", "smc", tuple(sorted(CONTROLLERS)))
+    controller = ec.str_("controller", "smc", tuple(CONTROLLER_LABELS))
     cparams: dict[str, dict[str, Any]] = {}
-    for cname in sorted(CONTROLLERS):
+    for cname in (*CONTROLLER_LABELS, *ECU_ONLY_CONTROLLERS):
         if ec.has(cname):
             cr = ec.table_(cname)
-            names = controller_param_names(cname)
             vals = {}
             for k in list(cr.table):
-                if k in names:
-                    v = cr.raw(k)
-                    if isinstance(v, bool) or not isinstance(v, (int, float)):
-                        raise cr.err(k, f"got {type(v).__name__} {v!r}", "a plain number in the parameter's SI unit "
-                                     "(docs/parameters.md)")
-                    vals[k] = float(v)
-            cr.finish()
+                v = cr.raw(k)
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise cr.err(k, f"got {type(v).__name__} {v!r}", "a plain number in the parameter's SI unit "
+                                 "(docs/parameters.md)")
+                vals[k] = float(v)
             cparams[cname] = vals
     ecu = EcuConfig(
         controller=controller, controller_params=cparams,
@@ -371,8 +372,8 @@ def _load(path: Path, text: str) -> Profile:
         needs_target = mode == "apply"
         target = rr.qty("target", dim, 0.0, required=needs_target)
         ctrl = rr.raw("controller")
-        if ctrl is not None and (not isinstance(ctrl, str) or ctrl not in CONTROLLERS):
-            raise rr.err("controller", f"got {ctrl!r}", f"one of {', '.join(sorted(CONTROLLERS))}")
+        if ctrl is not None and (not isinstance(ctrl, str) or ctrl not in CONTROLLER_LABELS):
+            raise rr.err("controller", f"got {ctrl!r}", f"one of {', '.join(CONTROLLER_LABELS)}")
         at = rr.qty("at", "time", required=True, lo=0.0)
         if at > duration:
             raise rr.err("at", f"{at:g} s is after the end of the run ({duration:g} s)", "a time within the run")
@@ -382,7 +383,7 @@ def _load(path: Path, text: str) -> Profile:
         rr.finish()
         requests.append(RequestStep(at=at, mode=mode, target=target, target_type=ttype, controller=ctrl))
 
-    from hil.bench.metrics import METRICS
+    from hil.measures import METRICS
 
     verd_raw = top.raw("verdicts", [])
     if not isinstance(verd_raw, list) or not all(isinstance(x, dict) for x in verd_raw):

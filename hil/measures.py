@@ -1,0 +1,54 @@
+"""The metrics a run is judged by, declared up front with unit and meaning (as OpenHTF
+measurements are): profiles name them in their verdicts, `hil.bench.metrics` computes them.
+
+Kept apart from the computation so that the profile loader, which every process reads,
+needs no part of the bench.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class MetricDef:
+    name: str
+    unit: str
+    dimension: str | None  # for parsing verdict limits; None = dimensionless/count
+    description: str
+
+
+def _m(name: str, unit: str, dimension: str | None, description: str) -> tuple[str, MetricDef]:
+    return name, MetricDef(name, unit, dimension, description)
+
+
+METRICS: dict[str, MetricDef] = dict([
+    _m("final_angle_error", "rad", "angle", "measured angle minus target at the end of the apply/hold phase"),
+    _m("overshoot", "rad", "angle", "peak angle beyond the target during the apply/hold phase (0 if never beyond)"),
+    _m("settling_time", "s", "time", "apply request to the last entry into the 2 % band around the target"),
+    _m("time_to_contact", "s", "time", "apply request to the first clamp force above 50 N (gap cleared)"),
+    _m("power_cut_time", "s", "time", "apply request to the ECU entering HOLD (motor power cut)"),
+    _m("peak_current", "A", "current", "largest |motor current| in the run"),
+    _m("peak_speed", "rad/s", "speed", "largest |motor speed| (plant truth)"),
+    _m("final_force", "N", "force", "clamp force at the end of the apply/hold phase"),
+    _m("force_hold_drift", "N", "force", "clamp force change from 50 ms after the power cut to the end of the hold"),
+    _m("angle_hold_drift", "rad", "angle", "angle change from 50 ms after the power cut to the end of the hold"),
+    _m("release_final_angle", "rad", "angle", "measured angle at the end of the run after a release"),
+    _m("release_time", "s", "time", "release request to the ECU back in IDLE"),
+    _m("release_final_force", "N", "force", "clamp force at the end of the run after a release"),
+    _m("ecu_faults", "1", None, "ECU_Status frames reporting state FAULT"),
+    _m("e2e_rejected_bench", "1", None, "frames the bench's own E2E check rejected (stale, repeated, corrupt)"),
+    _m("e2e_rejected_ecu", "1", None, "input frames the ECU reports it rejected (ECU_Status.RejectedFrames)"),
+    _m("frames_total", "1", None, "frames the bench saw on the bus"),
+    _m("frames_unknown", "1", None, "frames with an id no role uses"),
+    _m("sensor_frames", "1", None, "PLANT_Sensors frames seen"),
+    _m("command_frames", "1", None, "ECU_MotorCommand frames seen"),
+    _m("bus_load", "%", "ratio", "bits on the wire (exact stuffing) over run time, at the profile's bitrate"),
+    _m("plant_period_p50", "s", "time", "median period of PLANT_Sensors as timestamped on the bus"),
+    _m("plant_jitter_p50", "s", "time", "median |period - nominal| of PLANT_Sensors on the bus"),
+    _m("plant_jitter_p99", "s", "time", "99th percentile |period - nominal| of PLANT_Sensors on the bus"),
+    _m("plant_jitter_max", "s", "time", "largest |period - nominal| of PLANT_Sensors on the bus"),
+    _m("ecu_jitter_p99", "s", "time", "99th percentile |period - nominal| of ECU_MotorCommand on the bus"),
+    _m("latency_p50", "s", "time", "median PLANT_Sensors -> next ECU_MotorCommand on the bus"),
+    _m("latency_p99", "s", "time", "99th percentile PLANT_Sensors -> next ECU_MotorCommand on the bus"),
+])
