@@ -13,13 +13,15 @@ def main(argv: list[str] | None = None) -> int:
     from hil.can.bus import add_bus_arguments, bus_spec_from_args, default_bus_spec, open_bus
     from hil.can.codec import FrameCodec, load_dbc
     from hil.can.roles import RoleMap
-    from hil.proc import StopFlag, announce, die_with_parent, report
+    from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report
 
     from ecu_sim.ecu import EcuProcess
 
     parser = argparse.ArgumentParser(prog="python -m ecu_sim", description=__doc__)
     parser.add_argument("--profile", required=True, help="bench profile (TOML) with the [ecu] settings")
     add_bus_arguments(parser)
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="SCHED_FIFO priority of the loop where permitted (0, the default: normal scheduling)")
     args = parser.parse_args(argv)
     die_with_parent()
     stop = StopFlag()
@@ -33,11 +35,12 @@ def main(argv: list[str] | None = None) -> int:
         with open_bus(spec) as bus:
             ecu = EcuProcess(profile, bus, codec)
             announce("ecu", bus=str(spec))
+            sched = raise_priority(args.rt_priority)
             stats = ecu.run(stop)
     except HilError as exc:
         print(f"ecu_sim: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    report("ecu", **stats)
+    report("ecu", scheduling=sched, **stats)
     return 0
 
 

@@ -72,6 +72,8 @@ class EcuCore:
         self.command = Command(0.0, False)
         self.internals: dict[str, float] = {}
         self.last_meas: Measurement | None = None
+        self._pending: Measurement | None = None
+        self._pending_periods = 0
         self.force = 0.0
         self.tracking_error = 0.0
         self.rejected = 0
@@ -146,15 +148,36 @@ class EcuCore:
     def on_sensors(self, fields: Mapping[str, float], counter: int | None, crc_ok: bool,
                    now: float) -> Command | None:
         """An accepted sensor frame runs one control period; returns the command to send (None if rejected)."""
-        if not self._accept("sensors", counter, crc_ok, now):
+        if not self.accept_sensors(fields, counter, crc_ok, now):
             return None
-        meas = Measurement(shaft_angle=float(fields["angle"]), motor_current=float(fields["current"]),
-                           clamp_force=self.force)
+        return self.control(now)
+
+    def accept_sensors(self, fields: Mapping[str, float], counter: int | None, crc_ok: bool, now: float) -> bool:
+        """Check a sensor frame and keep it as the newest measurement (a mailbox: newest wins).
+
+        The plant advances its counter by every period it stepped, also those it could not
+        send (a late wake-up), so the counter steps add up to the time the next control step spans.
+        """
+        prev = self.rx["sensors"].last_counter
+        if not self._accept("sensors", counter, crc_ok, now):
+            return False
+        self._pending_periods += (counter - prev) % 15 if counter is not None and prev is not None else 1
+        self._pending = Measurement(shaft_angle=float(fields["angle"]), motor_current=float(fields["current"]),
+                                    clamp_force=self.force)
+        self._monitor_current(self._pending.motor_current, now)
+        return True
+
+    def control(self, now: float) -> Command | None:
+        """One control step on the newest accepted measurement; None if none arrived since the last step."""
+        meas = self._pending
+        if meas is None:
+            return None
+        periods = max(1, self._pending_periods)
+        self._pending, self._pending_periods = None, 0
         self.last_meas = meas
-        self._monitor_current(meas.motor_current, now)
         self.tick(now)
         if self.state in ("APPLY", "RELEASE") and self.controller is not None:
-            out: ControlOutput = self.controller.step(meas, self.target, self.s.period)
+            out: ControlOutput = self.controller.step(meas, self.target, self.s.period * periods)
             self.internals = dict(out.internals)
             if out.done:
                 self._set_state("HOLD" if self.state == "APPLY" else "IDLE", now)

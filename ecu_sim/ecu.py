@@ -101,8 +101,7 @@ class EcuProcess:
             return
         core = self.core
         if rc.role == "sensors":
-            if core.on_sensors(d.values, d.counter, d.crc_ok, now) is not None:
-                self.send_command(now)
+            core.accept_sensors(d.values, d.counter, d.crc_ok, now)
         elif rc.role == "force":
             core.on_force(d.values, d.counter, d.crc_ok, now)
         elif rc.role == "request":
@@ -124,8 +123,15 @@ class EcuProcess:
             timeout = max(0.0, min(period, next_status - now))
             msg = bus.recv(timeout)
             now = clock()
-            if msg is not None:
+            # take everything already queued, then control once on the newest sensor frame
+            # (a mailbox, as a CAN controller keeps it): a backlog never turns into stale commands
+            n = 0
+            while msg is not None:
                 self.handle(msg, now)
+                n += 1
+                msg = bus.recv(0.0) if n < 64 else None
+            if self.core.control(now) is not None:
+                self.send_command(now)
             self.core.tick(now)
             if self.core.state == "FAULT" and now - self.last_cmd_time >= period:
                 self.send_command(now)

@@ -85,7 +85,10 @@ def test_ecu_answers_each_accepted_sensor_frame_with_one_command(buses):
     sens = codec["sensors"].encode({"angle": 10.0, "current": 2.0}, 0)
     ecu.handle(force, 0.001)
     ecu.handle(sens, 0.001)
-    ecu.handle(sens, 0.002)  # the same frame again: rejected, no command
+    ecu.handle(sens, 0.002)  # the same frame again: rejected
+    assert ecu.core.control(0.002) is not None
+    ecu.send_command(0.002)
+    assert ecu.core.control(0.002) is None  # nothing new since: no second step
     frames = drain(plant_bus)
     assert len(frames) == 1
     d = codec["command"].decode(frames[0])

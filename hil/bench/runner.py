@@ -11,8 +11,10 @@ written to the log and the log finished, whatever happened before.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import math
+import os
 import platform
 import sys
 import threading
@@ -98,6 +100,10 @@ class _Logger(threading.Thread):
 
     def run(self) -> None:
         try:
+            # the logger must keep up, not be on time: let the loop's processes have the CPU first
+            # (Linux: nice applies to this thread only)
+            with contextlib.suppress(OSError):
+                os.nice(10)
             while self.running:
                 msg = self.bus.recv(0.05)
                 if msg is not None:

@@ -140,3 +140,8 @@ class AliveCounter:
         v = self.value
         self.value = (v + 1) % COUNTER_MODULO
         return v
+
+    def skip(self, n: int) -> None:
+        """Advance without sending: the receiver sees n lost frames."""
+        if n > 0:
+            self.value = (self.value + n) % COUNTER_MODULO

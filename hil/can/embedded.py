@@ -26,12 +26,14 @@ import argparse
 import errno
 import ipaddress
 import itertools
+import json
 import logging
 import os
 import select
 import signal
 import socket
 import socketserver
+import struct
 import subprocess
 import sys
 import tempfile
@@ -42,8 +44,9 @@ from pathlib import Path
 from types import TracebackType
 
 import can
+from can_remote.protocol import BINARY_MESSAGE_TYPE, BINARY_MSG_STRUCT
 from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerProtocol
-from can_remote.websocket import WebSocket, WebsocketClosed, get_accept_key
+from can_remote.websocket import BINARY, WebSocket, WebsocketClosed, get_accept_key
 
 import hil
 from hil.can.bus import BusSpec
@@ -52,6 +55,18 @@ from hil.errors import BusError, HilError, HilTimeout, InputError
 logger = logging.getLogger(__name__)
 
 DEFAULT_HOST = "127.0.0.1"
+
+# python-can-remote's binary frame: type byte, then >dIBB (timestamp, id, dlc, flags), then data
+_BINARY_HEADER = 1 + BINARY_MSG_STRUCT.size
+_TIMESTAMP = struct.Struct(">d")
+
+
+def _message_from_binary(frame: bytearray) -> can.Message:
+    timestamp, arb_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(frame, 1)
+    return can.Message(timestamp=timestamp, arbitration_id=arb_id, dlc=dlc, is_extended_id=bool(flags & 0x1),
+                       is_remote_frame=bool(flags & 0x2), is_error_frame=bool(flags & 0x4),
+                       is_fd=bool(flags & 0x8), bitrate_switch=bool(flags & 0x10),
+                       error_state_indicator=bool(flags & 0x20), data=frame[_BINARY_HEADER:])
 _channel_numbers = itertools.count(1)
 
 
@@ -82,10 +97,85 @@ def _check_port(port: int) -> int:
 # ---------------------------------------------------------------- the server (python-can-remote, hardened)
 
 class _Protocol(RemoteServerProtocol):
-    """One client's session; always releases its virtual bus, even when the client vanished."""
+    """One client's session; always releases its virtual bus, even when the client vanished.
+
+    Frames a client sends in the binary protocol take a direct path: the receiving thread
+    stamps the server's time into the frame and writes the same bytes to every other
+    client's socket. python-can-remote would put each frame on the virtual bus, deep-copy it
+    into every other client's queue and wake each client's sending thread; on a 2-core
+    machine carrying 3,400 frames/s that path took ~75 % of a core and added milliseconds of
+    latency to the 1 ms loop. JSON-protocol clients and periodic tasks keep the virtual-bus
+    path; both paths reach every client.
+    """
 
     #: how often the sending thread looks whether the session ended (bounds stop() time)
     poll_interval = 0.05
+
+    def __init__(self, config: dict, websocket: WebSocket, peers: list[_Protocol] | None = None) -> None:
+        super().__init__(config, websocket)
+        self.peers = peers if peers is not None else []
+
+    def _receive_from_client(self) -> None:
+        ws = self._ws
+        while self.running:
+            try:
+                data = ws.read()
+            except WebsocketClosed as exc:
+                logger.info("embedded bus: websocket closed: %s", exc)
+                break
+            if isinstance(data, bytearray) and len(data) >= _BINARY_HEADER and data[0] == BINARY_MESSAGE_TYPE:
+                _TIMESTAMP.pack_into(data, 1, time.time())
+                self._fan_out(data)
+                continue
+            event = self._decode_event(data)
+            if event is None:
+                continue
+            if isinstance(event, can.Message):
+                self.bus.send(event)
+            elif event.get("type") == "periodic_start":
+                msg = can.Message(**event["payload"]["msg"])
+                task = self._send_tasks.get(msg.arbitration_id)
+                if task is not None:
+                    task.modify_data(msg)
+                else:
+                    self._send_tasks[msg.arbitration_id] = self.bus.send_periodic(
+                        msg, event["payload"]["period"], event["payload"].get("duration"))
+            elif event.get("type") == "periodic_stop":
+                task = self._send_tasks.pop(event["payload"], None)
+                if task is not None:
+                    task.stop()
+
+    def _fan_out(self, frame: bytearray) -> None:
+        msg = None
+        for peer in tuple(self.peers):
+            if peer is self or not peer.running:
+                continue
+            try:
+                if peer._use_binary:
+                    peer._ws.send_frame(BINARY, frame)
+                else:  # a JSON-protocol client gets the frame as python-can-remote would send it
+                    if msg is None:
+                        msg = _message_from_binary(frame)
+                    peer.send_msg(msg)
+            except (OSError, WebsocketClosed) as exc:
+                logger.info("embedded bus: client gone while sending: %s", exc)
+                peer.running = False
+
+    def _decode_event(self, data: str | bytearray) -> can.Message | dict | None:
+        """A text (JSON) event as RemoteProtocolBase.recv() reads it; None for what it ignores."""
+        if not isinstance(data, str):
+            return None
+        try:
+            event = json.loads(data)
+            if not isinstance(event, dict) or "type" not in event:
+                raise TypeError("an event must be an object with a 'type'")
+            if event["type"] == "message":
+                return can.Message(**event["payload"])
+        except (TypeError, ValueError, KeyError) as exc:
+            logger.warning("embedded bus: bad event from client: %s", exc)
+            self.send_error(exc)
+            return None
+        return event
 
     def _send_to_client(self) -> None:
         # as RemoteServerProtocol._send_to_client, but a failed send ends the session and the
@@ -117,7 +207,7 @@ class _Handler(ClientRequestHandler):
         name = "can.binary+json.v1" if "can.binary+json.v1" in protocols else "can.json.v1"
         self.send_header("Sec-WebSocket-Protocol", name)
         self.end_headers()
-        protocol = _Protocol(self.server.config, WebSocket(None, name, sock=self.request))
+        protocol = _Protocol(self.server.config, WebSocket(None, name, sock=self.request), self.server.clients)
         self.server.clients.append(protocol)
         try:
             protocol.run()

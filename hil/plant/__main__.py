@@ -14,11 +14,13 @@ def main(argv: list[str] | None = None) -> int:
     from hil.can.codec import FrameCodec, load_dbc
     from hil.can.roles import RoleMap
     from hil.plant.process import PlantProcess
-    from hil.proc import StopFlag, announce, die_with_parent, report
+    from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report
 
     parser = argparse.ArgumentParser(prog="python -m hil.plant", description=__doc__)
     parser.add_argument("--profile", required=True, help="bench profile (TOML) with the [plant] and [sensors]")
     add_bus_arguments(parser)
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="SCHED_FIFO priority of the loop where permitted (0, the default: normal scheduling)")
     args = parser.parse_args(argv)
     die_with_parent()
     stop = StopFlag()
@@ -32,11 +34,12 @@ def main(argv: list[str] | None = None) -> int:
         with open_bus(spec) as bus:
             proc = PlantProcess(profile, bus, codec)
             announce("plant", bus=str(spec), actuator=profile.plant.actuator)
+            sched = raise_priority(args.rt_priority)
             stats = proc.run(stop)
     except HilError as exc:
         print(f"hil.plant: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    report("plant", **stats)
+    report("plant", scheduling=sched, **stats)
     return 0
 
 

@@ -89,6 +89,11 @@ class PlantProcess:
         angle = s["shaft_angle"].measure(state.shaft_angle, span)
         current = s["motor_current"].measure(state.current, span)
         bus = self.bus
+        # the counters count periods, not frames: periods stepped but not sent show as lost
+        # frames, up to what a receiver still accepts (E2EReceiver.max_delta = 3)
+        skipped = min(periods - 1, 2)
+        self._force_counter.skip(skipped)
+        self._sensor_counter.skip(skipped)
         bus.send(self._force.encode({"force": force}, self._force_counter.next()))
         bus.send(self._sens.encode({"angle": angle, "current": current}, self._sensor_counter.next()))
 
