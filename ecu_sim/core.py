@@ -35,6 +35,9 @@ MODES = ("OFF", "APPLY", "HOLD", "RELEASE")
 #: request Controller label -> controller registry name
 CONTROLLER_OF_LABEL = {label: name for name, label in CONTROLLER_LABELS.items()}
 LABEL_OF_CONTROLLER = dict(CONTROLLER_LABELS)
+ANGLE_TARGETS = ("MOTOR_ANGLE", "SHAFT_ANGLE")
+#: the request target types each controller serves (default: angle targets)
+TARGET_TYPES_OF = {"cascade": ("BRAKE_TORQUE",), "relay": ("BRAKE_TORQUE",)}
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,7 @@ class EcuSettings:
     overcurrent_time: float = 20e-3
     max_e2e_errors: int = 10
     max_target: float = 2000.0  # rad: beyond this an angle target is refused
+    max_torque: float = 5000.0  # N m: beyond this a torque demand is refused
     release_target: float = 0.0  # rad
 
 
@@ -67,6 +71,7 @@ class EcuCore:
         self.fault_time: float | None = None
         self.controller: Controller | None = None
         self.controller_name = "NONE"
+        self._controller_key = ""
         self.target = 0.0
         self.target_type = "MOTOR_ANGLE"
         self.command = Command(0.0, False)
@@ -120,14 +125,19 @@ class EcuCore:
         if mode == "OFF":
             self._set_state("IDLE", now)
         elif mode == "APPLY":
-            if target_type not in ("MOTOR_ANGLE", "SHAFT_ANGLE") or not (0.0 <= target <= self.s.max_target):
-                self._enter_fault("TARGET_OUT_OF_RANGE", now)
-                return
             name = CONTROLLER_OF_LABEL.get(controller_label, self.s.default_controller)
             if controller_label in ("DEFAULT", "NONE"):
                 name = self.s.default_controller
+            if not self._target_ok(name, target_type, target):
+                self._enter_fault("TARGET_OUT_OF_RANGE", now)
+                return
+            if (self.state == "APPLY" and self.controller is not None and self._controller_key == name
+                    and self.target_type == target_type and getattr(self.controller, "tracking", False)):
+                self.target = target  # a tracking controller follows a moving demand without a restart
+                return
             self.controller = self._make(name)
             self.controller.reset()
+            self._controller_key = name
             self.controller_name = LABEL_OF_CONTROLLER.get(name, "NONE")
             self.target, self.target_type = target, target_type
             self._set_state("APPLY", now)
@@ -140,6 +150,13 @@ class EcuCore:
             self.controller_name = "NONE"
             self.target = self.s.release_target
             self._set_state("RELEASE", now)
+
+    def _target_ok(self, controller: str, target_type: str, target: float) -> bool:
+        if target_type not in TARGET_TYPES_OF.get(controller, ANGLE_TARGETS):
+            return False
+        if target_type == "BRAKE_TORQUE":
+            return abs(target) <= self.s.max_torque
+        return 0.0 <= target <= self.s.max_target
 
     def on_force(self, fields: Mapping[str, float], counter: int | None, crc_ok: bool, now: float) -> None:
         if self._accept("force", counter, crc_ok, now):

@@ -23,15 +23,19 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from hil.demand import PERIODIC, SHAPES, DemandSignal
 from hil.units import UnitError, parse_quantity
 from hil.can.codec import DEFAULT_DBC
 from hil.errors import ProfileError
 
 MODES = ("off", "apply", "hold", "release")
+#: largest |demand| accepted per target type (SI): beyond it a profile is refused
+TARGET_LIMITS = {"motor_angle": 2000.0, "shaft_angle": 2000.0, "clamp_force": 100e3, "brake_torque": 5000.0}
 #: controllers a brake request can name -> the label in the DBC's Controller value table.
 #: Their gains are the ECU's business: `[ecu.<name>]` tables go to the ECU program, which
 #: checks them when it starts (a virtual ECU exits 2 naming the key).
-CONTROLLER_LABELS = {"smc": "SMC", "bangbang": "BANGBANG", "np": "NONLINEAR_P", "cascade": "CASCADE_PID"}
+CONTROLLER_LABELS = {"smc": "SMC", "bangbang": "BANGBANG", "np": "NONLINEAR_P", "cascade": "CASCADE_PID",
+                     "position": "POSITION_PID", "relay": "RELAY_TUNE"}
 #: [ecu.<name>] tables the virtual ECU also reads (controllers no request names)
 ECU_ONLY_CONTROLLERS = ("release",)
 TARGET_TYPES = {"motor_angle": "angle", "shaft_angle": "angle", "clamp_force": "force", "brake_torque": "torque"}
@@ -57,6 +61,11 @@ class RequestStep:
     target: float = 0.0  # SI unit of target_type
     target_type: str = "motor_angle"
     controller: str | None = None  # None: the ECU's default
+    signal: DemandSignal | None = None  # a demand waveform instead of the constant target
+
+    def target_at(self, t: float) -> float:
+        """The demand t seconds after the run started (this request in force)."""
+        return self.signal.value(t - self.at) if self.signal is not None else self.target
 
 
 @dataclass(frozen=True)
@@ -264,6 +273,35 @@ def _sensor(r: _Reader, dimension: str) -> SensorConfig:
     return cfg
 
 
+def _signal(r: _Reader, dimension: str, limit: float) -> DemandSignal:
+    shape = r.str_("shape", None, SHAPES)
+    kw: dict[str, Any] = {"shape": shape}
+    if shape == "multistep":
+        levels = r.raw("levels")
+        if not isinstance(levels, list) or not levels:
+            raise r.err("levels", f"got {levels!r}", f"a list of {dimension}s with units, e.g. ['200 deg', '400 deg']")
+        try:
+            kw["levels"] = tuple(parse_quantity(v, dimension) for v in levels)
+        except UnitError as exc:
+            raise r.err("levels", str(exc)) from None
+        kw["step_time"] = r.qty("step_time", "time", required=True, lo=1e-3)
+    else:
+        kw["amplitude"] = r.qty("amplitude", dimension, required=True, lo=-limit, hi=limit)
+        kw["offset"] = r.qty("offset", dimension, 0.0, lo=-limit, hi=limit)
+        if shape in PERIODIC:
+            kw["period"] = r.qty("period", "time", required=True, lo=1e-2, hi=3600.0)
+            kw["phase"] = r.qty("phase", "angle", 0.0)
+    kw["duration"] = r.qty("duration", "time", None, lo=1e-3)
+    kw["end_value"] = r.qty("end_value", dimension, 0.0, lo=-limit, hi=limit)
+    r.finish()
+    sig = DemandSignal(**kw)
+    for v in (sig.peak(), sig.trough()):
+        if abs(v) > limit:
+            raise r.err("amplitude" if shape != "multistep" else "levels",
+                        f"the signal reaches {v:g}, beyond the limit", f"|demand| <= {limit:g} (SI units)")
+    return sig
+
+
 SENSOR_DIMENSIONS = {"shaft_angle": "angle", "motor_current": "current", "clamp_force": "force"}
 
 
@@ -369,8 +407,15 @@ def _load(path: Path, text: str) -> Profile:
         mode = rr.str_("mode", None, MODES)
         ttype = rr.str_("target_type", "motor_angle", tuple(TARGET_TYPES))
         dim = TARGET_TYPES[ttype]
-        needs_target = mode == "apply"
-        target = rr.qty("target", dim, 0.0, required=needs_target)
+        limit = TARGET_LIMITS[ttype]
+        signal = None
+        if rr.has("signal"):
+            if rr.has("target"):
+                raise rr.err("target", "a request has either a target or a [signal], not both", "one of them")
+            signal = _signal(rr.table_("signal"), dim, limit)
+            target = signal.value(0.0)
+        else:
+            target = rr.qty("target", dim, 0.0, required=mode == "apply", lo=-limit, hi=limit)
         ctrl = rr.raw("controller")
         if ctrl is not None and (not isinstance(ctrl, str) or ctrl not in CONTROLLER_LABELS):
             raise rr.err("controller", f"got {ctrl!r}", f"one of {', '.join(CONTROLLER_LABELS)}")
@@ -381,7 +426,8 @@ def _load(path: Path, text: str) -> Profile:
             raise rr.err("at", f"{at:g} s is before the previous request's {requests[-1].at:g} s",
                          "requests in time order")
         rr.finish()
-        requests.append(RequestStep(at=at, mode=mode, target=target, target_type=ttype, controller=ctrl))
+        requests.append(RequestStep(at=at, mode=mode, target=target, target_type=ttype, controller=ctrl,
+                                    signal=signal))
 
     from hil.measures import METRICS
 

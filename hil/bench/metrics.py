@@ -32,9 +32,13 @@ def _at(t: np.ndarray, v: np.ndarray, when: float) -> float:
     return float(v[i]) if i >= 0 else math.nan
 
 
-def compute_metrics(rec: RunRecord, requests: list[tuple[float, str, float]], *, start: float, end: float,
-                    bitrate: float, frame_period: float) -> dict[str, float]:
-    """requests: (t, mode, target) as the bench sent them, mode in off/apply/hold/release.
+def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end: float,
+                    bitrate: float, frame_period: float, demand: list[tuple[float, float]] | None = None,
+                    torque_per_newton: float | None = None) -> dict[str, float]:
+    """requests: (t, mode, target, target_type) as the bench sent them, mode in off/apply/hold/release.
+
+    demand: (t, target) of every request frame sent; torque_per_newton: 2·mu·R_eff of a wedge
+    brake, for the brake-torque figures (computed from the measured clamp force).
 
     All times are the record's (seconds after its t0); [start, end] is the timed run, the
     part the timing and load figures are taken over.
@@ -52,14 +56,16 @@ def compute_metrics(rec: RunRecord, requests: list[tuple[float, str, float]], *,
     tst, state, rejected = window("status", "state", "rejected")
     ttr, tspeed = window("truth", "speed")
 
-    applies = [(t, tgt) for t, mode, tgt in requests if mode == "apply"]
+    applies = [(t, tgt) for t, mode, tgt, *_ in requests if mode == "apply"]
+    angle_target = not requests or all(r[3] in ("motor_angle", "shaft_angle") for r in requests
+                                       if len(r) > 3 and r[1] == "apply")
     end_phase = duration
     if applies:
         t_apply, target = applies[-1]
-        later = [t for t, mode, _ in requests if t > t_apply and mode in ("release", "off")]
+        later = [t for t, mode, *_ in requests if t > t_apply and mode in ("release", "off")]
         end_phase = later[0] if later else duration
         sel = (ts >= t_apply) & (ts <= end_phase)
-        if sel.any():
+        if sel.any() and angle_target:
             a = ang[sel]
             tt = ts[sel]
             out["final_angle_error"] = float(a[-1] - target)
@@ -86,13 +92,22 @@ def compute_metrics(rec: RunRecord, requests: list[tuple[float, str, float]], *,
             if t_ref < end_phase:
                 out["force_hold_drift"] = _at(tf, force, end_phase) - _at(tf, force, t_ref)
                 out["angle_hold_drift"] = _at(ts, ang, end_phase) - _at(ts, ang, t_ref)
-    releases = [t for t, mode, _ in requests if mode == "release"]
+    releases = [t for t, mode, *_ in requests if mode == "release"]
     if releases:
         t_rel = releases[-1]
         out["release_final_angle"] = float(ang[-1]) if ang.size else math.nan
         out["release_final_force"] = float(force[-1]) if force.size else math.nan
         isel = (tst > t_rel) & (state == STATE_IDLE)
         out["release_time"] = float(tst[isel][0] - t_rel) if isel.any() else math.nan
+    if torque_per_newton is not None and tf.size:
+        torque = force * torque_per_newton
+        out["final_torque"] = float(torque[tf <= end_phase][-1]) if (tf <= end_phase).any() else math.nan
+        torque_targets = [r for r in requests if len(r) > 3 and r[3] == "brake_torque" and r[1] == "apply"]
+        if torque_targets and demand:
+            t_first = torque_targets[0][0]
+            dt_, dv = (np.asarray(x, dtype=float) for x in zip(*demand))
+            keep = (dt_ >= t_first) & (dt_ <= end_phase)
+            out.update(tracking_metrics(tf, torque, dt_[keep], dv[keep], "torque"))
     out["peak_current"] = float(np.abs(cur).max()) if cur.size else math.nan
     out["peak_speed"] = float(np.abs(tspeed).max()) if tspeed.size else math.nan
     out["ecu_faults"] = float(np.count_nonzero(state == STATE_FAULT))
@@ -119,4 +134,66 @@ def compute_metrics(rec: RunRecord, requests: list[tuple[float, str, float]], *,
         lat = tc[idx[ok]] - ts[ok]
         out["latency_p50"] = _pct(lat, 50)
         out["latency_p99"] = _pct(lat, 99)
+    return out
+
+
+def tracking_metrics(t: np.ndarray, y: np.ndarray, demand_t: np.ndarray, demand_v: np.ndarray,
+                     prefix: str) -> dict[str, float]:
+    """Tracking figures of a response y(t) to a sampled demand (held between samples).
+
+    Errors (RMS, max) over the whole demand; step figures for each rising edge of the
+    demand (a change by more than 5 % of its range between two samples): overshoot (fraction)
+    of the step size, rise time 10-90 %, time to 100 %, settling time into +-2 % of the
+    step size, steady-state error over the last 10 % before the next edge. The step
+    figures are the worst overshoot and the mean of the times over the rising edges.
+    """
+    out: dict[str, float] = {}
+    if demand_t.size < 2 or t.size < 2:
+        return out
+    sel = (t >= demand_t[0]) & (t <= demand_t[-1] + 0.01)
+    tt, yy = t[sel], y[sel]
+    if tt.size < 2:
+        return out
+    idx = np.searchsorted(demand_t, tt, side="right") - 1
+    ref = demand_v[np.clip(idx, 0, demand_v.size - 1)]
+    err = ref - yy
+    out[f"{prefix}_rms_error"] = float(np.sqrt(np.mean(err ** 2)))
+    out[f"{prefix}_max_error"] = float(np.max(np.abs(err)))
+    span = float(demand_v.max() - demand_v.min())
+    if span <= 0:
+        return out
+    jumps = np.nonzero(np.diff(demand_v) > 0.05 * span)[0] + 1
+    overshoots, rises, reach, settles, sse = [], [], [], [], []
+    edge_times = list(demand_t[jumps]) + [demand_t[-1] + 0.01]
+    for k, j in enumerate(jumps):
+        t_edge, t_next = demand_t[j], edge_times[k + 1]
+        a, b = float(demand_v[j - 1]), float(demand_v[j])
+        step = b - a
+        w = (tt >= t_edge) & (tt < t_next)
+        if w.sum() < 3:
+            continue
+        tw, yw = tt[w], yy[w]
+        frac = (yw - a) / step
+        overshoots.append(max(0.0, float(frac.max() - 1.0)))  # a fraction, like every '%' metric
+        i10, i90, i100 = (np.nonzero(frac >= q)[0] for q in (0.1, 0.9, 1.0))
+        if i10.size and i90.size:
+            rises.append(float(tw[i90[0]] - tw[i10[0]]))
+        if i100.size:
+            reach.append(float(tw[i100[0]] - t_edge))
+        outside = np.nonzero(np.abs(yw - b) > 0.02 * abs(step))[0]
+        if outside.size == 0:
+            settles.append(0.0)
+        elif outside[-1] + 1 < yw.size:
+            settles.append(float(tw[outside[-1] + 1] - t_edge))
+        else:
+            settles.append(math.nan)
+        tail = tw >= tw[-1] - 0.1 * (tw[-1] - tw[0])
+        sse.append(float(b - yw[tail].mean()))
+    if overshoots:
+        out[f"{prefix}_overshoot"] = max(overshoots)
+        out[f"{prefix}_rise_time"] = float(np.mean(rises)) if rises else math.nan
+        out[f"{prefix}_time_to_target"] = float(np.mean(reach)) if reach else math.nan
+        out[f"{prefix}_settling_time"] = float(np.mean(settles)) if settles else math.nan
+        out[f"{prefix}_steady_state_error"] = sse[-1]
+        out[f"{prefix}_steps"] = float(len(overshoots))
     return out

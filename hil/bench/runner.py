@@ -83,6 +83,15 @@ def _versions() -> dict[str, str]:
     return out
 
 
+def _torque_per_newton(p: Profile) -> float | None:
+    """2·mu·R_eff of a wedge-brake plant (its parameters as the profile sets them), else None."""
+    from hil.plant.registry import make_plant
+
+    params = getattr(make_plant(p.actuator, p.plant.params), "params", None)
+    mu, r = getattr(params, "pad_friction", None), getattr(params, "effective_radius", None)
+    return 2.0 * mu * r if mu is not None and r is not None else None
+
+
 class _Logger(threading.Thread):
     """Receives every frame on the bench's bus connection: to the MCAP log and the run record."""
 
@@ -147,7 +156,8 @@ class BenchRun:
         self.lock = threading.Lock()
         self.record = RunRecord()
         self.embedded = None
-        self.sent_requests: list[tuple[float, str, float]] = []
+        self.sent_requests: list[tuple[float, str, float, str]] = []  # (t, mode, target, type) per new request
+        self.demand: list[tuple[float, float]] = []  # (t, target) of every request frame sent
         self._req_counter = AliveCounter()
         rq = self.codec["request"]
         sig = rq.spec.signals
@@ -163,8 +173,8 @@ class BenchRun:
                 out[m.frame_id] = m.senders[0].lower()
         return out
 
-    def _request_msg(self, step: RequestStep) -> can.Message:
-        vals = {"mode": self._mode_num[step.mode], "target": step.target,
+    def _request_msg(self, step: RequestStep, target: float) -> can.Message:
+        vals = {"mode": self._mode_num[step.mode], "target": target,
                 "target_type": self._ttype_num[step.target_type], "controller": self._ctrl_num[step.controller]}
         msg = self.codec["request"].encode(vals, self._req_counter.next(), timestamp=time.time())
         return msg
@@ -252,9 +262,11 @@ class BenchRun:
                 if logger.error is not None and error is None:
                     error = f"bus failed during the run: {logger.error}"
             off = getattr(self, "run_offset", 0.0)
-            result.metrics = compute_metrics(self.record, [(t + off, m, v) for t, m, v in self.sent_requests],
+            result.metrics = compute_metrics(self.record, [(t + off, m, v, tt) for t, m, v, tt in self.sent_requests],
                                              start=off, end=off + p.duration, bitrate=p.station.bitrate,
-                                             frame_period=p.plant.frame_period)
+                                             frame_period=p.plant.frame_period,
+                                             demand=[(t + off, v) for t, v in self.demand],
+                                             torque_per_newton=_torque_per_newton(p))
             for role, rep in result.reports.items():
                 for k in ("late_p50_s", "late_p99_s", "late_max_s", "missed_cycles", "cpu_s"):
                     if k in rep:
@@ -326,12 +338,14 @@ class BenchRun:
                     current = steps.pop(0)
                     changed = True
                 if current is not None and (changed or t >= next_send):
-                    msg = self._request_msg(current)
+                    target = current.target_at(t)
+                    msg = self._request_msg(current, target)
                     bus.send(msg)
                     logger.handle(msg, "bench")
                     next_send = t + period
+                    self.demand.append((t, target))
                     if changed:
-                        self.sent_requests.append((t, current.mode, current.target))
+                        self.sent_requests.append((t, current.mode, target, current.target_type))
                         self._event("request", t=t, mode=current.mode, target=current.target,
                                     target_type=current.target_type, controller=current.controller)
                 progress.update(task, completed=min(t, p.duration), live=self._live_line(logger))
