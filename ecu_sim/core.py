@@ -201,7 +201,12 @@ class EcuCore:
             if self.state in ("APPLY", "RELEASE"):
                 duty = out.duty if math.isfinite(out.duty) else 0.0
                 self.command = Command(max(-1.0, min(1.0, duty)), bool(out.enable))
-        self.tracking_error = self.target - meas.shaft_angle if self.state != "IDLE" else 0.0
+        if self.state == "IDLE":
+            self.tracking_error = 0.0
+        elif self.target_type == "BRAKE_TORQUE":  # the controller computes the torque from the force
+            self.tracking_error = float(self.internals.get("torque_error", 0.0))
+        else:
+            self.tracking_error = self.target - meas.shaft_angle
         return self.command
 
     # ------------------------------------------------------------ monitors

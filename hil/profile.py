@@ -12,16 +12,12 @@ all three read one file the same way.
 from __future__ import annotations
 
 import re
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+import tomllib
 
 from hil.demand import PERIODIC, SHAPES, DemandSignal
 from hil.units import UnitError, parse_quantity
