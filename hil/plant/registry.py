@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from hil.errors import ProfileError
 from hil.units import UNITS
 from hil.plant.base import Plant
+from hil.plant.fixewb import FixewbPlant
 from hil.plant.iepb import IepbPlant
 
 PLANTS: dict[str, type[Plant]] = {}
@@ -78,3 +79,4 @@ def make_plant(name: str, overrides: Mapping[str, object] | None = None) -> Plan
 
 
 register_plant(IepbPlant)
+register_plant(FixewbPlant)

@@ -109,8 +109,15 @@ IEPB_DEFAULT_SENSORS: dict[str, SensorSpec] = {
 }
 
 
+#: FIXEWB defaults: the same DBC signals (drive-shaft potentiometer, shunt, pad force sensor)
+FIXEWB_DEFAULT_SENSORS: dict[str, SensorSpec] = {
+    "shaft_angle": SensorSpec(resolution=0.001, range_min=-1.0e6, range_max=1.0e6),    # rad, potentiometer
+    "motor_current": SensorSpec(resolution=0.01, range_min=-320.0, range_max=320.0),   # A, shunt
+    "clamp_force": SensorSpec(resolution=0.1, range_min=-8.0e5, range_max=8.0e5),      # N, force sensor
+}
+
 #: default sensors per plant registry name
-DEFAULT_SENSORS: dict[str, dict[str, SensorSpec]] = {"iepb": IEPB_DEFAULT_SENSORS}
+DEFAULT_SENSORS: dict[str, dict[str, SensorSpec]] = {"iepb": IEPB_DEFAULT_SENSORS, "fixewb": FIXEWB_DEFAULT_SENSORS}
 
 
 def build_sensors(actuator: str, configs: Mapping[str, Any] | None = None,
