@@ -11,6 +11,8 @@ from collections.abc import Mapping
 
 from ecu_sim.controllers.bangbang import BangBangController, BangBangParams
 from ecu_sim.controllers.base import ControlOutput, Controller, Measurement
+from ecu_sim.controllers.cascade import (PAPER_TABLE1_GAINS, CascadeController, CascadeParams, PositionController,
+                                         PositionParams, RelayController, RelayParams)
 from ecu_sim.controllers.nonlinear_p import NonlinearPController, NonlinearPParams
 from ecu_sim.controllers.release import ReleaseController, ReleaseParams
 from ecu_sim.controllers.smc import SmcController, SmcParams
@@ -22,6 +24,8 @@ __all__ = [
     "Controller", "ControlOutput", "Measurement", "SpeedEstimator",
     "SmcController", "SmcParams", "BangBangController", "BangBangParams",
     "NonlinearPController", "NonlinearPParams", "ReleaseController", "ReleaseParams",
+    "CascadeController", "CascadeParams", "PositionController", "PositionParams",
+    "RelayController", "RelayParams", "PAPER_TABLE1_GAINS",
 ]
 
 CONTROLLERS: dict[str, type[Controller]] = {}
@@ -78,6 +82,7 @@ def make_controller(name: str, overrides: Mapping[str, object] | None = None) ->
     return cls(params)  # type: ignore[call-arg]
 
 
-for _cls in (SmcController, BangBangController, NonlinearPController, ReleaseController):
+for _cls in (SmcController, BangBangController, NonlinearPController, ReleaseController,
+             CascadeController, PositionController, RelayController):
     register_controller(_cls)
 del _cls
