@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 
 from hil.errors import HilError
@@ -36,6 +37,8 @@ def main(argv: list[str] | None = None) -> int:
             ecu = EcuProcess(profile, bus, codec)
             announce("ecu", bus=str(spec))
             sched = raise_priority(args.rt_priority)
+            gc.collect()
+            gc.freeze()  # start-up objects out of the collector's way: shorter pauses in the loop
             stats = ecu.run(stop)
     except HilError as exc:
         print(f"ecu_sim: error: {exc}", file=sys.stderr)

@@ -107,7 +107,9 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
             t_first = torque_targets[0][0]
             dt_, dv = (np.asarray(x, dtype=float) for x in zip(*demand))
             keep = (dt_ >= t_first) & (dt_ <= end_phase)
-            out.update(tracking_metrics(tf, torque, dt_[keep], dv[keep], "torque"))
+            # before its first request the demand was none: a step at the start is a rising edge
+            dt_, dv = np.concatenate(([t_first - 1e-6], dt_[keep])), np.concatenate(([0.0], dv[keep]))
+            out.update(tracking_metrics(tf, torque, dt_, dv, "torque"))
     out["peak_current"] = float(np.abs(cur).max()) if cur.size else math.nan
     out["peak_speed"] = float(np.abs(tspeed).max()) if tspeed.size else math.nan
     out["ecu_faults"] = float(np.count_nonzero(state == STATE_FAULT))

@@ -105,6 +105,7 @@ class _Logger(threading.Thread):
         self.first_seen: dict[str, float] = {}
         self.latest: dict[str, dict[str, float]] = {}
         self.state_changes: list[tuple[float, int, int]] = []
+        self.t0: float | None = None  # the run's start (bus time), once it has started
         self._last_state: tuple[int, int] | None = None
 
     def run(self) -> None:
@@ -139,8 +140,9 @@ class _Logger(threading.Thread):
             if key != self._last_state:
                 self._last_state = key
                 self.state_changes.append((msg.timestamp, *key))
+                t_run = msg.timestamp - self.t0 if self.t0 is not None else None
                 self.writer.write_json("/bench/events", int(msg.timestamp * 1e9),
-                                       {"kind": "ecu_state", "t": msg.timestamp,
+                                       {"kind": "ecu_state", "t": t_run,
                                         "state": STATE_NAMES.get(key[0], str(key[0])), "fault_code": key[1]})
 
 
@@ -310,6 +312,7 @@ class BenchRun:
             time.sleep(0.01)
         t0 = time.time()
         self.run_offset = t0 - self.record.t0
+        logger.t0 = t0
         self._event("run_start", t0=t0)
         steps = list(p.requests)
         current: RequestStep | None = None
@@ -390,6 +393,8 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
         table.add_row(v.metric, f"{v.value:.4g} {v.unit}", lim, "[green]PASS[/]" if v.passed else "[red]FAIL[/]")
     judged = {v.metric for v in res.verdicts}
     for name in ("final_angle_error", "overshoot", "settling_time", "time_to_contact", "power_cut_time",
+                 "final_torque", "torque_overshoot", "torque_rise_time", "torque_time_to_target",
+                 "torque_settling_time", "torque_steady_state_error", "torque_rms_error", "torque_max_error",
                  "peak_current", "peak_speed", "final_force", "force_hold_drift", "release_final_angle",
                  "release_time", "e2e_rejected_bench", "e2e_rejected_ecu", "frames_total", "bus_load",
                  "plant_jitter_p50", "plant_jitter_p99", "plant_jitter_max", "latency_p50", "latency_p99",

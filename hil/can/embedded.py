@@ -112,8 +112,61 @@ class _Protocol(RemoteServerProtocol):
     poll_interval = 0.05
 
     def __init__(self, config: dict, websocket: WebSocket, peers: list[_Protocol] | None = None) -> None:
-        super().__init__(config, websocket)
         self.peers = peers if peers is not None else []
+        # frames the socket would not take at once wait here for this client's writer thread,
+        # so a client that stops reading never stalls the others
+        self._backlog = bytearray()
+        self._backlog_cv = threading.Condition(websocket._send_lock)
+        self._writer: threading.Thread | None = None
+        self.running = False
+        # a peer from before the handshake ends: it gets every frame sent once it knows it is on
+        self.peers.append(self)
+        try:
+            super().__init__(config, websocket)
+        except BaseException:
+            self.peers.remove(self)
+            raise
+
+    def send_bus_response(self, channel_info: str) -> None:
+        self.running = True  # before the client hears it is connected, so it misses nothing
+        super().send_bus_response(channel_info)
+
+    def deliver(self, payload: bytes | bytearray) -> None:
+        """Send one binary websocket message to this client without ever blocking the caller."""
+        frame = bytes((0x80 | BINARY, len(payload))) + payload if len(payload) <= 125 else None
+        if frame is None:  # not a CAN frame python-can-remote would send; take the library's path
+            self._ws.send_frame(BINARY, payload)
+            return
+        with self._backlog_cv:
+            if self._ws.closed:
+                return
+            if not self._backlog:
+                try:
+                    sent = self._ws.socket.send(frame, socket.MSG_DONTWAIT)
+                except BlockingIOError:
+                    sent = 0
+                if sent == len(frame):
+                    return
+                frame = frame[sent:]
+            self._backlog += frame
+            if self._writer is None:
+                self._writer = threading.Thread(target=self._drain, name="embedded-bus-writer", daemon=True)
+                self._writer.start()
+            self._backlog_cv.notify()
+
+    def _drain(self) -> None:
+        sock = self._ws.socket
+        while self.running:
+            with self._backlog_cv:
+                while not self._backlog and self.running:
+                    self._backlog_cv.wait(self.poll_interval)
+                data, self._backlog = bytes(self._backlog), bytearray()
+            if data:
+                try:
+                    sock.sendall(data)  # blocking, but only this client's writer waits
+                except OSError as exc:
+                    logger.info("embedded bus: client gone while sending: %s", exc)
+                    self.running = False
 
     def _receive_from_client(self) -> None:
         ws = self._ws
@@ -152,7 +205,7 @@ class _Protocol(RemoteServerProtocol):
                 continue
             try:
                 if peer._use_binary:
-                    peer._ws.send_frame(BINARY, frame)
+                    peer.deliver(frame)
                 else:  # a JSON-protocol client gets the frame as python-can-remote would send it
                     if msg is None:
                         msg = _message_from_binary(frame)
@@ -208,7 +261,6 @@ class _Handler(ClientRequestHandler):
         self.send_header("Sec-WebSocket-Protocol", name)
         self.end_headers()
         protocol = _Protocol(self.server.config, WebSocket(None, name, sock=self.request), self.server.clients)
-        self.server.clients.append(protocol)
         try:
             protocol.run()
         finally:

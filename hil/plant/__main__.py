@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 
 from hil.errors import HilError
@@ -35,6 +36,8 @@ def main(argv: list[str] | None = None) -> int:
             proc = PlantProcess(profile, bus, codec)
             announce("plant", bus=str(spec), actuator=profile.plant.actuator)
             sched = raise_priority(args.rt_priority)
+            gc.collect()
+            gc.freeze()  # start-up objects out of the collector's way: shorter pauses in the loop
             stats = proc.run(stop)
     except HilError as exc:
         print(f"hil.plant: error: {exc}", file=sys.stderr)
