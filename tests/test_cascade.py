@@ -16,7 +16,7 @@ from ecu_sim.controllers import CONTROLLERS, make_controller
 from ecu_sim.controllers.base import ControlOutput, Controller, Measurement
 from ecu_sim.controllers.cascade import (PAPER_TABLE1_GAINS, CascadeController, CascadeParams, PositionController,
                                          PositionParams, RelayController, RelayParams)
-from ecu_sim.controllers.tuning import ZN_RULES, relay_oscillation, ultimate_gain, zn_gains_from_relay
+from hil.bench.tuning import ZN_RULES, relay_oscillation, ultimate_gain, zn_gains_from_relay
 from hil.errors import ProfileError
 from hil.plant.fixewb import FixewbParams, FixewbPlant
 from hil.plant.sensors import FIXEWB_DEFAULT_SENSORS

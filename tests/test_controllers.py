@@ -138,7 +138,7 @@ def test_release_drives_again_when_it_stopped_short():
 
 # -- registry --------------------------------------------------------------------------------------------
 def test_registry_names_and_overrides():
-    assert set(CONTROLLERS) == {"smc", "bangbang", "np", "release"}
+    assert set(CONTROLLERS) == {"smc", "bangbang", "np", "release", "cascade", "position", "relay"}
     for name, cls in CONTROLLERS.items():
         ctrl = make_controller(name, None)
         assert ctrl.name == name and isinstance(ctrl, cls)
@@ -151,7 +151,7 @@ def test_controller_param_names():
     assert controller_param_names("smc") == tuple(f.name for f in dataclasses.fields(SmcParams))
     assert "kp" in controller_param_names("np")
     with pytest.raises(ProfileError, match="release"):
-        controller_param_names("cascade")
+        controller_param_names("mpc")
 
 
 def test_registry_errors_list_the_valid_choices():
@@ -170,7 +170,8 @@ def test_registry_errors_list_the_valid_choices():
 
 
 def test_every_controller_parameter_is_documented():
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "parameters.md").read_text()
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    doc = (docs / "parameters.md").read_text() + (docs / "fixewb.md").read_text()
     for name, cls in CONTROLLERS.items():
         assert f"`{name}`" in doc
         for f in dataclasses.fields(cls.params_type):

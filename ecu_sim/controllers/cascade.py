@@ -22,7 +22,7 @@ The paper's Table 1 gains read in its own units (deg, deg/s, V) are
 `PositionController` ("position") is the inner position + speed loops alone
 (target = shaft angle), for the paper's model-validation inputs (Fig. 10-12).
 `RelayController` ("relay") replaces the torque PID with a relay for
-Astrom-Hagglund auto-tuning (`ecu_sim.controllers.tuning`).
+Astrom-Hagglund auto-tuning (`hil tune`; the analysis is `hil.bench.tuning`).
 
 All three are tracking controllers (`tracking = True`): never done; the ECU keeps
 them across target changes and only updates the target.

@@ -164,11 +164,14 @@ def tracking_metrics(t: np.ndarray, y: np.ndarray, demand_t: np.ndarray, demand_
     span = float(demand_v.max() - demand_v.min())
     if span <= 0:
         return out
-    jumps = np.nonzero(np.diff(demand_v) > 0.05 * span)[0] + 1
+    steps = np.diff(demand_v)
+    edges = np.nonzero(np.abs(steps) > 0.05 * span)[0] + 1  # every jump, rising or falling
+    jumps = [j for j in edges if steps[j - 1] > 0]
     overshoots, rises, reach, settles, sse = [], [], [], [], []
-    edge_times = list(demand_t[jumps]) + [demand_t[-1] + 0.01]
-    for k, j in enumerate(jumps):
-        t_edge, t_next = demand_t[j], edge_times[k + 1]
+    for j in jumps:
+        later = edges[edges > j]
+        t_edge = demand_t[j]
+        t_next = demand_t[later[0]] if later.size else demand_t[-1] + 0.01  # until the demand moves on
         a, b = float(demand_v[j - 1]), float(demand_v[j])
         step = b - a
         w = (tt >= t_edge) & (tt < t_next)

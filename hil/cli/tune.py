@@ -1,0 +1,61 @@
+"""`hil tune PROFILE`: relay auto-tuning of the torque loop over the bus; prints and writes the gains."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+RULES = ("classic", "some-overshoot", "no-overshoot")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from hil.can.bus import add_bus_arguments
+
+    p = subparsers.add_parser("tune", help="relay auto-tuning of a wedge brake's torque PID",
+                              description=__doc__)
+    p.add_argument("profile", type=Path, help="a FIXEWB profile, e.g. bench_profiles/fixewb_step_400.toml")
+    p.add_argument("--write", type=Path, metavar="OUT.toml",
+                   help="write the profile with the tuned torque-PID gains here")
+    p.add_argument("--rule", choices=RULES, default="no-overshoot",
+                   help="Ziegler-Nichols rule for the gains (default: no-overshoot)")
+    p.add_argument("--level", type=float, default=400.0, metavar="NM",
+                   help="brake torque the relay oscillates around [N m] (default 400)")
+    p.add_argument("--relay", type=float, default=None, metavar="D",
+                   help="relay amplitude d in the torque PID's output unit (default: the ECU's relay default)")
+    p.add_argument("--hysteresis", type=float, default=None, metavar="NM",
+                   help="relay hysteresis [N m] (default: the ECU's relay default)")
+    p.add_argument("--duration", type=float, default=30.0, metavar="S", help="length of the relay run [s] (default 30)")
+    p.add_argument("--out", type=Path, default=Path("runs"), help="folder for the relay run's log and profile")
+    p.add_argument("--no-live", action="store_true", help="no progress bar or live line")
+    add_bus_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.bench.runner import RunOptions
+    from hil.bench.tune import RELAY_DEFAULTS, run_tuning
+    from hil.can.bus import bus_spec_from_args
+
+    console = Console(stderr=True)
+    opts = RunOptions(out_dir=args.out, bus=bus_spec_from_args(args), live=not args.no_live, console=console)
+    res = run_tuning(args.profile, opts, level=args.level,
+                     relay=args.relay if args.relay is not None else RELAY_DEFAULTS["amplitude"],
+                     hysteresis=args.hysteresis if args.hysteresis is not None else RELAY_DEFAULTS["hysteresis"],
+                     duration=args.duration, rule=args.rule, write=args.write)
+    out = Console()
+    t = Table(title=f"relay tuning of {args.profile.name}")
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    for name, value in (("relay amplitude d", f"{res.relay:g}"), ("oscillation amplitude a", f"{res.amplitude:.4g} N m"),
+                        ("ultimate period Tu", f"{res.period:.4g} s"), ("ultimate gain Ku = 4d/(pi a)", f"{res.ku:.4g}"),
+                        ("rule", res.rule), ("torque_kp", f"{res.gains[0]:.6g}"), ("torque_ki", f"{res.gains[1]:.6g}"),
+                        ("torque_kd", f"{res.gains[2]:.6g}")):
+        t.add_row(name, value)
+    out.print(t)
+    out.print(f"relay run log: {res.run.log_path}")
+    if res.written:
+        out.print(f"tuned profile: {res.written}")
+    return 0

@@ -1,0 +1,61 @@
+"""The wedge brake end to end: `hil run` of a FIXEWB torque-step profile with the ECU and the
+plant in two processes on the embedded bus, and `hil tune`'s relay experiment over the bus."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from hil.log.reader import RunLogReader
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
+
+
+def hil(*args: str, cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=cwd)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def verdict(log: Path) -> dict:
+    with RunLogReader(log) as r:
+        return next(o for _, o in r.iter_json("/bench/verdict"))
+
+
+def test_torque_step_400_passes_in_real_time(tmp_path):
+    res = hil("run", str(ROOT / "bench_profiles" / "fixewb_step_400.toml"), "--out", str(tmp_path), "--no-live",
+              cwd=tmp_path)
+    assert res.returncode == 0, res.stdout + res.stderr
+    v = verdict(next(tmp_path.glob("*.mcap")))
+    m = {x["name"]: x["value"] for x in v["metrics"]}
+    assert abs(m["final_torque"] - 400.0) < 0.02 * 400.0
+    assert m["torque_overshoot"] <= 10.0 and m["torque_steps"] == 1
+    with RunLogReader(next(tmp_path.glob("*.mcap"))) as r:
+        status = [o for _, o in r.iter_json("/can/ECU_Status")]
+        meta = r.metadata["hil"]
+    assert meta["actuator"] == "fixewb"
+    assert {s["ActiveController"] for s in status[-10:]} == {4}  # CASCADE_PID
+    assert abs(status[-1]["TrackingError"]) < 10.0  # the ECU's own torque error, N m
+
+
+def test_relay_tuning_over_the_bus_writes_a_profile_with_gains(tmp_path):
+    out = tmp_path / "tuned.toml"
+    res = hil("tune", str(ROOT / "bench_profiles" / "fixewb_step_400.toml"), "--duration", "30", "--out",
+              str(tmp_path), "--write", str(out), "--no-live", cwd=tmp_path)
+    assert res.returncode == 0, res.stdout + res.stderr
+    data = tomllib.loads(out.read_text())
+    gains = data["ecu"]["cascade"]
+    assert all(gains[k] > 0 for k in ("torque_kp", "torque_ki", "torque_kd"))
+    assert data["requests"] == tomllib.loads((ROOT / "bench_profiles" / "fixewb_step_400.toml").read_text())["requests"]
+    assert "Ku" in out.read_text() and "Tu" in res.stdout
