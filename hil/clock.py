@@ -24,11 +24,13 @@ class PeriodicClock:
         self.deadline = self.t0
         self.late: list[float] = []  # seconds past each deadline at wake-up
         self.missed = 0  # periods skipped because a wake-up came more than a period late
+        self.worst_wake = 0.0  # the latest wake-up past its deadline [s], skipped periods included
 
     def reset_stats(self) -> None:
         """Start the lateness statistics afresh (e.g. once the loop is closed, after start-up)."""
         self.late = []
         self.missed = 0
+        self.worst_wake = 0.0
         self._k_stats = self.k
 
     def now(self) -> float:
@@ -49,6 +51,8 @@ class PeriodicClock:
                 poll(0.0)
         now = clock()
         late = now - self.deadline
+        if late > self.worst_wake:
+            self.worst_wake = late
         steps = 1
         if late >= self.period:
             extra = int(late // self.period)
@@ -64,4 +68,5 @@ class PeriodicClock:
         a = np.asarray(self.late) if self.late else np.zeros(1)
         return {"cycles": float(self.k - getattr(self, "_k_stats", 0)), "late_p50_s": float(np.percentile(a, 50)),
                 "late_p99_s": float(np.percentile(a, 99)), "late_p999_s": float(np.percentile(a, 99.9)),
-                "late_max_s": float(a.max()), "missed_cycles": float(self.missed)}
+                "late_max_s": float(a.max()), "missed_cycles": float(self.missed),
+                "worst_wake_s": self.worst_wake}

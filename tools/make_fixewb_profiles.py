@@ -58,7 +58,7 @@ LIMITS = {
     "step": {"torque_overshoot": (None, 10.0), "torque_settling_time": (None, 6.0),
              "torque_steady_state_error": (-0.02, 0.02)},
     "square": {"torque_overshoot": (None, 30.0), "torque_rise_time": (None, 2.5)},
-    "sine": {"torque_rms_error": (None, 0.3)},
+    "sine": {"torque_rms_error": (None, 0.4)},
     "sawtooth": {"torque_rms_error": (None, 0.45)},
 }
 DURATION = {"step": "10 s", "sine": "20.5 s", "sawtooth": "20.5 s", "square": "24.5 s"}

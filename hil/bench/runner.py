@@ -270,10 +270,12 @@ class BenchRun:
                                              demand=[(t + off, v) for t, v in self.demand],
                                              torque_per_newton=_torque_per_newton(p))
             for role, rep in result.reports.items():
-                for k in ("late_p50_s", "late_p99_s", "late_max_s", "missed_cycles", "cpu_s"):
+                for k in ("late_p50_s", "late_p99_s", "late_max_s", "missed_cycles", "worst_wake_s", "cpu_s"):
                     if k in rep:
                         result.metrics[f"{role}_loop_{k}"] = float(rep[k])
             result.verdicts = evaluate(p.verdicts, result.metrics)
+            if error is None and not aborted:
+                error = self._lost_real_time(result.metrics)
             if aborted:
                 result.outcome, result.exit_code, result.error = ABORTED, 130, error
             elif error is not None:
@@ -289,6 +291,22 @@ class BenchRun:
             if self.embedded is not None:
                 self.embedded.stop()
         return result
+
+    def _lost_real_time(self, metrics: dict[str, float]) -> str | None:
+        """With both endpoints virtual, a sensor gap past the ECU's timeout is the bench's failure.
+
+        The ECU then faults as it must, but the run says nothing about the ECU: it is an
+        ERROR (exit 3) with the reason, not a FAIL. Where the plant or the ECU is real
+        hardware, the gap is the device's and the verdicts judge it.
+        """
+        if self.ecu.kind != "virtual" or self.plant.kind != "virtual":
+            return None
+        gap = metrics.get("plant_jitter_max", 0.0) + self.p.plant.frame_period
+        if math.isfinite(gap) and gap >= self.p.ecu.sensor_timeout:
+            return (f"the bench lost real time: no sensor frame on the bus for {gap * 1e3:.0f} ms, past the ECU's "
+                    f"sensor timeout of {self.p.ecu.sensor_timeout * 1e3:.0f} ms (the machine stalled the plant or the "
+                    "bus); this run does not judge the ECU")
+        return None
 
     def _run_on_bus(self, bus: can.BusABC, spec: BusSpec, logger: _Logger) -> str | None:
         """The timed part; returns an error text if the bench failed (a process died, no frames)."""
@@ -399,7 +417,7 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
                  "release_time", "e2e_rejected_bench", "e2e_rejected_ecu", "frames_total", "bus_load",
                  "plant_jitter_p50", "plant_jitter_p99", "plant_jitter_max", "latency_p50", "latency_p99",
                  "plant_loop_late_p50_s", "plant_loop_late_p99_s", "plant_loop_late_max_s",
-                 "plant_loop_missed_cycles", "plant_loop_cpu_s", "ecu_loop_cpu_s"):
+                 "plant_loop_missed_cycles", "plant_loop_worst_wake_s", "plant_loop_cpu_s", "ecu_loop_cpu_s"):
         if name in judged or name not in res.metrics:
             continue
         v = res.metrics[name]
