@@ -1,0 +1,62 @@
+"""The common entry of the bench's child programs (`python -m hil.plant`, `python -m ecu_sim`).
+
+Both read the same profile, open the bus the bench names on their command line, build
+their loop, say HIL-READY, run until SIGTERM (or their parent dies) and print one
+HIL-REPORT line with their statistics. Bad input exits 2 with one line naming the
+file and key, before HIL-READY, so the bench can report it as the user's to fix.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import sys
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import can
+
+from hil.errors import HilError
+
+
+class Loop(Protocol):
+    def run(self, stop: Any) -> dict[str, Any]: ...
+
+
+def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[[Any, can.BusABC, Any], Loop],
+                 ready_fields: Callable[[Any], dict[str, Any]] = lambda p: {},
+                 argv: list[str] | None = None) -> int:
+    """make_loop(profile, bus, codec) -> an object whose run(stop) returns its statistics."""
+    from hil.can.bus import add_bus_arguments, bus_spec_from_args, default_bus_spec, open_bus
+    from hil.can.codec import FrameCodec, load_dbc
+    from hil.can.roles import RoleMap
+    from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report
+    from hil.profile import load_profile
+
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser.add_argument("--profile", required=True, help="bench profile (TOML)")
+    add_bus_arguments(parser)
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="SCHED_FIFO priority of the loop where permitted (0, the default: normal scheduling)")
+    args = parser.parse_args(argv)
+    die_with_parent()
+    stop = StopFlag()
+    try:
+        profile = load_profile(args.profile)
+        spec = bus_spec_from_args(args) or default_bus_spec()
+        if spec is None:
+            parser.error("no bus given and no vcan0 here: pass --bus (e.g. remote:ws://127.0.0.1:54701/)")
+        codec = FrameCodec(load_dbc(profile.station.dbc), RoleMap().with_e2e(profile.station.e2e),
+                           dbc_path=str(profile.station.dbc))
+        with open_bus(spec) as bus:
+            loop = make_loop(profile, bus, codec)
+            announce(kind, bus=str(spec), **ready_fields(profile))
+            sched = raise_priority(args.rt_priority)
+            gc.collect()
+            gc.freeze()  # start-up objects out of the collector's way: shorter pauses in the loop
+            stats = loop.run(stop)
+    except HilError as exc:
+        print(f"{prog.split()[-1]}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    report(kind, scheduling=sched, **stats)
+    return 0
