@@ -23,7 +23,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-from ecu_sim.controllers.base import ControlOutput, Controller, Measurement
+from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from hil.can.e2e import E2EReceiver
 from hil.profile import CONTROLLER_LABELS
 

@@ -15,11 +15,11 @@ import can
 
 from ecu_sim.controllers import make_controller
 from ecu_sim.core import FAULTS, MODES, STATES, EcuCore, EcuSettings
-from hil.profile import Profile
 from hil.can.codec import FrameCodec, enum_value
 from hil.can.e2e import AliveCounter
 from hil.errors import ProfileError
 from hil.proc import StopFlag
+from hil.profile import Profile
 
 
 def settings_from_profile(p: Profile) -> EcuSettings:

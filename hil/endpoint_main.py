@@ -27,7 +27,12 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[[An
                  ready_fields: Callable[[Any], dict[str, Any]] = lambda p: {},
                  argv: list[str] | None = None) -> int:
     """make_loop(profile, bus, codec) -> an object whose run(stop) returns its statistics."""
-    from hil.can.bus import add_bus_arguments, bus_spec_from_args, default_bus_spec, open_bus
+    from hil.can.bus import (
+        add_bus_arguments,
+        bus_spec_from_args,
+        default_bus_spec,
+        open_bus,
+    )
     from hil.can.codec import FrameCodec, load_dbc
     from hil.can.roles import RoleMap
     from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report

@@ -12,17 +12,16 @@ all three read one file the same way.
 from __future__ import annotations
 
 import re
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import tomllib
-
-from hil.demand import PERIODIC, SHAPES, DemandSignal
-from hil.units import UnitError, parse_quantity
 from hil.can.codec import DEFAULT_DBC
+from hil.demand import PERIODIC, SHAPES, DemandSignal
 from hil.errors import ProfileError
+from hil.units import UnitError, parse_quantity
 
 MODES = ("off", "apply", "hold", "release")
 #: largest |demand| accepted per target type (SI): beyond it a profile is refused
@@ -252,7 +251,7 @@ def _sensor(r: _Reader, dimension: str) -> SensorConfig:
     lo = hi = None
     if rng is not None:
         if not (isinstance(rng, list) and len(rng) == 2):
-            raise r.err("range", f"got {rng!r}", f"[min, max] with units, e.g. ['-100 rad', '1000 rad']")
+            raise r.err("range", f"got {rng!r}", "[min, max] with units, e.g. ['-100 rad', '1000 rad']")
         try:
             lo, hi = parse_quantity(rng[0], dimension), parse_quantity(rng[1], dimension)
         except UnitError as exc:

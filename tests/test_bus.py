@@ -18,8 +18,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil.can.bus import (BusSpec, add_bus_arguments, bus_spec_from_args, default_bus_spec, open_bus,
-                         vcan_exists)
+from hil.can.bus import (
+    BusSpec,
+    add_bus_arguments,
+    bus_spec_from_args,
+    default_bus_spec,
+    open_bus,
+    vcan_exists,
+)
 from hil.can.embedded import EmbeddedBusServer, start_embedded_bus_process
 from hil.errors import BusError, BusNotFoundError, HilTimeout, InputError
 

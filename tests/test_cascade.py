@@ -3,20 +3,32 @@ hold, the relay experiment and Ziegler-Nichols; relay_oscillation on synthetic s
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from pathlib import Path
 
-import dataclasses
 import numpy as np
 import pytest
-
 from closed_loop import LoopResult, run_closed_loop
+
 from ecu_sim.controllers import CONTROLLERS, make_controller
-from ecu_sim.controllers.base import ControlOutput, Controller, Measurement
-from ecu_sim.controllers.cascade import (PAPER_TABLE1_GAINS, CascadeController, CascadeParams, PositionController,
-                                         PositionParams, RelayController, RelayParams)
-from hil.bench.tuning import ZN_RULES, relay_oscillation, ultimate_gain, zn_gains_from_relay
+from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
+from ecu_sim.controllers.cascade import (
+    PAPER_TABLE1_GAINS,
+    CascadeController,
+    CascadeParams,
+    PositionController,
+    PositionParams,
+    RelayController,
+    RelayParams,
+)
+from hil.bench.tuning import (
+    ZN_RULES,
+    relay_oscillation,
+    ultimate_gain,
+    zn_gains_from_relay,
+)
 from hil.errors import ProfileError
 from hil.plant.fixewb import FixewbParams, FixewbPlant
 from hil.plant.sensors import FIXEWB_DEFAULT_SENSORS

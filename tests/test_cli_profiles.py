@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from hil.profile import load_profile
 from hil.cli.main import main
 from hil.errors import ProfileError
+from hil.profile import load_profile
 
 PROFILES = Path(__file__).resolve().parents[1] / "bench_profiles"
 

@@ -7,9 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from closed_loop import LoopResult, run_closed_loop
-from ecu_sim.controllers import CONTROLLERS, controller_param_names, make_controller, register_controller
+
+from ecu_sim.controllers import (
+    CONTROLLERS,
+    controller_param_names,
+    make_controller,
+    register_controller,
+)
 from ecu_sim.controllers.base import Measurement
 from ecu_sim.controllers.nonlinear_p import NonlinearPController, NonlinearPParams
 from ecu_sim.controllers.smc import SmcController, SmcParams

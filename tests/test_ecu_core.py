@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from ecu_sim.controllers.base import ControlOutput, Controller, Measurement
+from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.core import EcuCore, EcuSettings
 
 

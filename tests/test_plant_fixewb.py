@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from closed_loop import run_closed_loop
+
 from ecu_sim.controllers.cascade import PositionController
 from hil.errors import ProfileError
 from hil.plant.base import PlantInput

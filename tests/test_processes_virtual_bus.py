@@ -12,9 +12,9 @@ import can
 import pytest
 
 from ecu_sim.ecu import EcuProcess
-from hil.profile import load_profile
 from hil.can.codec import FrameCodec
 from hil.plant.process import SAFE_INPUT, PlantProcess
+from hil.profile import load_profile
 
 PROFILE = Path(__file__).resolve().parents[1] / "bench_profiles" / "iepb_smc_492.toml"
 _channel = itertools.count()

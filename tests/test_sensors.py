@@ -9,9 +9,15 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil.plant.base import PlantState
 from hil.errors import ProfileError
-from hil.plant.sensors import IEPB_DEFAULT_SENSORS, Sensor, SensorSet, SensorSpec, build_sensors
+from hil.plant.base import PlantState
+from hil.plant.sensors import (
+    IEPB_DEFAULT_SENSORS,
+    Sensor,
+    SensorSet,
+    SensorSpec,
+    build_sensors,
+)
 
 DT = 1e-3
 

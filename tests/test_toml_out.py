@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
+import tomllib
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.toml_out import dumps
-
-import tomllib
 
 scalars = st.one_of(st.booleans(), st.integers(-10**9, 10**9), st.floats(allow_nan=False, allow_infinity=False),
                     st.text(max_size=20))

@@ -10,14 +10,22 @@ import dataclasses
 from collections.abc import Mapping
 
 from ecu_sim.controllers.bangbang import BangBangController, BangBangParams
-from ecu_sim.controllers.base import ControlOutput, Controller, Measurement
-from ecu_sim.controllers.cascade import (PAPER_TABLE1_GAINS, CascadeController, CascadeParams, PositionController,
-                                         PositionParams, RelayController, RelayParams)
+from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
+from ecu_sim.controllers.cascade import (
+    PAPER_TABLE1_GAINS,
+    CascadeController,
+    CascadeParams,
+    PositionController,
+    PositionParams,
+    RelayController,
+    RelayParams,
+)
 from ecu_sim.controllers.nonlinear_p import NonlinearPController, NonlinearPParams
 from ecu_sim.controllers.release import ReleaseController, ReleaseParams
 from ecu_sim.controllers.smc import SmcController, SmcParams
 from ecu_sim.controllers.speed import SpeedEstimator
 from hil.errors import ProfileError
+from hil.registry import Registry
 
 __all__ = [
     "CONTROLLERS", "make_controller", "register_controller", "controller_param_names",
@@ -28,28 +36,13 @@ __all__ = [
     "RelayController", "RelayParams", "PAPER_TABLE1_GAINS",
 ]
 
-CONTROLLERS: dict[str, type[Controller]] = {}
-
-
-def register_controller(cls: type[Controller]) -> type[Controller]:
-    """Add a controller class under its `name`; a duplicate name raises ValueError."""
-    name = getattr(cls, "name", "")
-    if not name:
-        raise ValueError(f"{cls.__name__} has no registry name")
-    if not dataclasses.is_dataclass(getattr(cls, "params_type", None)):
-        raise ValueError(f"{cls.__name__} has no params_type dataclass")
-    if name in CONTROLLERS:
-        raise ValueError(f"controller {name!r} is already registered ({CONTROLLERS[name].__name__})")
-    CONTROLLERS[name] = cls
-    return cls
+CONTROLLERS = Registry("controller")
+#: add a controller class under its `name` (a taken name raises ValueError)
+register_controller = CONTROLLERS.register
 
 
 def _controller_class(name: str) -> type[Controller]:
-    cls = CONTROLLERS.get(name)
-    if cls is None:
-        raise ProfileError(f"unknown controller {name!r}", key="controller",
-                           expected="one of " + ", ".join(sorted(CONTROLLERS)))
-    return cls
+    return CONTROLLERS.lookup(name)
 
 
 def controller_param_names(name: str) -> tuple[str, ...]:

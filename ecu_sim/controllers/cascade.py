@@ -34,7 +34,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from ecu_sim.controllers.base import ControlOutput, Controller, Measurement
+from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.pid import Pid
 from ecu_sim.controllers.speed import SpeedEstimator
 

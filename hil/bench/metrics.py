@@ -10,11 +10,11 @@ positive error means beyond the target (more force than asked), as in the paper.
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 from hil.bench.record import RunRecord
 from hil.measures import METRICS, MetricDef  # noqa: F401  (re-exported: the declarations)
-
 
 STATE_HOLD, STATE_IDLE, STATE_FAULT = 2, 0, 4  # ECU_Status.State values (the DBC's value table)
 CONTACT_FORCE = 50.0  # N

@@ -16,7 +16,6 @@ import importlib.metadata
 import math
 import os
 import platform
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -31,10 +30,16 @@ from rich.table import Table
 from hil import __version__
 from hil.bench.endpoints import Endpoint, make_endpoint
 from hil.bench.metrics import compute_metrics
-from hil.measures import METRICS
-from hil.profile import CONTROLLER_LABELS, Profile, RequestStep
 from hil.bench.record import RunRecord
-from hil.bench.verdicts import ABORTED, ERROR, FAIL, PASS, VerdictResult, evaluate, outcome
+from hil.bench.verdicts import (
+    ABORTED,
+    ERROR,
+    FAIL,
+    PASS,
+    VerdictResult,
+    evaluate,
+    outcome,
+)
 from hil.can.bus import BusSpec, default_bus_spec, open_bus
 from hil.can.busload import nominal_load
 from hil.can.codec import FrameCodec, enum_value, load_dbc
@@ -42,6 +47,8 @@ from hil.can.e2e import AliveCounter
 from hil.can.roles import RoleMap
 from hil.errors import EXIT_BENCH, EXIT_FAIL, EXIT_PASS, BusError, HilError, HilTimeout
 from hil.log.writer import RunLogWriter
+from hil.measures import METRICS
+from hil.profile import CONTROLLER_LABELS, Profile, RequestStep
 
 MODE_LABEL = {"off": "OFF", "apply": "APPLY", "hold": "HOLD", "release": "RELEASE"}
 TTYPE_LABEL = {"motor_angle": "MOTOR_ANGLE", "shaft_angle": "SHAFT_ANGLE", "clamp_force": "CLAMP_FORCE",

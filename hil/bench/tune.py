@@ -18,11 +18,10 @@ from __future__ import annotations
 
 import copy
 import math
+import tomllib
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-
-import tomllib
 
 from hil.bench.runner import BenchRun, RunOptions, RunResult, _torque_per_newton
 from hil.bench.tuning import relay_oscillation, zn_gains_from_relay

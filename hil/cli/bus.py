@@ -7,7 +7,12 @@ import sys
 
 from can_remote import DEFAULT_PORT
 
-from hil.can.embedded import DEFAULT_HOST, EmbeddedBusServer, is_loopback, serve_until_stopped
+from hil.can.embedded import (
+    DEFAULT_HOST,
+    EmbeddedBusServer,
+    is_loopback,
+    serve_until_stopped,
+)
 
 
 def _port(text: str) -> int:

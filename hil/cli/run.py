@@ -24,9 +24,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.profile import load_profile
     from hil.bench.runner import BenchRun, RunOptions, print_result
     from hil.can.bus import bus_spec_from_args
+    from hil.profile import load_profile
 
     profile = load_profile(args.profile)
     console = Console(stderr=True)

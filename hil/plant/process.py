@@ -16,7 +16,6 @@ import time
 import can
 import numpy as np
 
-from hil.profile import Profile
 from hil.can.codec import FrameCodec
 from hil.can.e2e import AliveCounter, E2EReceiver
 from hil.clock import PeriodicClock
@@ -24,6 +23,7 @@ from hil.plant.base import Plant, PlantInput
 from hil.plant.registry import make_plant
 from hil.plant.sensors import build_sensors
 from hil.proc import StopFlag
+from hil.profile import Profile
 
 SAFE_INPUT = PlantInput(duty=0.0, enable=False)
 

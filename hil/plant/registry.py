@@ -12,28 +12,15 @@ import dataclasses
 from collections.abc import Mapping
 
 from hil.errors import ProfileError
-from hil.units import UNITS
 from hil.plant.base import Plant
 from hil.plant.fixewb import FixewbPlant
 from hil.plant.iepb import IepbPlant
+from hil.registry import Registry
+from hil.units import UNITS
 
-PLANTS: dict[str, type[Plant]] = {}
-
-#: parameter unit (field metadata) -> the profile's quantity dimension (hil.units);
-#: compound units are given as plain numbers in SI
-
-
-def register_plant(cls: type[Plant]) -> type[Plant]:
-    """Add a plant class under its `name`; a second class under the same name raises ValueError."""
-    name = getattr(cls, "name", "")
-    if not name:
-        raise ValueError(f"{cls.__name__} has no registry name")
-    if not dataclasses.is_dataclass(getattr(cls, "params_type", None)):
-        raise ValueError(f"{cls.__name__} has no params_type dataclass")
-    if name in PLANTS:
-        raise ValueError(f"plant {name!r} is already registered ({PLANTS[name].__name__})")
-    PLANTS[name] = cls
-    return cls
+PLANTS = Registry("plant")
+#: add a plant class under its `name` (a taken name raises ValueError)
+register_plant = PLANTS.register
 
 
 def build_params(params_type: type, overrides: Mapping[str, object] | None, *, what: str) -> object:
@@ -52,11 +39,7 @@ def build_params(params_type: type, overrides: Mapping[str, object] | None, *, w
 
 
 def _plant_class(name: str) -> type[Plant]:
-    cls = PLANTS.get(name)
-    if cls is None:
-        raise ProfileError(f"unknown plant {name!r}", key="plant",
-                           expected="one of " + ", ".join(sorted(PLANTS)))
-    return cls
+    return PLANTS.lookup(name)
 
 
 def parameter_dimensions(name: str) -> dict[str, str | None]:
