@@ -1,0 +1,81 @@
+"""Export through python-can's writers and import through its readers: the frames survive."""
+
+from __future__ import annotations
+
+import can
+import pytest
+
+from hil.can.codec import FrameCodec, load_dbc
+from hil.cli.main import main
+from hil.log.interop import export_log, import_log
+from hil.log.reader import RunLogReader
+from hil.log.writer import RunLogWriter
+
+
+@pytest.fixture
+def run_log(tmp_path):
+    """A small real run log: encoded frames of every role, 1 ms apart, plus an unknown id."""
+    codec = FrameCodec.from_file()
+    path = tmp_path / "run.mcap"
+    frames = []
+    t = 1_800_000_000.0
+    with RunLogWriter(path, load_dbc()) as w:
+        for k in range(300):
+            for role, vals in (("sensors", {"angle": k * 0.5, "current": 2.0}), ("force", {"force": 10.0 * k}),
+                               ("command", {"duty": 50.0, "enable": 1})):
+                msg = codec[role].encode(vals, k % 15, timestamp=t + k * 1e-3)
+                frames.append(msg)
+                w.write_frame(msg, {"command": "ecu"}.get(role, "plant"))
+        odd = can.Message(arbitration_id=0x7AB, data=b"\x01\x02", is_extended_id=False, timestamp=t + 0.5)
+        frames.append(odd)
+        w.write_frame(odd)
+    return path, sorted(frames, key=lambda m: m.timestamp)
+
+
+def same_frames(a, b, tol):
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        assert (x.arbitration_id, bytes(x.data), x.is_extended_id) == (y.arbitration_id, bytes(y.data), y.is_extended_id)
+        assert abs(x.timestamp - y.timestamp) <= tol
+
+
+@pytest.mark.parametrize(("fmt", "tol"), [("asc", 1e-6), ("blf", 1e-5), ("csv", 1e-6), ("log", 1e-6)])
+def test_export_reads_back_with_python_can(run_log, tmp_path, fmt, tol):
+    path, frames = run_log
+    out, stats = export_log(path, fmt, tmp_path / f"x.{fmt}")
+    assert stats.frames == len(frames) and stats.source_complete
+    back = list(can.LogReader(str(out)))
+    if fmt == "asc":  # ASC stores times relative to its start; python-can reads them back relative
+        base = frames[0].timestamp - back[0].timestamp
+        for m in back:
+            m.timestamp += base
+    same_frames(sorted(back, key=lambda m: m.timestamp), frames, tol)
+
+
+def test_import_turns_a_candump_into_a_decoded_run_log(run_log, tmp_path):
+    path, frames = run_log
+    dump, _ = export_log(path, "log", tmp_path / "bench.log")
+    mcap, stats = import_log(dump, tmp_path / "imported.mcap")
+    assert stats.frames == len(frames)
+    with RunLogReader(mcap) as r:
+        assert r.complete and r.metadata["hil"]["mode"] == "imported"
+        got = [f for f, _ in r.iter_frames()]
+        senders = {s for _, s in r.iter_frames()}
+        decoded = [o for _, o in r.iter_json("/can/PLANT_Sensors")]
+    same_frames(got, frames, 1e-6)
+    assert {"ecu", "plant"} <= senders
+    assert decoded[10]["ShaftAngle"] == pytest.approx(5.0)
+
+
+def test_cli_errors_are_exit_2(tmp_path, capsys):
+    assert main(["import", str(tmp_path / "missing.asc")]) == 2
+    bad = tmp_path / "x.pcap"
+    bad.write_bytes(b"\0")
+    assert main(["import", str(bad)]) == 2
+    assert "cannot import .pcap" in capsys.readouterr().err
+
+
+def test_cli_export(run_log, tmp_path, capsys):
+    path, frames = run_log
+    assert main(["export", str(path), "--format", "blf", "-o", str(tmp_path / "o.blf")]) == 0
+    assert f"{len(frames)} frames" in capsys.readouterr().out
