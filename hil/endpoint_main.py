@@ -34,16 +34,18 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[[An
         open_bus,
     )
     from hil.can.codec import FrameCodec, load_dbc
-    from hil.can.roles import RoleMap
     from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report
     from hil.profile import load_profile
 
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument("--profile", required=True, help="bench profile (TOML)")
     add_bus_arguments(parser)
+    parser.add_argument("--e2e", choices=("on", "off"), default=None,
+                        help="alive counters and CRCs (default: as the profile's [station] e2e says)")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="SCHED_FIFO priority of the loop where permitted (0, the default: normal scheduling)")
     args = parser.parse_args(argv)
+    e2e = None if args.e2e is None else args.e2e == "on"
     die_with_parent()
     stop = StopFlag()
     try:
@@ -51,7 +53,7 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[[An
         spec = bus_spec_from_args(args) or default_bus_spec()
         if spec is None:
             parser.error("no bus given and no vcan0 here: pass --bus (e.g. remote:ws://127.0.0.1:54701/)")
-        codec = FrameCodec(load_dbc(profile.station.dbc), RoleMap().with_e2e(profile.station.e2e),
+        codec = FrameCodec(load_dbc(profile.station.dbc), profile.station.role_map(e2e),
                            dbc_path=str(profile.station.dbc))
         with open_bus(spec) as bus:
             loop = make_loop(profile, bus, codec)

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.can.codec import DEFAULT_DBC
+from hil.can.roles import DEFAULT_ROLES, MessageRole, RoleMap
 from hil.demand import PERIODIC, SHAPES, DemandSignal
 from hil.errors import ProfileError
 from hil.units import UnitError, parse_quantity
@@ -78,6 +79,12 @@ class StationConfig:
     dbc: Path = DEFAULT_DBC
     bitrate: float = 1_000_000.0
     e2e: bool = True
+    #: role -> message map; the bench's defaults with the profile's [roles.*] over them
+    roles: Mapping[str, MessageRole] = field(default_factory=lambda: dict(DEFAULT_ROLES))
+
+    def role_map(self, e2e: bool | None = None) -> RoleMap:
+        """The role map this station's frames are found by (E2E as the station says, or as asked)."""
+        return RoleMap(dict(self.roles)).with_e2e(self.e2e if e2e is None else e2e)
 
 
 @dataclass(frozen=True)
@@ -268,6 +275,45 @@ def _sensor(r: _Reader, dimension: str) -> SensorConfig:
     return cfg
 
 
+def _roles(r: _Reader) -> dict[str, MessageRole]:
+    """[roles.<role>] over the defaults: message, signals (field = signal), e2e, data_id, scale."""
+    roles = dict(DEFAULT_ROLES)
+    for name in list(r.table):
+        if name not in DEFAULT_ROLES:
+            raise r.err(name, "unknown role", "one of " + ", ".join(DEFAULT_ROLES))
+        base = DEFAULT_ROLES[name]
+        rr = r.table_(name)
+        message = rr.str_("message", base.message)
+        sig_r = rr.table_("signals")
+        signals = dict(base.signals) if message == base.message else {}
+        known = set(base.signals) | {"counter", "crc"}
+        for f in list(sig_r.table):
+            if f not in known:
+                raise sig_r.err(f, "unknown field", "one of " + ", ".join(sorted(known)))
+            signals[f] = sig_r.str_(f)
+        sig_r.finish()
+        e2e = rr.bool_("e2e", base.e2e and "counter" in signals and "crc" in signals)
+        if e2e and not ("counter" in signals and "crc" in signals):
+            raise rr.err("e2e", "E2E on needs the counter and crc fields mapped", "signals.counter and signals.crc")
+        data_id = rr.raw("data_id")
+        if data_id is not None and (isinstance(data_id, bool) or not isinstance(data_id, int)
+                                    or not 0 <= data_id <= 0xFFFF):
+            raise rr.err("data_id", f"got {data_id!r}", "an integer 0..65535")
+        sc = rr.table_("scale")
+        scale = {f: sc.number(f) for f in list(sc.table) if f in signals}
+        for f in sc.table:
+            if f not in signals:
+                raise sc.err(f, "no signal is mapped for this field", "one of " + ", ".join(sorted(signals)))
+            if scale[f] == 0.0:
+                raise sc.err(f, "a scale of 0", "a non-zero factor")
+        sc.finish()
+        rr.finish()
+        roles[name] = MessageRole(message=message, signals=signals, e2e=e2e, data_id=data_id,
+                                  required=base.required, scale=scale)
+    r.finish()
+    return roles
+
+
 def _signal(r: _Reader, dimension: str, limit: float) -> DemandSignal:
     shape = r.str_("shape", None, SHAPES)
     kw: dict[str, Any] = {"shape": shape}
@@ -345,7 +391,7 @@ def _load(path: Path, text: str) -> Profile:
     else:
         raise st.err("dbc", f"got {type(dbc_raw).__name__}", "a path string")
     station = StationConfig(dbc=dbc, bitrate=st.qty("bitrate", "bitrate", 1e6, lo=10e3, hi=8e6),
-                            e2e=st.bool_("e2e", True))
+                            e2e=st.bool_("e2e", True), roles=_roles(top.table_("roles")))
     st.finish()
 
     from hil.plant.registry import PLANTS

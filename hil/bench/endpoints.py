@@ -43,10 +43,11 @@ class Endpoint(ABC):
 
 
 class VirtualEndpoint(Endpoint):
-    def __init__(self, role: str, module: str, alive_role: str):
+    def __init__(self, role: str, module: str, alive_role: str, extra_args: list[str] | None = None):
         self.role = role
         self.module = module
         self.alive_role = alive_role
+        self.extra_args = list(extra_args or [])
         self.child: ChildProcess | None = None
 
     @property
@@ -58,7 +59,8 @@ class VirtualEndpoint(Endpoint):
         return self.child.pid if self.child else None
 
     def start(self, profile_path: Path, spec: BusSpec, ready_timeout: float) -> None:
-        self.child = ChildProcess(self.role, self.module, ["--profile", str(profile_path), *spec.to_argv()])
+        self.child = ChildProcess(self.role, self.module,
+                                  ["--profile", str(profile_path), *self.extra_args, *spec.to_argv()])
         self.child.start()
         self.child.wait_ready(ready_timeout)
 
@@ -95,10 +97,12 @@ class ExternalEndpoint(Endpoint):
         return {}
 
 
-def make_endpoint(role: str, kind: str) -> Endpoint:
+def make_endpoint(role: str, kind: str, extra_args: list[str] | None = None) -> Endpoint:
+    """extra_args: more command-line flags for a virtual endpoint's program (e.g. --e2e off)."""
     if role == "ecu":
-        return VirtualEndpoint("ecu", "ecu_sim", "status") if kind == "internal" else ExternalEndpoint("ecu", "status")
+        return (VirtualEndpoint("ecu", "ecu_sim", "status", extra_args) if kind == "internal"
+                else ExternalEndpoint("ecu", "status"))
     if role == "plant":
-        return (VirtualEndpoint("plant", "hil.plant", "sensors") if kind == "internal"
+        return (VirtualEndpoint("plant", "hil.plant", "sensors", extra_args) if kind == "internal"
                 else ExternalEndpoint("plant", "sensors"))
     raise ValueError(f"unknown endpoint role {role!r}")

@@ -44,7 +44,6 @@ from hil.can.bus import BusSpec, default_bus_spec, open_bus
 from hil.can.busload import nominal_load
 from hil.can.codec import FrameCodec, enum_value, load_dbc
 from hil.can.e2e import AliveCounter
-from hil.can.roles import RoleMap
 from hil.errors import EXIT_BENCH, EXIT_FAIL, EXIT_PASS, BusError, HilError, HilTimeout
 from hil.log.writer import RunLogWriter
 from hil.measures import METRICS
@@ -67,6 +66,10 @@ class RunOptions:
     first_frames_timeout: float = 10.0
     live: bool = True
     console: Console | None = None
+    #: None: E2E as the profile says; False: no counters/CRCs generated or checked (an ECU without them)
+    e2e: bool | None = None
+    #: an endpoint's alive stream silent this long mid-run ends the run (exit 3)
+    silence_timeout: float = 1.0
 
 
 @dataclass
@@ -110,6 +113,7 @@ class _Logger(threading.Thread):
         self.running = True
         self.error: BaseException | None = None
         self.first_seen: dict[str, float] = {}
+        self.last_seen: dict[str, float] = {}  # wall time of each role's latest frame
         self.latest: dict[str, dict[str, float]] = {}
         self.state_changes: list[tuple[float, int, int]] = []
         self.t0: float | None = None  # the run's start (bus time), once it has started
@@ -141,6 +145,7 @@ class _Logger(threading.Thread):
         role = decoded.role
         if role not in self.first_seen:
             self.first_seen[role] = msg.timestamp
+        self.last_seen[role] = time.time()
         self.latest[role] = decoded.values
         if role == "status":
             key = (int(decoded.values.get("state", 0)), int(decoded.values.get("fault_code", 0)))
@@ -159,9 +164,10 @@ class BenchRun:
         self.o = opts
         self.console = opts.console or Console(stderr=True)
         self.db = load_dbc(profile.station.dbc)
-        self.codec = FrameCodec(self.db, RoleMap().with_e2e(profile.station.e2e), dbc_path=str(profile.station.dbc))
-        self.ecu: Endpoint = make_endpoint("ecu", opts.ecu)
-        self.plant: Endpoint = make_endpoint("plant", opts.plant)
+        self.codec = FrameCodec(self.db, profile.station.role_map(opts.e2e), dbc_path=str(profile.station.dbc))
+        extra = [] if opts.e2e is None else ["--e2e", "on" if opts.e2e else "off"]
+        self.ecu: Endpoint = make_endpoint("ecu", opts.ecu, extra)
+        self.plant: Endpoint = make_endpoint("plant", opts.plant, extra)
         self.lock = threading.Lock()
         self.record = RunRecord()
         self.embedded = None
@@ -360,6 +366,12 @@ class BenchRun:
                     why = ep.dead()
                     if why:
                         self._event("process_died", process=ep.role, pid=ep.pid, t=t, detail=why)
+                        return why
+                    quiet = now - logger.last_seen.get(ep.alive_role, now)
+                    if quiet > o.silence_timeout:
+                        why = (f"the {ep.kind} {ep.role} went silent: no {self.codec[ep.alive_role].name} frame for "
+                               f"{quiet:.2f} s, at {t:.2f} s into the run")
+                        self._event("endpoint_silent", process=ep.role, t=t, quiet_s=quiet)
                         return why
                 changed = False
                 while steps and steps[0].at <= t:

@@ -91,8 +91,11 @@ class RoleCodec:
         """Physical field values -> a python-can Message (unlisted signals are 0)."""
         sigs: dict[str, float] = dict.fromkeys(self._signal_names, 0)
         signals = self.spec.signals
+        scale = self.spec.scale
         for f, v in values.items():
             sig = signals[f]
+            if f in scale:
+                v = v / scale[f]
             lo, hi = self._limits[sig]
             if lo is not None and v < lo:
                 v = lo
@@ -113,6 +116,9 @@ class RoleCodec:
         raw = self.dbc_message.decode(data, decode_choices=False, scaling=True)
         fos = self._field_of_signal
         values = {fos[s]: v for s, v in raw.items() if s in fos}
+        for f, k in self.spec.scale.items():
+            if f in values:
+                values[f] = values[f] * k
         counter = None
         crc_ok = True
         if self.e2e:

@@ -26,6 +26,9 @@ class MessageRole:
     data_id: int | None = None
     #: which fields must be present (others are optional in a foreign DBC)
     required: tuple[str, ...] = ()
+    #: field -> factor from the DBC signal's physical value to the bench's unit (a foreign ECU's
+    #: duty as a fraction is scale 100 into %); unlisted fields are 1
+    scale: Mapping[str, float] = field(default_factory=dict)
 
 
 def _role(message: str, e2e: bool, required: tuple[str, ...], **signals: str) -> MessageRole:
@@ -73,5 +76,5 @@ class RoleMap:
         for name, r in self.roles.items():
             has = "counter" in r.signals and "crc" in r.signals
             out[name] = MessageRole(r.message, r.signals, e2e=enabled and has, data_id=r.data_id,
-                                    required=r.required)
+                                    required=r.required, scale=r.scale)
         return RoleMap(out)

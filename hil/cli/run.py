@@ -18,6 +18,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="internal: start the virtual ECU; external: a real ECU is on the bus")
     p.add_argument("--plant", choices=("internal", "external"), default="internal",
                    help="internal: start the plant emulator; external: a real actuator rig is on the bus")
+    p.add_argument("--e2e", choices=("on", "off"), default=None,
+                   help="off: no alive counters or CRCs generated or checked (an ECU that has none); "
+                        "default: as the profile's [station] e2e says")
     p.add_argument("--no-live", action="store_true", help="no progress bar or live line")
     add_bus_arguments(p)
     p.set_defaults(func=run)
@@ -31,7 +34,8 @@ def run(args: argparse.Namespace) -> int:
     profile = load_profile(args.profile)
     console = Console(stderr=True)
     opts = RunOptions(out_dir=args.out, bus=bus_spec_from_args(args), ecu=args.ecu, plant=args.plant,
-                      live=not args.no_live, console=console)
+                      live=not args.no_live, console=console,
+                      e2e=None if args.e2e is None else args.e2e == "on")
     result = BenchRun(profile, opts).run()
     print_result(Console(), profile, result)
     return result.exit_code
