@@ -32,7 +32,7 @@ BO_ 80 MotCmd: 2 ECU
 def foreign_profile(tmp_path: Path, roles: str) -> Path:
     (tmp_path / "foreign.dbc").write_text((ROOT / "dbc" / "brake_hil.dbc").read_text() + FOREIGN_COMMAND)
     p = tmp_path / "p.toml"
-    p.write_text(textwrap.dedent(f"""
+    p.write_text(textwrap.dedent("""
         [profile]
         duration = "1 s"
         [station]
