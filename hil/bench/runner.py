@@ -113,7 +113,9 @@ class _Logger(threading.Thread):
         self.running = True
         self.error: BaseException | None = None
         self.first_seen: dict[str, float] = {}
-        self.last_seen: dict[str, float] = {}  # wall time of each role's latest frame
+        self.last_seen: dict[str, float] = {}  # bus time of each role's latest frame from the bus
+        self.latest_bus_time = 0.0  # bus time of the latest frame from the bus
+        self.last_rx_wall = time.time()  # wall time the logger last received anything
         self.latest: dict[str, dict[str, float]] = {}
         self.state_changes: list[tuple[float, int, int]] = []
         self.t0: float | None = None  # the run's start (bus time), once it has started
@@ -145,7 +147,11 @@ class _Logger(threading.Thread):
         role = decoded.role
         if role not in self.first_seen:
             self.first_seen[role] = msg.timestamp
-        self.last_seen[role] = time.time()
+        if sender != "bench":  # what the others sent, in bus time: a lagging logger lags for all alike
+            self.last_seen[role] = msg.timestamp
+            if msg.timestamp > self.latest_bus_time:
+                self.latest_bus_time = msg.timestamp
+            self.last_rx_wall = time.time()
         self.latest[role] = decoded.values
         if role == "status":
             key = (int(decoded.values.get("state", 0)), int(decoded.values.get("fault_code", 0)))
@@ -367,7 +373,9 @@ class BenchRun:
                     if why:
                         self._event("process_died", process=ep.role, pid=ep.pid, t=t, detail=why)
                         return why
-                    quiet = now - logger.last_seen.get(ep.alive_role, now)
+                    quiet = logger.latest_bus_time - logger.last_seen.get(ep.alive_role, logger.latest_bus_time)
+                    if now - logger.last_rx_wall > 5 * o.silence_timeout:  # nothing at all: the bus is gone
+                        quiet = now - logger.last_rx_wall
                     if quiet > o.silence_timeout:
                         why = (f"the {ep.kind} {ep.role} went silent: no {self.codec[ep.alive_role].name} frame for "
                                f"{quiet:.2f} s, at {t:.2f} s into the run")
