@@ -1,7 +1,8 @@
 """The real-time clock of the process loops: absolute deadlines, sleep then spin.
 
 `PeriodicClock` keeps deadlines on an absolute grid (t0 + k*period) so errors do
-not accumulate; `wait(poll)` sleeps in `poll(timeout)` (a bus receive, so frames
+not accumulate; after a stall it catches up at most `max_catch_up` periods (the rest
+are dropped and counted); `wait(poll)` sleeps in `poll(timeout)` (a bus receive, so frames
 are handled while waiting) until `spin` seconds before the deadline and then
 polls with timeout 0 until it passes. Lateness statistics are kept per cycle.
 """
@@ -15,7 +16,8 @@ import numpy as np
 
 
 class PeriodicClock:
-    def __init__(self, period: float, spin: float = 200e-6, clock: Callable[[], float] = time.perf_counter):
+    def __init__(self, period: float, spin: float = 200e-6, clock: Callable[[], float] = time.perf_counter,
+                 max_catch_up: int = 1_000_000):
         self.period = period
         self.spin = spin
         self._clock = clock
@@ -25,12 +27,17 @@ class PeriodicClock:
         self.late: list[float] = []  # seconds past each deadline at wake-up
         self.missed = 0  # periods skipped because a wake-up came more than a period late
         self.worst_wake = 0.0  # the latest wake-up past its deadline [s], skipped periods included
+        #: a late wake-up advances at most this many periods; the rest are dropped (simulated time
+        #: falls behind the wall clock rather than the model running open loop through a stall)
+        self.max_catch_up = max(1, int(max_catch_up))
+        self.dropped = 0
 
     def reset_stats(self) -> None:
         """Start the lateness statistics afresh (e.g. once the loop is closed, after start-up)."""
         self.late = []
         self.missed = 0
         self.worst_wake = 0.0
+        self.dropped = 0
         self._k_stats = self.k
 
     def now(self) -> float:
@@ -60,7 +67,9 @@ class PeriodicClock:
             self.k += extra
             self.deadline = self.t0 + self.k * self.period
             late = now - self.deadline
-            steps += extra
+            caught = min(extra, self.max_catch_up - 1)
+            self.dropped += extra - caught
+            steps += caught
         self.late.append(late)
         return steps
 
@@ -69,4 +78,4 @@ class PeriodicClock:
         return {"cycles": float(self.k - getattr(self, "_k_stats", 0)), "late_p50_s": float(np.percentile(a, 50)),
                 "late_p99_s": float(np.percentile(a, 99)), "late_p999_s": float(np.percentile(a, 99.9)),
                 "late_max_s": float(a.max()), "missed_cycles": float(self.missed),
-                "worst_wake_s": self.worst_wake}
+                "worst_wake_s": self.worst_wake, "dropped_periods": float(self.dropped)}

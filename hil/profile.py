@@ -95,6 +95,9 @@ class PlantConfig:
     frame_period: float = 1e-3
     truth_period: float = 10e-3
     command_timeout: float = 20e-3  # no valid command for this long -> duty 0
+    #: after a stall of the machine, step at most this many periods at once (the rest of the
+    #: stall is dropped from simulated time, counted in the plant's report)
+    max_catch_up: int = 5
 
 
 @dataclass(frozen=True)
@@ -402,6 +405,9 @@ def _load(path: Path, text: str) -> Profile:
     frame_period = pl.qty("frame_period", "time", 1e-3, lo=1e-4, hi=0.1)
     truth_period = pl.qty("truth_period", "time", 10e-3, lo=frame_period, hi=1.0)
     command_timeout = pl.qty("command_timeout", "time", 20e-3, lo=frame_period, hi=10.0)
+    max_catch_up = pl.int_("max_catch_up", 5)
+    if max_catch_up < 1:
+        raise pl.err("max_catch_up", f"got {max_catch_up}", "at least 1 period")
     params = _plant_params(pl, actuator)
     pl.finish()
 
@@ -412,7 +418,7 @@ def _load(path: Path, text: str) -> Profile:
             sensors[sname] = _sensor(se.table_(sname), dim)
     se.finish()
     plant = PlantConfig(actuator=actuator, params=params, sensors=sensors, frame_period=frame_period,
-                        truth_period=truth_period, command_timeout=command_timeout)
+                        truth_period=truth_period, command_timeout=command_timeout, max_catch_up=max_catch_up)
 
     ec = top.table_("ecu")
     controller = ec.str_("controller", "smc", tuple(CONTROLLER_LABELS))

@@ -289,7 +289,8 @@ class BenchRun:
                                              demand=[(t + off, v) for t, v in self.demand],
                                              torque_per_newton=_torque_per_newton(p))
             for role, rep in result.reports.items():
-                for k in ("late_p50_s", "late_p99_s", "late_max_s", "missed_cycles", "worst_wake_s", "cpu_s"):
+                for k in ("late_p50_s", "late_p99_s", "late_max_s", "missed_cycles", "worst_wake_s",
+                          "dropped_periods", "cpu_s"):
                     if k in rep:
                         result.metrics[f"{role}_loop_{k}"] = float(rep[k])
             result.verdicts = evaluate(p.verdicts, result.metrics)
@@ -444,7 +445,8 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
                  "release_time", "e2e_rejected_bench", "e2e_rejected_ecu", "frames_total", "bus_load",
                  "plant_jitter_p50", "plant_jitter_p99", "plant_jitter_max", "latency_p50", "latency_p99",
                  "plant_loop_late_p50_s", "plant_loop_late_p99_s", "plant_loop_late_max_s",
-                 "plant_loop_missed_cycles", "plant_loop_worst_wake_s", "plant_loop_cpu_s", "ecu_loop_cpu_s"):
+                 "plant_loop_missed_cycles", "plant_loop_worst_wake_s", "plant_loop_dropped_periods",
+                 "plant_loop_cpu_s", "ecu_loop_cpu_s"):
         if name in judged or name not in res.metrics:
             continue
         v = res.metrics[name]

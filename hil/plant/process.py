@@ -107,7 +107,7 @@ class PlantProcess:
     def run(self, stop: StopFlag) -> dict[str, float]:
         period = self.p.plant.frame_period
         truth_every = max(1, round(self.p.plant.truth_period / period))
-        clock = PeriodicClock(period)
+        clock = PeriodicClock(period, max_catch_up=self.p.plant.max_catch_up)
         cpu0 = time.process_time()
         n = 0
         startup_missed = None
