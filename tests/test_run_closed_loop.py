@@ -140,3 +140,13 @@ def test_paper_signs_of_bangbang_and_np_over_the_bus(tmp_path, profile, sign):
 def test_release_returns_to_the_gap(tmp_path):
     res = hil_run("iepb_smc_492_release.toml", tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_verdict_lists_the_ecu_state_changes(smc_run):
+    _, logs = smc_run
+    _, msgs, _, _ = read_log(logs[0])
+    v = next(o for topic, _, o in msgs if topic == "/bench/verdict")
+    states = [c["state"] for c in v["ecu_state_changes"]]
+    assert states[-2:] == ["APPLY", "HOLD"]  # applied, then the power cut at the target
+    cut = next(c["t"] for c in v["ecu_state_changes"] if c["state"] == "HOLD")
+    assert 0.5 < cut < 1.2  # s into the run: the request at 0.1 s, the paper's ~0.77 s

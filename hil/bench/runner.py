@@ -264,7 +264,7 @@ class BenchRun:
         self.record.t0 = time.time()  # record times are relative to this; the run's t0 comes later
         try:
             with bus:
-                logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
+                logger = self._logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
                 logger.start()
                 try:
                     error = self._run_on_bus(bus, spec, logger)
@@ -402,6 +402,15 @@ class BenchRun:
             progress.update(task, completed=p.duration, live=self._live_line(logger))
         return None
 
+    def _state_changes(self) -> list[dict]:
+        """The ECU's state changes as its status frames reported them, in seconds into the run."""
+        logger = getattr(self, "_logger", None)
+        if logger is None:
+            return []
+        t0 = logger.t0
+        return [{"t": None if t0 is None else t - t0, "state": STATE_NAMES.get(st, str(st)), "fault_code": fc}
+                for t, st, fc in logger.state_changes]
+
     def _finish_log(self, result: RunResult) -> None:
         t = int(time.time() * 1e9)
         metrics = []
@@ -418,7 +427,7 @@ class BenchRun:
         verdict = {"outcome": result.outcome, "exit_code": result.exit_code, "error": result.error,
                    "profile": self.p.name, "verdicts": [v.as_dict() for v in result.verdicts],
                    "metrics": metrics, "e2e_bench": self.record.e2e_counters(),
-                   "ecu_state_changes": []}
+                   "ecu_state_changes": self._state_changes()}
         try:
             with self.lock:
                 self.writer.write_json("/bench/verdict", t, verdict)
