@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from hilrun import hil
 
 from hil.can.codec import FrameCodec, load_dbc
 from hil.can.embedded import start_embedded_bus_process
@@ -90,22 +91,10 @@ def test_bad_role_maps_are_profile_errors(tmp_path, roles, message):
         load_profile(foreign_profile(tmp_path, roles))
 
 
-def hil(*args: str, cwd: Path, timeout: float = 90) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=cwd)
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
-
-
 @pytest.mark.slow
 def test_e2e_off_runs_without_counters_or_crcs(tmp_path):
     res = hil("run", str(ROOT / "bench_profiles" / "iepb_smc_300.toml"), "--e2e", "off", "--out", str(tmp_path),
-              "--no-live", cwd=tmp_path)
+              "--no-live", cwd=tmp_path, timeout=90, retry_lost_real_time=False)
     assert res.returncode in (0, 3), res.stdout + res.stderr  # 3 only if the machine stalled the bench
     with RunLogReader(next(tmp_path.glob("*.mcap"))) as r:
         sensors = [o for _, o in r.iter_json("/can/PLANT_Sensors")]

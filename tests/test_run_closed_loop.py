@@ -8,10 +8,10 @@ import base64
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from hilrun import hil
 from mcap.reader import make_reader
 
 from hil.can.codec import load_dbc
@@ -21,27 +21,8 @@ pytestmark = pytest.mark.slow
 
 
 def hil_run(profile: str, out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
-    """Run a profile; once more if the bench itself lost real time (exit 3, a stalled shared machine)."""
-    res = _hil_run_once(profile, out, *extra)
-    if res.returncode == 3 and "lost real time" in res.stdout + res.stderr:
-        print("the bench lost real time on this machine; running the profile once more:", res.stdout[-300:])
-        for f in out.glob("*.mcap"):
-            f.unlink()
-        res = _hil_run_once(profile, out, *extra)
-    return res
-
-
-def _hil_run_once(profile: str, out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "run", str(ROOT / "bench_profiles" / profile),
-                             "--out", str(out), "--no-live", *extra], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=out)
-    try:
-        stdout, stderr = proc.communicate(timeout=90)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    return hil("run", str(ROOT / "bench_profiles" / profile), "--out", str(out), "--no-live", *extra,
+               cwd=out, timeout=90)
 
 
 def read_log(path: Path):

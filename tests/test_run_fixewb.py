@@ -3,40 +3,16 @@ plant in two processes on the embedded bus, and `hil tune`'s relay experiment ov
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import tomllib
 from pathlib import Path
 
 import pytest
+from hilrun import hil
 
 from hil.log.reader import RunLogReader
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
-
-
-def hil(*args: str, cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    """Run hil; once more if the bench itself lost real time (exit 3, a stalled shared machine)."""
-    res = _hil_once(*args, cwd=cwd, timeout=timeout)
-    if res.returncode == 3 and "lost real time" in res.stdout + res.stderr:
-        print("the bench lost real time on this machine; running once more:", res.stdout[-300:])
-        for f in cwd.glob("*.mcap"):
-            f.unlink()
-        res = _hil_once(*args, cwd=cwd, timeout=timeout)
-    return res
-
-
-def _hil_once(*args: str, cwd: Path, timeout: float) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=cwd)
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 def verdict(log: Path) -> dict:
