@@ -31,8 +31,9 @@ def settings_from_profile(p: Profile) -> EcuSettings:
 
 
 class EcuProcess:
-    def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec):
+    def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec, lockstep: bool = False):
         self.p = profile
+        self.lockstep = lockstep
         self.bus = bus
         self.codec = codec
         params = profile.ecu.controller_params

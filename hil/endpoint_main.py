@@ -23,10 +23,10 @@ class Loop(Protocol):
     def run(self, stop: Any) -> dict[str, Any]: ...
 
 
-def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[[Any, can.BusABC, Any], Loop],
+def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[..., Loop],
                  ready_fields: Callable[[Any], dict[str, Any]] = lambda p: {},
                  argv: list[str] | None = None) -> int:
-    """make_loop(profile, bus, codec) -> an object whose run(stop) returns its statistics."""
+    """make_loop(profile, bus, codec, lockstep=...) -> an object whose run(stop) returns its statistics."""
     from hil.can.bus import (
         add_bus_arguments,
         bus_spec_from_args,
@@ -42,6 +42,10 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[[An
     add_bus_arguments(parser)
     parser.add_argument("--e2e", choices=("on", "off"), default=None,
                         help="alive counters and CRCs (default: as the profile's [station] e2e says)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a profile key (as `hil run --set`), repeatable")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="advance one frame period per exchange of frames, not by the wall clock")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="SCHED_FIFO priority of the loop where permitted (0, the default: normal scheduling)")
     args = parser.parse_args(argv)
@@ -49,14 +53,14 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[[An
     die_with_parent()
     stop = StopFlag()
     try:
-        profile = load_profile(args.profile)
+        profile = load_profile(args.profile, args.set)
         spec = bus_spec_from_args(args) or default_bus_spec()
         if spec is None:
             parser.error("no bus given and no vcan0 here: pass --bus (e.g. remote:ws://127.0.0.1:54701/)")
         codec = FrameCodec(load_dbc(profile.station.dbc), profile.station.role_map(e2e),
                            dbc_path=str(profile.station.dbc))
         with open_bus(spec) as bus:
-            loop = make_loop(profile, bus, codec)
+            loop = make_loop(profile, bus, codec, lockstep=args.lockstep)
             announce(kind, bus=str(spec), **ready_fields(profile))
             sched = raise_priority(args.rt_priority)
             gc.collect()

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -125,6 +125,8 @@ class Profile:
     requests: tuple[RequestStep, ...]
     verdicts: tuple[VerdictSpec, ...]
     text: str  # the file as read, for the log's attachment
+    #: the `--set KEY=VALUE` overrides applied on top of the file, as given (the log's metadata keeps them)
+    overrides: tuple[str, ...] = ()
 
     @property
     def actuator(self) -> str:
@@ -503,8 +505,11 @@ def _load(path: Path, text: str) -> Profile:
                    text=text)
 
 
-def load_profile(path: str | Path) -> Profile:
-    """Read and validate a profile; any problem is a ProfileError (exit 2) naming file, key and expectation."""
+def load_profile(path: str | Path, overrides: Sequence[str] = ()) -> Profile:
+    """Read and validate a profile; any problem is a ProfileError (exit 2) naming file, key and expectation.
+
+    overrides: "KEY=VALUE" strings (`--set`), dotted keys into the profile.
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -513,4 +518,6 @@ def load_profile(path: str | Path) -> Profile:
                            "bench_profiles/iepb_smc_492.toml") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ProfileError(f"cannot read profile: {exc}", file=str(path)) from None
+    if overrides:
+        raise ProfileError("--set overrides are not supported yet", file=str(path))
     return _load(path.resolve(), text)

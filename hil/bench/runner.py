@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib.metadata
+import json
 import math
 import os
 import platform
@@ -70,6 +71,10 @@ class RunOptions:
     e2e: bool | None = None
     #: an endpoint's alive stream silent this long mid-run ends the run (exit 3)
     silence_timeout: float = 1.0
+    #: advance the plant one frame period per sensor->command exchange, not by the wall clock
+    lockstep: bool = False
+    #: the MCAP file to write (default: OUT_DIR/<profile>_<date>-<time>.mcap)
+    log_path: Path | None = None
 
 
 @dataclass
@@ -172,6 +177,10 @@ class BenchRun:
         self.db = load_dbc(profile.station.dbc)
         self.codec = FrameCodec(self.db, profile.station.role_map(opts.e2e), dbc_path=str(profile.station.dbc))
         extra = [] if opts.e2e is None else ["--e2e", "on" if opts.e2e else "off"]
+        for item in profile.overrides:
+            extra += ["--set", item]
+        if opts.lockstep:
+            extra.append("--lockstep")
         self.ecu: Endpoint = make_endpoint("ecu", opts.ecu, extra)
         self.plant: Endpoint = make_endpoint("plant", opts.plant, extra)
         self.lock = threading.Lock()
@@ -217,13 +226,17 @@ class BenchRun:
     # ------------------------------------------------------------ the run
     def run(self) -> RunResult:
         p, o = self.p, self.o
-        o.out_dir.mkdir(parents=True, exist_ok=True)
-        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-        log_path = o.out_dir / f"{p.name}_{stamp}.mcap"
-        n = 1
-        while log_path.exists():
-            n += 1
-            log_path = o.out_dir / f"{p.name}_{stamp}_{n}.mcap"
+        if o.log_path is not None:
+            log_path = o.log_path
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+        else:
+            o.out_dir.mkdir(parents=True, exist_ok=True)
+            stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+            log_path = o.out_dir / f"{p.name}_{stamp}.mcap"
+            n = 1
+            while log_path.exists():
+                n += 1
+                log_path = o.out_dir / f"{p.name}_{stamp}_{n}.mcap"
         load = nominal_load(self.db, p.station.bitrate)
         if load > 0.5:
             self.console.print(f"[yellow]warning:[/] the DBC's periodic frames need {load:.0%} of "
@@ -241,7 +254,8 @@ class BenchRun:
                 self.embedded.stop()
             raise
         metadata = {"hil_version": __version__, "bus": str(spec), "embedded_bus": str(self.embedded is not None).lower(),
-                    "mode": "realtime", "seed": str(p.seed), "profile": p.name, "profile_path": str(p.path),
+                    "mode": "lockstep" if o.lockstep else "realtime", "seed": str(p.seed),
+                    "overrides": json.dumps(list(p.overrides)), "profile": p.name, "profile_path": str(p.path),
                     "actuator": p.actuator, "ecu": o.ecu, "plant": o.plant, "bitrate": f"{p.station.bitrate:g}",
                     "frame_period_s": f"{p.plant.frame_period:g}", "started": datetime.now(timezone.utc).isoformat(),
                     "host": platform.node()}

@@ -11,7 +11,7 @@ from hil import __version__
 from hil.errors import EXIT_BENCH, EXIT_USAGE, HilError
 
 # Each module has register(subparsers) which adds its parser and sets func(args) -> int.
-_SUBCOMMANDS = ("run", "tune", "info", "export", "import_log", "bus", "replay")
+_SUBCOMMANDS = ("run", "suite", "tune", "info", "report", "export", "import_log", "bus", "replay", "monitor")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,4 @@
-"""`hil run PROFILE`: run one bench profile in real time, log it to MCAP, judge it."""
+"""`hil run PROFILE`: run one bench profile (real time or lockstep), log it to MCAP, judge it."""
 
 from __future__ import annotations
 
@@ -21,6 +21,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--e2e", choices=("on", "off"), default=None,
                    help="off: no alive counters or CRCs generated or checked (an ECU that has none); "
                         "default: as the profile's [station] e2e says")
+    p.add_argument("--lockstep", action="store_true",
+                   help="virtual ECU only: the plant advances one frame period when the ECU's command for the "
+                        "last sensor frame has arrived; deterministic, faster than real time")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override a profile key, e.g. --set request.target=450rad --set plant.screw_friction=0.4 "
+                        "(repeatable; checked like the file)")
+    p.add_argument("--log", type=Path, default=None, metavar="FILE",
+                   help="write the MCAP log to FILE (default: OUT/<profile>_<date>-<time>.mcap)")
     p.add_argument("--no-live", action="store_true", help="no progress bar or live line")
     add_bus_arguments(p)
     p.set_defaults(func=run)
@@ -31,11 +39,12 @@ def run(args: argparse.Namespace) -> int:
     from hil.can.bus import bus_spec_from_args
     from hil.profile import load_profile
 
-    profile = load_profile(args.profile)
+    profile = load_profile(args.profile, args.overrides)
     console = Console(stderr=True)
     opts = RunOptions(out_dir=args.out, bus=bus_spec_from_args(args), ecu=args.ecu, plant=args.plant,
                       live=not args.no_live, console=console,
-                      e2e=None if args.e2e is None else args.e2e == "on")
+                      e2e=None if args.e2e is None else args.e2e == "on", lockstep=args.lockstep,
+                      log_path=args.log)
     result = BenchRun(profile, opts).run()
     print_result(Console(), profile, result)
     return result.exit_code

@@ -28,8 +28,10 @@ from hil.profile import Profile
 SAFE_INPUT = PlantInput(duty=0.0, enable=False)
 
 class PlantProcess:
-    def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec, plant: Plant | None = None):
+    def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec, plant: Plant | None = None,
+                 lockstep: bool = False):
         self.p = profile
+        self.lockstep = lockstep
         self.bus = bus
         self.codec = codec
         self.plant = plant or make_plant(profile.plant.actuator, profile.plant.params)

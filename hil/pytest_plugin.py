@@ -1,0 +1,1 @@
+"""pytest plugin (entry point `pytest11`): the `hil_bench` fixture. Being built this session."""
