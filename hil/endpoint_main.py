@@ -14,8 +14,6 @@ import sys
 from collections.abc import Callable
 from typing import Any, Protocol
 
-import can
-
 from hil.errors import HilError
 
 
