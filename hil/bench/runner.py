@@ -259,6 +259,9 @@ class BenchRun:
                     "actuator": p.actuator, "ecu": o.ecu, "plant": o.plant, "bitrate": f"{p.station.bitrate:g}",
                     "frame_period_s": f"{p.plant.frame_period:g}", "started": datetime.now(timezone.utc).isoformat(),
                     "host": platform.node()}
+        tpn = _torque_per_newton(p)
+        if tpn is not None:  # brake torque = clamp force x this (2 mu R_eff), for tools that read the log alone
+            metadata["torque_per_newton_m"] = f"{tpn:.9g}"
         metadata.update({f"version.{k}": v for k, v in _versions().items()})
         attachments = [(p.station.dbc.name, "text/x-dbc", p.station.dbc.read_bytes()),
                        (p.path.name, "application/toml", p.text.encode())]
