@@ -32,6 +32,9 @@ differs by more than the tolerance, seconds from the log's first frame; null if 
 first_difference_s (first one differing at all beyond a DBC step), max_duty_diff_pct,
 rms_duty_diff_pct, enable_mismatches, tolerance_pct, diverged, problems (what of the
 log could not be read). Exit 0 within the tolerance, 1 beyond it, 2 bad input.
+
+Without --profile, the ECU is built from the log's own profile attachment with the run's
+`--set` overrides (the `overrides` key of the log's `hil` metadata) applied, as the run had it.
 """
 
 from __future__ import annotations
@@ -47,6 +50,24 @@ from typing import Any
 
 _INPUT_ROLES = ("sensors", "force", "request")
 _MAX_LATE = 16  # inputs logged before a command that the ECU may not have seen when it computed it
+
+
+def _logged_overrides(meta: dict[str, str], log: Path) -> list[str]:
+    """The `overrides` key of the log's `hil` metadata (a JSON list of "KEY=VALUE"); [] where absent."""
+    from hil.errors import LogError
+
+    text = meta.get("overrides")
+    if not text:
+        return []
+    try:
+        items = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise LogError(f"metadata 'hil' key 'overrides' is not JSON: {exc}", file=str(log),
+                       expected='a JSON list of "KEY=VALUE" strings') from None
+    if not isinstance(items, list) or not all(isinstance(x, str) for x in items):
+        raise LogError(f"metadata 'hil' key 'overrides' is {text!r}", file=str(log),
+                       expected='a JSON list of "KEY=VALUE" strings')
+    return items
 
 
 def check(log: Path, *, profile_path: Path | None = None, tolerance: float = 1.0) -> dict[str, Any]:
@@ -70,7 +91,11 @@ def check(log: Path, *, profile_path: Path | None = None, tolerance: float = 1.0
             for n, m, d in reader.attachments:
                 if m == "text/x-dbc":
                     (Path(tmp) / Path(n).name).write_bytes(d)
-        profile = load_profile(profile_path)
+            # the run's `--set` overrides are in the log's metadata: the profile as the run had it
+            overrides = _logged_overrides(reader.metadata.get("hil", {}), log)
+        else:
+            overrides = []
+        profile = load_profile(profile_path, overrides)
         st = profile.station
         roles = st.role_map() if hasattr(st, "role_map") else RoleMap().with_e2e(st.e2e)
         codec = FrameCodec(load_dbc(st.dbc), roles, dbc_path=str(st.dbc))

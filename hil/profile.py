@@ -6,7 +6,9 @@ the file, the line, the key and what was expected. Station data (bus, DBC,
 bitrate) sits apart from the test flow (requests, verdicts).
 
 The same loader is used by the bench, the plant process and the ECU process, so
-all three read one file the same way.
+all three read one file the same way; `--set KEY=VALUE` overrides (see
+:func:`load_profile`) go into the parsed file before it is checked, so the three
+processes given the same overrides see the same profile.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from __future__ import annotations
 import re
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -167,6 +169,7 @@ class _Reader:
     def __init__(self, loader: _Loader, table: Mapping[str, Any], prefix: str):
         self.loader, self.table, self.prefix = loader, dict(table), prefix
         self.used: set[str] = set()
+        self.known: set[str] = set()  # keys valid here beyond those read (for the unknown-key message)
 
     def key(self, k: str) -> str:
         return f"{self.prefix}.{k}" if self.prefix else k
@@ -220,6 +223,8 @@ class _Reader:
             self.used.add(k)
             return default
         v = self.raw(k)
+        if self.loader.si_number(self.key(k), v):  # `--set duration=0.3`: a bare number is in the SI unit
+            return self._check_range(k, float(v), lo, hi)
         try:
             q = parse_quantity(v, dimension)
         except UnitError as exc:
@@ -243,17 +248,195 @@ class _Reader:
         unknown = [k for k in self.table if k not in self.used]
         if unknown:
             k = unknown[0]
-            known = sorted(self.used)
+            known = sorted(self.used | self.known)
             raise self.err(k, "unknown key", f"one of {', '.join(known)}" if known else "no keys here")
 
 
 class _Loader:
-    def __init__(self, path: Path, text: str):
+    def __init__(self, path: Path, text: str, applied: _Applied | None = None):
         self.path, self.text = path, text
+        self.applied = applied or _Applied()
 
     def error(self, key: str, message: str, expected: str | None = None) -> ProfileError:
+        ov = self.applied.owner(key)
+        if ov is not None:  # the key came from the command line: name the override, not a line of the file
+            err = ProfileError(f"--set {ov.item}: key '{key}': {message}", file=str(self.path), expected=expected)
+            err.key = key
+            return err
+        if self.applied.items:
+            message += " (with --set " + ", --set ".join(self.applied.items) + ")"
         return ProfileError(message, file=str(self.path), key=key, expected=expected,
                             line=_key_line(self.text, key))
+
+    def si_number(self, key: str, value: Any) -> bool:
+        """True for a bare number an override gave where a quantity is expected (read in the SI unit)."""
+        return (isinstance(value, (int, float)) and not isinstance(value, bool)
+                and self.applied.owner(key, exact=True) is not None)
+
+
+# ---------------------------------------------------------------- --set overrides
+
+#: short forms of `--set` keys
+OVERRIDE_ALIASES = {"target": "request.target", "controller": "ecu.controller", "seed": "profile.seed",
+                    "duration": "profile.duration"}
+_KEY_PART = re.compile(r"^([A-Za-z_][A-Za-z0-9_-]*)(?:\[(\d+)\])?$")
+
+
+@dataclass(frozen=True)
+class _Override:
+    item: str  # "KEY=VALUE" as given
+    key: str  # the dotted key after aliases
+    value: Any  # the VALUE as TOML, else the bare string
+
+
+@dataclass
+class _Applied:
+    """What the overrides changed in the parsed file, so that errors can name the override."""
+
+    items: list[str] = field(default_factory=list)
+    #: (key the loader will name, key of the first table/key the override created, override)
+    paths: list[tuple[str, str, _Override]] = field(default_factory=list)
+    #: request index -> the target its demand signal is scaled to (`request.target` on a [requests.signal])
+    peaks: dict[int, _Override] = field(default_factory=dict)
+
+    def owner(self, key: str, exact: bool = False) -> _Override | None:
+        """The (latest) override that set `key`, or created the table it is in."""
+        for path, root, ov in reversed(self.paths):
+            if key == path or (not exact and _within(key, path) and _within(root, key)):
+                return ov
+        return None
+
+
+def _within(outer: str, inner: str) -> bool:
+    """inner is outer or a key inside it ("plant" holds "plant.x", "requests[0]" holds "requests[0].at")."""
+    return inner == outer or inner.startswith(outer + ".") or inner.startswith(outer + "[")
+
+
+def _parse_value(text: str) -> Any:
+    """VALUE as a TOML value if it is one (450, 0.4, "smc", true, [1, 2], {k = 1}), else the bare string."""
+    try:
+        doc = tomllib.loads(f"v = {text}")
+    except tomllib.TOMLDecodeError:
+        return text.strip()
+    return doc["v"] if len(doc) == 1 else text.strip()
+
+
+def parse_override(item: str, path: Path | str | None = None) -> tuple[str, Any]:
+    """'KEY=VALUE' -> (dotted key after aliases, value); a malformed item is a ProfileError."""
+    file = None if path is None else str(path)
+    if not isinstance(item, str) or "=" not in item:
+        raise ProfileError(f"--set {item!r}: no '='", file=file,
+                           expected="KEY=VALUE, e.g. --set plant.screw_friction=0.4")
+    key, _, text = item.partition("=")
+    key = key.strip()
+    key = OVERRIDE_ALIASES.get(key, key)
+    if not key or not all(_KEY_PART.match(part) for part in key.split(".")):
+        raise ProfileError(f"--set {item}: {key!r} is not a profile key", file=file,
+                           expected="a dotted key such as plant.screw_friction, ecu.controller or requests[0].at")
+    return key, _parse_value(text)
+
+
+def _apply_overrides(path: Path, data: dict[str, Any], items: Sequence[str]) -> _Applied:
+    """Write each override into the parsed file (in order: a later one wins); returns what was set."""
+    applied = _Applied(items=list(items))
+
+    def fail(ov: _Override, key: str, message: str, expected: str | None = None) -> ProfileError:
+        err = ProfileError(f"--set {ov.item}: {message}", file=str(path), expected=expected)
+        err.key = key
+        return err
+
+    for item in items:
+        key, value = parse_override(item, path)
+        ov = _Override(item=item, key=key, value=value)
+        parts = key.split(".")
+        reqs = data.get("requests")
+        reqs = reqs if isinstance(reqs, list) else []
+        if parts[0] == "request":
+            if key != "request.target":
+                raise fail(ov, key, "unknown key", "request.target, or requests[N].KEY for one request")
+            applies = [i for i, rq in enumerate(reqs) if isinstance(rq, dict) and rq.get("mode") == "apply"]
+            if not applies:
+                raise fail(ov, key, "the profile has no apply request to set the target of",
+                           "a profile with a [[requests]] mode = \"apply\" (or requests[N].target)")
+            for i in applies:
+                if isinstance(reqs[i].get("signal"), dict):
+                    applied.peaks[i] = ov
+                else:
+                    reqs[i]["target"] = value
+                    applied.paths.append((f"requests[{i}].target", f"requests[{i}].target", ov))
+            continue
+        applied.paths.append(_set_key(data, parts, value, lambda m, e=None, ov=ov: fail(ov, key, m, e)) + (ov,))
+        if key == "ecu.controller":  # and every request that names its own controller: the run uses this one
+            for i, rq in enumerate(reqs):
+                if isinstance(rq, dict) and "controller" in rq:
+                    rq["controller"] = value
+                    applied.paths.append((f"requests[{i}].controller", f"requests[{i}].controller", ov))
+    return applied
+
+
+def _set_key(data: dict[str, Any], parts: list[str], value: Any, fail: Any) -> tuple[str, str]:
+    """data[a][b][i]... = value, making missing tables; returns (the loader's key, the first key created)."""
+    node: Any = data
+    key, root = "", None
+    for n, part in enumerate(parts):
+        m = _KEY_PART.match(part)
+        name, index = m.group(1), m.group(2)
+        last = n == len(parts) - 1
+        here = f"{key}.{name}" if key else name
+        if not isinstance(node, dict):
+            raise fail(f"'{key}' is not a table in the profile", "a key inside a table")
+        if index is None:
+            if name not in node and root is None:
+                root = here
+            if last:
+                node[name] = value
+            else:
+                node = node.setdefault(name, {})
+        else:
+            arr = node.get(name)
+            if not isinstance(arr, list):
+                raise fail(f"the profile has no array '{here}'", "an index into an array of tables, e.g. "
+                           "requests[0].at")
+            i = int(index)
+            if i >= len(arr):
+                raise fail(f"the profile has {len(arr)} entr{'y' if len(arr) == 1 else 'ies'} in '{here}'",
+                           f"an index 0..{len(arr) - 1}" if arr else "an existing entry")
+            here += f"[{i}]"
+            if last:
+                arr[i] = value
+            else:
+                node = arr[i]
+        key = here
+    return key, root or key
+
+
+def _scale_signal(ld: _Loader, i: int, sig: DemandSignal, dim: str, limit: float) -> DemandSignal:
+    """`request.target` on a request with a demand signal: the waveform scaled so its largest demand is the target."""
+    ov = ld.applied.peaks[i]
+    key = f"requests[{i}].signal"
+
+    def fail(message: str, expected: str | None = None) -> ProfileError:
+        err = ProfileError(f"--set {ov.item}: key '{key}': {message}", file=str(ld.path), expected=expected)
+        err.key = key
+        return err
+
+    v = ov.value
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        target = float(v)
+    else:
+        try:
+            target = parse_quantity(v, dim)
+        except UnitError as exc:
+            raise fail(str(exc)) from None
+    if not -limit <= target <= limit:
+        raise fail(f"{target:g} is beyond the limit", f"|target| <= {limit:g} (SI units)")
+    hi, lo = sig.peak(), sig.trough()
+    extreme = hi if abs(hi) >= abs(lo) else lo
+    if extreme == 0.0:
+        raise fail("the demand signal is 0 throughout: it cannot be scaled to a target",
+                   f"{key}.amplitude (or offset, levels) set directly")
+    k = target / extreme
+    return replace(sig, amplitude=sig.amplitude * k, offset=sig.offset * k, levels=tuple(x * k for x in sig.levels))
 
 
 # ---------------------------------------------------------------- the schema
@@ -356,6 +539,7 @@ def _plant_params(r: _Reader, actuator: str) -> dict[str, Any]:
     from hil.plant.registry import parameter_dimensions
 
     dims = parameter_dimensions(actuator)  # name -> dimension, or None for a plain SI number
+    r.known.update(dims)
     out: dict[str, Any] = {}
     for k in list(r.table):
         if k not in dims:
@@ -368,13 +552,13 @@ def _plant_params(r: _Reader, actuator: str) -> dict[str, Any]:
     return out
 
 
-def _load(path: Path, text: str) -> Profile:
-    ld = _Loader(path, text)
+def _load(path: Path, text: str, overrides: Sequence[str] = ()) -> Profile:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"line (\d+)", str(exc))
         raise ProfileError(f"not valid TOML: {exc}", file=str(path), line=int(m.group(1)) if m else None) from None
+    ld = _Loader(path, text, _apply_overrides(path, data, overrides))
     top = _Reader(ld, data, "")
 
     prof = top.table_("profile")
@@ -414,6 +598,7 @@ def _load(path: Path, text: str) -> Profile:
     pl.finish()
 
     se = top.table_("sensors")
+    se.known.update(SENSOR_DIMENSIONS)
     sensors = {}
     for sname, dim in SENSOR_DIMENSIONS.items():
         if se.has(sname):
@@ -462,6 +647,8 @@ def _load(path: Path, text: str) -> Profile:
             if rr.has("target"):
                 raise rr.err("target", "a request has either a target or a [signal], not both", "one of them")
             signal = _signal(rr.table_("signal"), dim, limit)
+            if i in ld.applied.peaks:
+                signal = _scale_signal(ld, i, signal, dim, limit)
             target = signal.value(0.0)
         else:
             target = rr.qty("target", dim, 0.0, required=mode == "apply", lo=-limit, hi=limit)
@@ -502,13 +689,37 @@ def _load(path: Path, text: str) -> Profile:
     top.finish()
     return Profile(name=name, path=path, description=description, duration=duration, seed=seed,
                    station=station, plant=plant, ecu=ecu, requests=tuple(requests), verdicts=tuple(verdicts),
-                   text=text)
+                   text=text, overrides=tuple(overrides))
 
 
 def load_profile(path: str | Path, overrides: Sequence[str] = ()) -> Profile:
     """Read and validate a profile; any problem is a ProfileError (exit 2) naming file, key and expectation.
 
-    overrides: "KEY=VALUE" strings (`--set`), dotted keys into the profile.
+    overrides: "KEY=VALUE" strings (`hil run --set`), applied in order (a later one wins) to the
+    parsed file before it is checked, so an override is validated exactly as the file is: same
+    keys, same units, same limits; an error names the override (`--set KEY=VALUE: key '...': ...`).
+
+    - KEY is dotted into the profile's tables: `plant.screw_friction`, `plant.supply_voltage`,
+      `plant.pad_friction` (any parameter of the actuator's model), `sensors.shaft_angle.noise`,
+      `ecu.overcurrent`, `ecu.smc.<gain>`, `profile.duration`, `requests[0].at`,
+      `verdicts[1].max`. Short forms: `target` = `request.target`, `controller` =
+      `ecu.controller`, `seed` = `profile.seed`, `duration` = `profile.duration`.
+    - VALUE is read as a TOML value if it is one (`450`, `0.4`, `"smc"`, `true`), else as
+      the bare string (`450rad`, `450 rad`, `smc`). A quantity takes its unit as in the
+      file (`"450 rad"`, `12V`); a bare number where a quantity is expected is read in the
+      SI unit of that key (rad, N, Nm, V, A, s; ratios as fractions), so `--set duration=0.3`
+      is 0.3 s and `--set request.target=450` is 450 rad on an IEPB (motor angle), 450 Nm
+      on a FIXEWB torque profile.
+    - `request.target` sets the target of every apply request of the profile (in the unit of
+      its target type: rad for motor_angle, Nm for brake_torque, ...). An apply request with
+      a demand signal (`[requests.signal]`) has its waveform scaled so that its largest demand
+      becomes the target: a step, square or sawtooth "0 to 400 Nm" becomes "0 to 800 Nm" with
+      `request.target=800` (amplitude, offset and levels scaled alike; period, phase and
+      end_value kept). A profile without an apply request refuses it.
+    - `ecu.controller` (`controller`) sets the ECU's default controller and the controller
+      of every request that names its own, so the run uses that controller.
+
+    Profile.text stays the file as read; Profile.overrides holds the items as given.
     """
     path = Path(path)
     try:
@@ -518,6 +729,4 @@ def load_profile(path: str | Path, overrides: Sequence[str] = ()) -> Profile:
                            "bench_profiles/iepb_smc_492.toml") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ProfileError(f"cannot read profile: {exc}", file=str(path)) from None
-    if overrides:
-        raise ProfileError("--set overrides are not supported yet", file=str(path))
-    return _load(path.resolve(), text)
+    return _load(path.resolve(), text, tuple(overrides))
