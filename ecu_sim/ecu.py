@@ -112,6 +112,8 @@ class EcuProcess:
             core.on_request(d.values, d.counter, d.crc_ok, now, mode, ctrl, ttype)
 
     def run(self, stop: StopFlag) -> dict[str, float]:
+        if self.lockstep:
+            return self.run_lockstep(stop)
         period = self.p.plant.frame_period
         status_period = self.p.ecu.status_period
         clock = time.monotonic
@@ -147,6 +149,45 @@ class EcuProcess:
                 "rejected": self.core.rejected, "cpu_s": time.process_time() - cpu0, "wall_s": wall,
                 "final_state": self.core.state, "fault": self.core.fault,
                 "transitions": [[t - wall0, s, f] for t, s, f in self.core.transitions]}
+
+    def run_lockstep(self, stop: StopFlag) -> dict[str, float]:
+        """Lockstep (see hil.lockstep): the clock is the count of sensor frames; each gets one command.
+
+        Status and internals go out before the command when due, so the command is always the
+        ECU's last frame of a tick: the plant steps on it, and nothing of this tick follows it.
+        """
+        period = self.p.plant.frame_period
+        status_period = self.p.ecu.status_period
+        sensors = self.codec["sensors"]
+        sid, sext = sensors.frame_id, sensors.is_extended
+        k = 0
+        next_status = 0.0
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        idle = 0
+        bus = self.bus
+        core = self.core
+        while not stop.set:
+            msg = bus.recv(0.1)
+            if msg is None:
+                idle += 1
+                if idle % 10 == 0:
+                    stop.check_parent()
+                continue
+            now = k * period
+            self.handle(msg, now)
+            if msg.arbitration_id != sid or msg.is_extended_id != sext:
+                continue
+            k += 1
+            core.control(now)  # None if the frame was rejected: the command of the last period stands
+            core.tick(now)
+            if now >= next_status - 1e-9:
+                self.send_status()
+                next_status += status_period
+            self.send_command(now)
+        return {"mode": "lockstep", "ticks": k, "frames_sent": self.sent, "frames_received": self.received,
+                "frames_unknown": self.unknown, "rejected": core.rejected, "cpu_s": time.process_time() - cpu0,
+                "wall_s": time.perf_counter() - wall0, "final_state": core.state, "fault": core.fault,
+                "transitions": [[t, s, f] for t, s, f in core.transitions]}
 
 
 __all__ = ["EcuProcess", "settings_from_profile"]

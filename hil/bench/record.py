@@ -42,9 +42,10 @@ class RunRecord:
         self.t0: float | None = None
         self.series: dict[str, Series] = defaultdict(Series)
         self.frame_counts: Counter[str] = Counter()
-        self.bits = 0
-        self._bits_t: list[float] = []  # (relative time) and bits per frame, for the load over a window
-        self._bits_n: list[int] = []
+        # (relative time, frame) of every frame, for the load over a window; the bits on the wire are
+        # counted when asked, not on the logger's path (exact stuffing costs ~50 us a frame)
+        self._wire_t: list[float] = []
+        self._wire: list[tuple[int, bytes, bool]] = []
         self.unknown_frames = 0
         self.undecodable_frames = 0
         self.first_time: float | None = None
@@ -62,10 +63,8 @@ class RunRecord:
         if self.first_time is None:
             self.first_time = timestamp
         self.last_time = timestamp
-        nbits = frame_bits(arbitration_id, data, is_extended)
-        self.bits += nbits
-        self._bits_t.append(self.rel(timestamp))
-        self._bits_n.append(nbits)
+        self._wire_t.append(self.rel(timestamp))
+        self._wire.append((arbitration_id, data, is_extended))
         if name is None:
             self.unknown_frames += 1
             return
@@ -81,10 +80,20 @@ class RunRecord:
                 return
         self.series[decoded.role].append(self.rel(timestamp), decoded.values)
 
+    @property
+    def bits(self) -> int:
+        return sum(frame_bits(*f) for f in self._wire)
+
     def bits_between(self, start: float, end: float) -> int:
-        t = np.asarray(self._bits_t)
-        n = np.asarray(self._bits_n)
-        return int(n[(t >= start) & (t <= end)].sum()) if t.size else 0
+        cache: dict[tuple[int, bytes, bool], int] = {}
+        total = 0
+        for t, f in zip(self._wire_t, self._wire):
+            if start <= t <= end:
+                n = cache.get(f)
+                if n is None:
+                    n = cache[f] = frame_bits(*f)
+                total += n
+        return total
 
     def e2e_counters(self) -> dict[str, dict[str, int]]:
         return {role: vars(rx.counters).copy() for role, rx in self._e2e.items()}

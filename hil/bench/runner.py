@@ -19,6 +19,7 @@ import os
 import platform
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -45,7 +46,17 @@ from hil.can.bus import BusSpec, default_bus_spec, open_bus
 from hil.can.busload import nominal_load
 from hil.can.codec import FrameCodec, enum_value, load_dbc
 from hil.can.e2e import AliveCounter
-from hil.errors import EXIT_BENCH, EXIT_FAIL, EXIT_PASS, BusError, HilError, HilTimeout
+from hil.errors import (
+    EXIT_BENCH,
+    EXIT_FAIL,
+    EXIT_PASS,
+    BusError,
+    HilError,
+    HilTimeout,
+    InputError,
+)
+from hil.lockstep import RequestTick, request_ticks
+from hil.lockstep import ticks as lockstep_ticks
 from hil.log.writer import RunLogWriter
 from hil.measures import METRICS
 from hil.profile import CONTROLLER_LABELS, Profile, RequestStep
@@ -86,6 +97,13 @@ class RunResult:
     verdicts: list[VerdictResult] = field(default_factory=list)
     error: str | None = None
     reports: dict[str, dict] = field(default_factory=dict)
+    mode: str = "realtime"
+    sim_s: float | None = None  # lockstep: simulated seconds run, and the wall time they took
+    wall_s: float | None = None
+
+    @property
+    def speedup(self) -> float | None:
+        return self.sim_s / self.wall_s if self.sim_s and self.wall_s else None
 
 
 def _versions() -> dict[str, str]:
@@ -125,13 +143,16 @@ class _Logger(threading.Thread):
         self.state_changes: list[tuple[float, int, int]] = []
         self.t0: float | None = None  # the run's start (bus time), once it has started
         self._last_state: tuple[int, int] | None = None
+        self.lockstep: _LockstepDriver | None = None
+        self.nice = True  # lockstep: the logger is on the loop's path (it sends the requests), not niced
 
     def run(self) -> None:
         try:
             # the logger must keep up, not be on time: let the loop's processes have the CPU first
             # (Linux: nice applies to this thread only)
-            with contextlib.suppress(OSError):
-                os.nice(10)
+            if self.nice:
+                with contextlib.suppress(OSError):
+                    os.nice(10)
             while self.running:
                 msg = self.bus.recv(0.05)
                 if msg is not None:
@@ -141,32 +162,77 @@ class _Logger(threading.Thread):
                 self.error = exc
 
     def handle(self, msg: can.Message, sender: str | None = None) -> None:
+        ls = self.lockstep
+        if ls is not None:  # simulated time: the tick the frame belongs to (exact, the same every run)
+            t = ls.tick * ls.dt
+            msg.timestamp = ls.base + t
+        else:
+            t = msg.timestamp
         rc = self.codec.lookup(msg)
         decoded = self.codec.decode(msg) if rc is not None else None
         with self.lock:
             self.writer.write_frame(msg, sender or self.senders.get(msg.arbitration_id))
-            self.record.add(msg.timestamp, msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
+            self.record.add(t, msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
                             rc.name if rc else None, decoded)
         if decoded is None:
             return
         role = decoded.role
         if role not in self.first_seen:
-            self.first_seen[role] = msg.timestamp
+            self.first_seen[role] = t
         if sender != "bench":  # what the others sent, in bus time: a lagging logger lags for all alike
-            self.last_seen[role] = msg.timestamp
-            if msg.timestamp > self.latest_bus_time:
-                self.latest_bus_time = msg.timestamp
+            self.last_seen[role] = t
+            if t > self.latest_bus_time:
+                self.latest_bus_time = t
             self.last_rx_wall = time.time()
         self.latest[role] = decoded.values
         if role == "status":
             key = (int(decoded.values.get("state", 0)), int(decoded.values.get("fault_code", 0)))
             if key != self._last_state:
                 self._last_state = key
-                self.state_changes.append((msg.timestamp, *key))
-                t_run = msg.timestamp - self.t0 if self.t0 is not None else None
+                self.state_changes.append((t, *key))
+                t_run = t - self.t0 if self.t0 is not None else None
                 self.writer.write_json("/bench/events", int(msg.timestamp * 1e9),
                                        {"kind": "ecu_state", "t": t_run,
                                         "state": STATE_NAMES.get(key[0], str(key[0])), "fault_code": key[1]})
+        elif role == "command" and ls is not None and sender is None:
+            ls.command_seen()
+
+
+class _LockstepDriver:
+    """The bench's turn in a lockstep run (hil.lockstep): it counts the ECU's commands, one per tick,
+    and sends the request of a tick once the command of the tick before has been seen.
+
+    Runs in the logger thread, so the bench's frames are logged in the order they went on the bus.
+    """
+
+    def __init__(self, profile: Profile, send: Callable[[RequestTick], None]):
+        self.dt = profile.plant.frame_period
+        self.n = lockstep_ticks(profile)
+        self.pending = list(request_ticks(profile))
+        self.send = send
+        self.tick = 0
+        self.base = 0.0  # wall time of tick 0, for the log's timestamps only
+        self.done = threading.Event()
+        self.wall_start: float | None = None
+        self.wall_end: float | None = None
+
+    def start(self) -> None:
+        self.base = self.wall_start = time.time()
+        self._send_due()
+
+    def command_seen(self) -> None:
+        if self.done.is_set():
+            return
+        self.tick += 1
+        if self.tick >= self.n:
+            self.wall_end = time.time()
+            self.done.set()
+        else:
+            self._send_due()
+
+    def _send_due(self) -> None:
+        while self.pending and self.pending[0].tick <= self.tick:
+            self.send(self.pending.pop(0))
 
 
 class BenchRun:
@@ -181,6 +247,10 @@ class BenchRun:
             extra += ["--set", item]
         if opts.lockstep:
             extra.append("--lockstep")
+        if opts.lockstep and (opts.ecu != "internal" or opts.plant != "internal"):
+            which = "ECU" if opts.ecu != "internal" else "plant"
+            raise InputError(f"--lockstep needs the virtual ECU and plant: an external {which} keeps its own "
+                             "clock and cannot wait for the bench's frames; run it in real time (no --lockstep)")
         self.ecu: Endpoint = make_endpoint("ecu", opts.ecu, extra)
         self.plant: Endpoint = make_endpoint("plant", opts.plant, extra)
         self.lock = threading.Lock()
@@ -265,7 +335,8 @@ class BenchRun:
         metadata.update({f"version.{k}": v for k, v in _versions().items()})
         attachments = [(p.station.dbc.name, "text/x-dbc", p.station.dbc.read_bytes()),
                        (p.path.name, "application/toml", p.text.encode())]
-        result = RunResult(outcome=ERROR, exit_code=EXIT_BENCH, log_path=log_path)
+        result = RunResult(outcome=ERROR, exit_code=EXIT_BENCH, log_path=log_path,
+                           mode="lockstep" if o.lockstep else "realtime")
         aliases = {self.codec[r].name: topic for r, topic in (("truth", "/plant/truth"),
                                                                ("internals", "/ecu/internals")) if self.codec.get(r)}
         try:
@@ -278,10 +349,12 @@ class BenchRun:
             raise
         logger = None
         aborted = False
-        self.record.t0 = time.time()  # record times are relative to this; the run's t0 comes later
+        # record times are relative to this; the run's t0 comes later (lockstep: simulated time from 0)
+        self.record.t0 = 0.0 if o.lockstep else time.time()
         try:
             with bus:
                 logger = self._logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
+                logger.nice = not o.lockstep
                 logger.start()
                 try:
                     error = self._run_on_bus(bus, spec, logger)
@@ -306,13 +379,19 @@ class BenchRun:
                                              demand=[(t + off, v) for t, v in self.demand],
                                              torque_per_newton=_torque_per_newton(p))
             for role, rep in result.reports.items():
+                if o.lockstep:  # wall-clock figures would make two identical runs differ
+                    break
                 for k in ("late_p50_s", "late_p99_s", "late_max_s", "missed_cycles", "worst_wake_s",
                           "dropped_periods", "cpu_s"):
                     if k in rep:
                         result.metrics[f"{role}_loop_{k}"] = float(rep[k])
             result.verdicts = evaluate(p.verdicts, result.metrics)
-            if error is None and not aborted:
+            if error is None and not aborted and not o.lockstep:
                 error = self._lost_real_time(result.metrics)
+            ls = logger.lockstep if logger is not None else None
+            if ls is not None and ls.wall_start is not None:
+                result.sim_s = ls.tick * ls.dt
+                result.wall_s = (ls.wall_end or time.time()) - ls.wall_start
             if aborted:
                 result.outcome, result.exit_code, result.error = ABORTED, 130, error
             elif error is not None:
@@ -352,6 +431,8 @@ class BenchRun:
             ep.start(p.path, spec, o.ready_timeout)
             if ep.kind == "virtual":
                 self._event("process_start", process=ep.role, pid=ep.pid, module=getattr(ep, "module", ""))
+        if o.lockstep:
+            return self._run_lockstep(bus, logger)
         deadline = time.monotonic() + o.first_frames_timeout
         need = {self.plant.alive_role, self.ecu.alive_role}
         while not need <= set(logger.first_seen):
@@ -419,6 +500,54 @@ class BenchRun:
             progress.update(task, completed=p.duration, live=self._live_line(logger))
         return None
 
+    def _run_lockstep(self, bus: can.BusABC, logger: _Logger) -> str | None:
+        """Lockstep: the logger thread drives the requests; here the children are watched and progress shown."""
+        p, o = self.p, self.o
+        dt = p.plant.frame_period
+
+        def send(rt: RequestTick) -> None:
+            t = rt.tick * dt
+            msg = self._request_msg(rt.step, rt.target)
+            bus.send(msg)
+            logger.handle(msg, "bench")
+            self.demand.append((t, rt.target))
+            if rt.changed:
+                self.sent_requests.append((t, rt.step.mode, rt.target, rt.step.target_type))
+                self._event("request", t=t, mode=rt.step.mode, target=rt.step.target,
+                            target_type=rt.step.target_type, controller=rt.step.controller)
+
+        ls = logger.lockstep = _LockstepDriver(p, send)
+        self.run_offset = 0.0
+        logger.t0 = 0.0
+        self._event("run_start", t0=time.time(), mode="lockstep", ticks=ls.n)
+        logger.last_rx_wall = time.time()
+        ls.start()  # nothing is on the bus before this: the plant waits for the first request
+        live = o.live and self.console.is_terminal
+        progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                            TimeElapsedColumn(), TextColumn("{task.fields[live]}"), console=self.console,
+                            disable=not live, transient=False)
+        stall = max(5.0, 5 * o.silence_timeout)
+        with progress:
+            task = progress.add_task(f"{p.name} (lockstep)", total=p.duration, live="")
+            while not ls.done.wait(0.05):
+                if logger.error is not None:
+                    return f"bus failed during the run: {logger.error}"
+                for ep in (self.plant, self.ecu):
+                    why = ep.dead()
+                    if why:
+                        self._event("process_died", process=ep.role, pid=ep.pid, t=ls.tick * dt, detail=why)
+                        return why
+                quiet = time.time() - logger.last_rx_wall
+                if quiet > stall:
+                    waiting = "command" if logger.latest_bus_time >= ls.tick * dt else "sensor"
+                    why = (f"the lockstep run stalled at tick {ls.tick} ({ls.tick * dt:.3f} s): no frame on the "
+                           f"bus for {quiet:.1f} s (waiting for a {waiting} frame)")
+                    self._event("lockstep_stalled", t=ls.tick * dt, quiet_s=quiet)
+                    return why
+                progress.update(task, completed=min(ls.tick * dt, p.duration), live=self._live_line(logger))
+            progress.update(task, completed=p.duration, live=self._live_line(logger))
+        return None
+
     def _state_changes(self) -> list[dict]:
         """The ECU's state changes as its status frames reported them, in seconds into the run."""
         logger = getattr(self, "_logger", None)
@@ -444,6 +573,8 @@ class BenchRun:
         verdict = {"outcome": result.outcome, "exit_code": result.exit_code, "error": result.error,
                    "profile": self.p.name, "verdicts": [v.as_dict() for v in result.verdicts],
                    "metrics": metrics, "e2e_bench": self.record.e2e_counters(),
+                   "run": {"mode": result.mode, "sim_s": result.sim_s, "wall_s": result.wall_s,
+                           "speedup": result.speedup},
                    "ecu_state_changes": self._state_changes()}
         try:
             with self.lock:
@@ -484,6 +615,9 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
         else:
             table.add_row(name, f"{v:.4g} {unit}", "", "")
     console.print(table)
+    if res.speedup:
+        console.print(f"lockstep: {res.sim_s:.3f} s simulated in {res.wall_s:.3f} s of wall time "
+                      f"({res.speedup:.1f}x real time)")
     if res.error:
         console.print(f"[red]bench error:[/] {res.error}")
     console.print(f"log: {res.log_path}")

@@ -112,7 +112,8 @@ class _Protocol(RemoteServerProtocol):
     poll_interval = 0.05
 
     def __init__(self, config: dict, websocket: WebSocket, peers: list[_Protocol] | None = None) -> None:
-        self.peers = peers if peers is not None else []
+        self.peers = peers if peers is not None else _Peers()
+        self._order = getattr(self.peers, "order", None) or threading.Lock()
         # frames the socket would not take at once wait here for this client's writer thread,
         # so a client that stops reading never stalls the others
         self._backlog = bytearray()
@@ -177,8 +178,11 @@ class _Protocol(RemoteServerProtocol):
                 logger.info("embedded bus: websocket closed: %s", exc)
                 break
             if isinstance(data, bytearray) and len(data) >= _BINARY_HEADER and data[0] == BINARY_MESSAGE_TYPE:
-                _TIMESTAMP.pack_into(data, 1, time.time())
-                self._fan_out(data)
+                # one frame at a time onto every client, as a CAN bus does: all nodes see the same order
+                # (a frame sent in reply to another reaches everyone after it) and timestamps that rise
+                with self._order:
+                    _TIMESTAMP.pack_into(data, 1, time.time())
+                    self._fan_out(data)
                 continue
             event = self._decode_event(data)
             if event is None:
@@ -268,6 +272,14 @@ class _Handler(ClientRequestHandler):
             logger.info("embedded bus: closed connection to %s", self.address_string())
 
 
+class _Peers(list):
+    """The clients of one server, and the lock that puts their frames in one order."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.order = threading.Lock()
+
+
 class _Server(RemoteServer):
     # Handler threads are joined by server_close() (after stop() closed their sockets).
     daemon_threads = False
@@ -279,6 +291,7 @@ class _Server(RemoteServer):
         self._connections_lock = threading.Lock()
         self.stopping = False
         super().__init__(host, port, **config)
+        self.clients = _Peers()
         self.RequestHandlerClass = _Handler
 
     def server_bind(self) -> None:

@@ -86,7 +86,10 @@ class PlantProcess:
             u = self.u
         for _ in range(periods):
             state = self.plant.step(u, dt)
-        s, span = self.sensors, dt * periods
+        self._send_measurements(state, periods)
+
+    def _send_measurements(self, state, periods: int = 1) -> None:
+        s, span = self.sensors, self.p.plant.frame_period * periods
         force = s["clamp_force"].measure(state.clamp_force, span)
         angle = s["shaft_angle"].measure(state.shaft_angle, span)
         current = s["motor_current"].measure(state.current, span)
@@ -107,6 +110,8 @@ class PlantProcess:
                                           "force": max(0.0, st.clamp_force), "speed": st.speed}))
 
     def run(self, stop: StopFlag) -> dict[str, float]:
+        if self.lockstep:
+            return self.run_lockstep(stop)
         period = self.p.plant.frame_period
         truth_every = max(1, round(self.p.plant.truth_period / period))
         clock = PeriodicClock(period, max_catch_up=self.p.plant.max_catch_up)
@@ -131,3 +136,81 @@ class PlantProcess:
                       "cpu_s": time.process_time() - cpu0, "wall_s": clock.now() - clock.t0,
                       "sim_time_s": self.plant.t, "startup_missed_cycles": startup_missed or 0})
         return stats
+
+    # ------------------------------------------------------------------ lockstep
+    def _wait_frame(self, stop: StopFlag, want_command: bool, want_requests: int, now: float) -> bool:
+        """Receive until an accepted command (want_command) or `want_requests` requests in all; False on stop."""
+        cmd, req = self._cmd, self._req
+        polls = 0
+        while not stop.set:
+            msg = self.bus.recv(0.1)
+            if msg is None:
+                polls += 1
+                if polls % 10 == 0:
+                    stop.check_parent()
+                continue
+            if msg.arbitration_id == req.frame_id and msg.is_extended_id == req.is_extended:
+                self.requests += 1
+            elif msg.arbitration_id == cmd.frame_id and msg.is_extended_id == cmd.is_extended:
+                if self._take_command(msg, now) and want_command:
+                    return True
+            else:
+                self.unknown += 1
+            if not want_command and self.requests >= want_requests:
+                return True
+        return False
+
+    def _take_command(self, msg, now: float) -> bool:
+        try:
+            d = self._cmd.decode(msg)
+        except Exception:  # wrong DLC / garbage
+            self.rejected += 1
+            return False
+        if d.counter is not None and not self.cmd_rx.check(d.counter, d.crc_ok, now).accepted:
+            self.rejected += 1
+            return False
+        self.commands += 1
+        self.u = PlantInput(duty=float(d.values["duty"]) / 100.0, enable=bool(round(d.values.get("enable", 1))))
+        return True
+
+    def run_lockstep(self, stop: StopFlag) -> dict[str, float]:
+        """One period per exchange (see hil.lockstep): step, wait for the tick's request, send, wait for the command.
+
+        A rejected command counts and is waited past: the ECU answers every sensor frame, so
+        a missing one is a broken ECU, and the bench reports the stall.
+        """
+        from hil.lockstep import request_ticks, ticks
+
+        dt = self.p.plant.frame_period
+        truth_every = max(1, round(self.p.plant.truth_period / dt))
+        n = ticks(self.p)
+        self._req = self.codec["request"]
+        self.requests = 0
+        due = [rt.tick for rt in request_ticks(self.p)]
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        self.u = SAFE_INPUT
+        state = self.plant.state
+        need = 0
+        k = 0
+        while k < n and not stop.set:
+            t = k * dt
+            if k > 0:
+                state = self.plant.step(self.u, dt)
+            while need < len(due) and due[need] <= k:
+                need += 1
+            if self.requests < need and not self._wait_frame(stop, False, need, t):
+                break
+            if k % truth_every == 0:
+                self.send_truth()
+            self._send_measurements(state)
+            if not self._wait_frame(stop, True, 0, t):
+                break
+            k += 1
+        wall = time.perf_counter() - wall0
+        while not stop.set:  # the run is over: the bus stays quiet until the bench stops us
+            if self.bus.recv(0.1) is None:
+                stop.check_parent()
+        return {"mode": "lockstep", "ticks": k, "frames_sent": 2 * k + (k + truth_every - 1) // truth_every,
+                "commands": self.commands, "requests": self.requests, "rejected": self.rejected,
+                "frames_unknown": self.unknown, "cpu_s": time.process_time() - cpu0, "wall_s": wall,
+                "sim_time_s": self.plant.t, "speedup": self.plant.t / wall if wall > 0 else 0.0}
