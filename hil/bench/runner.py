@@ -378,6 +378,9 @@ class BenchRun:
                                              frame_period=p.plant.frame_period,
                                              demand=[(t + off, v) for t, v in self.demand],
                                              torque_per_newton=_torque_per_newton(p))
+            if o.lockstep:  # no timing in simulated time: every frame of a tick has the tick's time
+                for name in [m for m in result.metrics if m.startswith(("plant_jitter_", "latency_"))]:
+                    del result.metrics[name]
             for role, rep in result.reports.items():
                 if o.lockstep:  # wall-clock figures would make two identical runs differ
                     break
