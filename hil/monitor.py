@@ -1,0 +1,312 @@
+"""What `hil monitor` knows about the bus: per-message counts, rates, E2E and DLC errors, bus load.
+
+Plain and bus-free: :class:`BusMonitor` is fed python-can ``Message`` objects (from a
+bus, a log or a test) and answers from their timestamps, never from the wall clock
+(``now`` is an argument). Frames are found through the DBC and the bench's role map
+(:class:`hil.can.codec.FrameCodec`): a role's E2E-protected frames go through the
+same :class:`hil.can.e2e.E2EReceiver` the ECU and the plant use, so the monitor counts
+a corrupt, repeated or stale frame exactly as they reject it.
+
+- rate: frames of the message within the sliding window ending at ``now``, over the
+  window (or over the time since the first frame, while that is shorter);
+- bus load: the exact bits on the wire of those frames (stuff bits included,
+  :func:`hil.can.busload.frame_bits`) over the same span, at the bitrate;
+- last signals: decoded with the DBC on demand (physical values with units, enums by
+  label), so a fast bus costs one E2E check per frame, not one full decode.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import can
+from cantools.database.can import Database
+from cantools.database.can import Message as DbcMessage
+
+from hil.can.busload import frame_bits
+from hil.can.codec import FrameCodec, RoleCodec
+from hil.can.e2e import E2EReceiver
+from hil.can.roles import DEFAULT_ROLES, RoleMap
+
+DEFAULT_WINDOW = 1.0  # s
+DEFAULT_BITRATE = 1_000_000  # bit/s, the bench's nominal bus
+
+
+def role_codec_for(db: Database, roles: RoleMap | None = None, *, dbc_path: str = "") -> FrameCodec:
+    """The roles of a DBC the monitor can know: every role of the map whose message and signals fit it.
+
+    The monitor needs no role (it shows any DBC), so a role that does not fit a foreign
+    DBC is left out rather than refused; :attr:`FrameCodec.roles` says which remain.
+    """
+    roles = roles or RoleMap(dict(DEFAULT_ROLES))
+    fitting = {}
+    for name, spec in roles.roles.items():
+        try:
+            FrameCodec(db, RoleMap({name: spec}), dbc_path=dbc_path, required_roles=())
+        except Exception:  # DbcError for a missing signal or E2E data ID; the role is not this DBC's
+            continue
+        fitting[name] = spec
+    return FrameCodec(db, RoleMap(fitting), dbc_path=dbc_path, required_roles=())
+
+
+@dataclass
+class MessageStats:
+    """Everything seen of one arbitration ID."""
+
+    frame_id: int
+    is_extended: bool
+    dbc: DbcMessage | None = None
+    role: RoleCodec | None = None
+    count: int = 0
+    dlc_errors: int = 0
+    remote_frames: int = 0
+    e2e: E2EReceiver | None = None
+    last_time: float | None = None
+    last_data: bytes = b""
+    _times: deque[float] = field(default_factory=deque, repr=False)
+
+    @property
+    def name(self) -> str | None:
+        return self.dbc.name if self.dbc is not None else None
+
+    @property
+    def known(self) -> bool:
+        return self.dbc is not None
+
+    @property
+    def crc_errors(self) -> int:
+        return self.e2e.counters.crc_error if self.e2e else 0
+
+    @property
+    def counter_errors(self) -> int:
+        """Frames rejected for their alive counter: repeated, or a jump past the receiver's limit."""
+        return self.e2e.counters.repeated + self.e2e.counters.wrong_sequence if self.e2e else 0
+
+    @property
+    def lost(self) -> int:
+        """Frames missing between accepted ones (counter steps of 2..max_delta)."""
+        return self.e2e.counters.lost if self.e2e else 0
+
+
+@dataclass(frozen=True)
+class Row:
+    """One message, as the table shows it."""
+
+    frame_id: int
+    is_extended: bool
+    name: str | None
+    role: str | None
+    sender: str | None
+    count: int
+    rate: float  # Hz over the window
+    dlc_errors: int
+    crc_errors: int | None  # None: the message carries no E2E
+    counter_errors: int | None
+    lost: int | None
+    signals: str  # last decoded signals, or the raw bytes / the decode problem
+
+    @property
+    def id_text(self) -> str:
+        return f"0x{self.frame_id:08X}" if self.is_extended else f"0x{self.frame_id:03X}"
+
+
+class BusMonitor:
+    """Per-message statistics of a stream of frames (see the module's docstring)."""
+
+    def __init__(self, codec: FrameCodec, *, bitrate: float = DEFAULT_BITRATE, window: float = DEFAULT_WINDOW,
+                 e2e_max_delta: int = 3):
+        if window <= 0:
+            raise ValueError(f"window must be > 0 s, not {window}")
+        if bitrate <= 0:
+            raise ValueError(f"bitrate must be > 0 bit/s, not {bitrate}")
+        self.codec = codec
+        self.db: Database = codec.db
+        self.bitrate = float(bitrate)
+        self.window = float(window)
+        self.e2e_max_delta = e2e_max_delta
+        self.messages: dict[tuple[int, bool], MessageStats] = {}
+        self.total = 0
+        self.error_frames = 0
+        self.first_time: float | None = None
+        self.latest_time: float | None = None
+        self._bits: deque[tuple[float, int]] = deque()  # (timestamp, bits) of the window's frames
+        self._status_role = codec.get("status")
+
+    # ------------------------------------------------------------ input
+    def add(self, msg: can.Message) -> None:
+        t = float(msg.timestamp)
+        if self.first_time is None:
+            self.first_time = t
+        if self.latest_time is None or t > self.latest_time:
+            self.latest_time = t
+        self.total += 1
+        if msg.is_error_frame:
+            self.error_frames += 1
+            return
+        key = (msg.arbitration_id, bool(msg.is_extended_id))
+        st = self.messages.get(key)
+        if st is None:
+            st = self.messages[key] = self._new_stats(*key)
+        st.count += 1
+        st.last_time = t
+        st._times.append(t)
+        _prune(st._times, t - self.window)
+        if msg.is_remote_frame:  # a DLC but no data on the wire: nothing to decode or check
+            st.remote_frames += 1
+            bits = frame_bits(msg.arbitration_id, bytes(msg.dlc), msg.is_extended_id, True)
+        else:
+            bits = frame_bits(msg.arbitration_id, bytes(msg.data), msg.is_extended_id)
+        self._bits.append((t, bits))
+        _prune(self._bits, t - self.window, key=0)
+        if msg.is_remote_frame:
+            return
+        data = bytes(msg.data)
+        st.last_data = data
+        if st.dbc is None:
+            return
+        if len(data) != st.dbc.length:
+            st.dlc_errors += 1
+            return
+        if st.e2e is not None and st.role is not None:
+            decoded = st.role.decode(msg)
+            st.e2e.check(int(decoded.counter or 0), decoded.crc_ok, t)
+
+    def add_all(self, msgs: Iterable[can.Message]) -> None:
+        for m in msgs:
+            self.add(m)
+
+    def _new_stats(self, frame_id: int, is_extended: bool) -> MessageStats:
+        try:
+            dbc = self.db.get_message_by_frame_id(frame_id, is_extended)
+        except KeyError:
+            dbc = None
+        if dbc is not None and dbc.is_extended_frame != is_extended:
+            dbc = None  # same number, other ID format: not this message
+        rc = self.codec.by_id.get((frame_id, is_extended))
+        e2e = E2EReceiver(rc.name, timeout=max(rc.cycle_time_s * 10, 0.1), max_delta=self.e2e_max_delta) \
+            if rc is not None and rc.e2e else None
+        return MessageStats(frame_id, is_extended, dbc=dbc, role=rc, e2e=e2e)
+
+    # ------------------------------------------------------------ figures
+    def _span(self, now: float) -> float:
+        """The window, or the time since the first frame while that is shorter (at least a tenth of the
+        window: one frame just seen is not a rate of a million Hz)."""
+        if self.first_time is None:
+            return self.window
+        return max(min(self.window, now - self.first_time), self.window / 10)
+
+    def rate(self, key: tuple[int, bool] | int, now: float | None = None) -> float:
+        """Frames per second of one message over the window ending at now (default: the latest frame)."""
+        st = self.messages.get(key if isinstance(key, tuple) else (key, False))
+        if st is None:
+            return 0.0
+        now = self._now(now)
+        start = now - self.window
+        return sum(1 for x in st._times if start < x <= now) / self._span(now)
+
+    def bus_load(self, now: float | None = None) -> float:
+        """Fraction of the bitrate the window's frames occupied on the wire (stuff bits and interframe space
+        included)."""
+        now = self._now(now)
+        start = now - self.window
+        return sum(b for t, b in self._bits if start < t <= now) / (self._span(now) * self.bitrate)
+
+    def _now(self, now: float | None) -> float:
+        if now is not None:
+            return now
+        return self.latest_time if self.latest_time is not None else 0.0
+
+    @property
+    def unknown_frames(self) -> int:
+        return sum(st.count for st in self.messages.values() if not st.known)
+
+    @property
+    def unknown_ids(self) -> int:
+        return sum(1 for st in self.messages.values() if not st.known)
+
+    def counts(self, name: str) -> MessageStats:
+        """The statistics of one DBC message by name (KeyError listing those seen)."""
+        for st in self.messages.values():
+            if st.name == name:
+                return st
+        seen = ", ".join(sorted(st.name for st in self.messages.values() if st.name)) or "none"
+        raise KeyError(f"no frame of message {name!r} seen; seen: {seen}")
+
+    def ecu_state(self) -> dict[str, str] | None:
+        """The ECU_Status role's latest State, FaultCode and ActiveController, by their DBC labels."""
+        rc = self._status_role
+        if rc is None:
+            return None
+        st = self.messages.get((rc.frame_id, rc.is_extended))
+        if st is None or len(st.last_data) != rc.length:
+            return None
+        values = _decode(rc.dbc_message, st.last_data)
+        if values is None:
+            return None
+        out = {}
+        for f in ("state", "fault_code", "active_controller"):
+            sig = rc.spec.signals.get(f)
+            if sig is not None and sig in values:
+                out[f] = str(values[sig])
+        return out
+
+    def rows(self, now: float | None = None) -> list[Row]:
+        """One row per arbitration ID seen, known messages first, each group by ID."""
+        now = self._now(now)
+        out = []
+        for key in sorted(self.messages, key=lambda k: (not self.messages[k].known, k[1], k[0])):
+            st = self.messages[key]
+            e2e = st.e2e is not None
+            out.append(Row(st.frame_id, st.is_extended, st.name, st.role.role if st.role else None,
+                           (st.dbc.senders[0] if st.dbc is not None and st.dbc.senders else None),
+                           st.count, self.rate(key, now), st.dlc_errors,
+                           st.crc_errors if e2e else None, st.counter_errors if e2e else None,
+                           st.lost if e2e else None, self._signals_text(st)))
+        return out
+
+    def _signals_text(self, st: MessageStats) -> str:
+        if st.count == st.remote_frames:
+            return "(remote frames)"
+        if st.dbc is None:
+            return st.last_data.hex(" ")
+        if len(st.last_data) != st.dbc.length:
+            return f"DLC {len(st.last_data)}, expected {st.dbc.length}: {st.last_data.hex(' ')}"
+        values = _decode(st.dbc, st.last_data)
+        if values is None:
+            return f"undecodable: {st.last_data.hex(' ')}"
+        hide = set()
+        if st.role is not None and st.role.e2e:  # the E2E columns say what counter and CRC do
+            hide = {st.role.spec.signals["counter"], st.role.spec.signals["crc"]}
+        parts = []
+        for sig in st.dbc.signals:
+            if sig.name in hide or sig.name not in values:
+                continue
+            v = values[sig.name]
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                text = f"{v:.6g}" + (f" {sig.unit}" if sig.unit else "")
+            else:
+                text = str(v)
+            parts.append(f"{sig.name}={text}")
+        return ", ".join(parts)
+
+
+def _prune(items: deque, older_than: float, key: int | None = None) -> None:
+    """Drop items (times, or tuples with the time at index key) at or before older_than."""
+    if key is None:
+        while items and items[0] <= older_than:
+            items.popleft()
+    else:
+        while items and items[0][key] <= older_than:
+            items.popleft()
+
+
+def _decode(dbc: DbcMessage, data: bytes) -> dict | None:
+    try:
+        return dbc.decode(data, decode_choices=True, scaling=True)
+    except Exception:  # cantools raises DecodeError/ValueError on data that does not fit
+        return None
+
+
+__all__ = ["BusMonitor", "MessageStats", "Row", "role_codec_for", "DEFAULT_WINDOW", "DEFAULT_BITRATE"]
