@@ -299,3 +299,29 @@ def test_hil_monitor_on_the_embedded_bus():
     expected = (200 * frame_bits(0x120, bytes(8)) + 100 * frame_bits(0x100, bytes(4))
                 + 20 * frame_bits(0x200, bytes(8)) + 10 * frame_bits(0x7FF, bytes(2))) / 1e6 * 100
     assert load == pytest.approx(expected, rel=0.25), out
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_the_monitor_cleanly_with_its_table():
+    import signal
+
+    with EmbeddedBusServer() as server:
+        client = open_bus(server.spec)
+        try:
+            proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "monitor", "--bus", str(server.spec),
+                                     "--no-live"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            try:
+                assert "watching" in proc.stderr.readline()  # the bus is open: frames from now on are seen
+                for k in range(20):
+                    client.send(sensors(k % 15, 0.0))
+                time.sleep(0.5)
+                proc.send_signal(signal.SIGINT)
+                out, err = proc.communicate(timeout=20)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.communicate()
+        finally:
+            client.shutdown()
+    assert proc.returncode == 0, err
+    assert _table(out)["PLANT_Sensors"][4] == "20"
