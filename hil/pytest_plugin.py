@@ -295,6 +295,8 @@ class HilBench:
         entry.pids = _pids(bench, res.reports)
         entry.result = BenchResult(res, prof.name, entry.pids)
         self._node.user_properties.append(("hil_run", entry.line()))
+        if res.outcome == "ABORTED":  # the bench ended the run cleanly on Ctrl-C; pytest must stop too
+            raise KeyboardInterrupt
         return entry.result
 
 

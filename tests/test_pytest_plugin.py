@@ -265,3 +265,50 @@ def test_metric_returns_the_value_as_the_run_computed_it():
     res = BenchResult(RunResult("PASS", 0, Path("x.mcap"), metrics={"bus_load": 0.31, "overshoot": math.nan}),
                       "p", {})
     assert res.metric("bus_load") == 0.31 and math.isnan(res.metric("overshoot"))
+
+
+def _processes_naming(text: str) -> list[int]:
+    """PIDs of the processes whose command line contains text (Linux /proc)."""
+    pids = []
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/cmdline", "rb") as f:
+                    if text.encode() in f.read():
+                        pids.append(int(name))
+            except OSError:
+                pass
+    return pids
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_a_run_stops_the_session_and_its_processes(pytester: pytest.Pytester):
+    import signal
+    import time
+
+    _user_project(pytester)
+    pytester.makepyfile(test_user="""
+        def test_run(hil_bench):
+            hil_bench.run("profiles/iepb_smc_492.toml", lockstep=False)
+
+        def test_after():
+            pass
+        """)
+    profile = str(pytester.path / "profiles")  # in the plant's and the ECU's command lines
+    proc = subprocess.Popen([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", str(pytester.path)],
+                            cwd=pytester.path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(_processes_naming(profile)) < 2 and time.monotonic() < deadline:  # plant and ECU are up
+            time.sleep(0.05)
+        assert len(_processes_naming(profile)) >= 2
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == pytest.ExitCode.INTERRUPTED, out
+    assert "KeyboardInterrupt" in out and "test_after" not in out and "passed" not in out
+    assert not _processes_naming(profile)
