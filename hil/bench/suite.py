@@ -1,0 +1,770 @@
+"""Suites: many bench runs from one file, N at a time, one MCAP per case and one summary.
+
+A suite file (TOML) lists cases and/or grids of cases::
+
+    [suite]
+    name = "iepb_sweep"                  # default: the file's name
+    description = "SMC, bang-bang and NP over the target"
+    set = { duration = "1.6 s" }         # overrides for every case (optional)
+
+    [[cases]]                            # one case
+    profile = "../bench_profiles/iepb_smc_492.toml"   # relative to this file's folder
+    name = "smc_492_mu04"                # optional; default: the profile's name + the set values
+    set = { "plant.screw_friction" = 0.4 }
+
+    [[grids]]                            # the cartesian product of its axes
+    profile = "../bench_profiles/iepb_smc_492.toml"   # or a list of profiles: one more axis
+    name = "sweep"                       # optional prefix of the case names (default: the profile's name)
+    set = { "plant.supply_voltage" = "12 V" }          # fixed for every case of the grid (optional)
+    [grids.axes]
+    "request.target" = [300, 350, 400, 450, 500]
+    controller = ["smc", "bangbang", "np"]
+    seed = [1, 2, 3]                     # Monte Carlo
+
+Keys and values are `hil run --set` overrides (see :func:`hil.profile.load_profile`):
+dotted profile keys with their short forms (`target`, `controller`, `seed`, `duration`),
+values as in a profile (`"450 rad"`) or bare numbers in the key's SI unit (`450` is rad on
+an IEPB, Nm on a FIXEWB torque profile). A case's overrides are, in this order (a later
+one wins): the suite's `set`, the case's or grid's `set`, the grid's axes, then `hil suite
+--set`. Grid cases are named `<prefix>-<key>=<value>-...` with the last part of each axis
+key (`sweep-target=300-controller=np-seed=1`); names are file names, unique in the suite.
+
+Every case is checked (its profile loaded with its overrides) before anything runs; bad
+input is an InputError (exit 2) naming the suite file, the case and the key. Each case is
+then one `hil run PROFILE --lockstep --no-live --set ... --log OUT/cases/<case>.mcap`
+subprocess in its own process group, `jobs` at a time, each on its own bus (with no bus
+given every `hil run` starts its own embedded bus on a free port; where vcan0 is the
+default and several run at once the suite hosts one embedded bus per case). A failed case
+never stops the others. A case still running far past its profile's duration
+(`case_timeout`, default 60 s + 5 x the duration) gets SIGINT, then SIGTERM, then SIGKILL
+to its process group and is an ERROR "timed out". Ctrl-C (SIGINT to the suite) sends SIGINT
+to the process group of every running case (they finish their logs as ABORTED), starts no
+more cases (NOT_RUN) and writes the summary; a second Ctrl-C sends SIGTERM.
+
+Results come from each case's log (`/bench/verdict`), else from its exit code and the tail
+of its stderr (kept in OUT/cases/<case>.stderr.txt). OUT/summary.json (rewritten after
+every case, so a killed suite keeps what finished), OUT/summary.csv; the format of
+summary.json is the contract `hil report` reads (hil/report/summary.py).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import itertools
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+)
+from rich.table import Table
+
+from hil.errors import (
+    EXIT_BENCH,
+    EXIT_FAIL,
+    EXIT_PASS,
+    InputError,
+    LogError,
+    ProfileError,
+)
+from hil.profile import _key_line, load_profile, parse_override
+
+PASS, FAIL, ERROR, ABORTED, NOT_RUN = "PASS", "FAIL", "ERROR", "ABORTED", "NOT_RUN"
+EXIT_INTERRUPTED = 130
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]*$")
+_SCALARS = (str, int, float, bool)
+
+
+class SuiteError(InputError):
+    """A suite file that does not validate (exit 2)."""
+
+
+# ---------------------------------------------------------------- the suite file
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    profile: Path  # resolved
+    params: dict[str, Any]  # the suite's own keys for this case, values as written (for tables and plots)
+    overrides: tuple[str, ...]  # every "KEY=VALUE" handed to `hil run --set`, in order
+    profile_name: str = ""
+    actuator: str = ""
+    duration: float = 0.0  # the profile's, with the overrides
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    path: Path
+    description: str
+    cases: tuple[Case, ...]
+
+
+def value_text(v: Any) -> str:
+    """A suite value as the VALUE of a `--set KEY=VALUE` that reads back to the same value."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, str):
+        bare = v == v.strip() and "\n" not in v and parse_override(f"k={v}")[1] == v
+        return v if bare else json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(json.dumps(x) if isinstance(x, str) else value_text(x) for x in v) + "]"
+    raise TypeError(f"cannot pass {type(v).__name__} {v!r} as an override")
+
+
+def _param(v: Any) -> Any:
+    """A value for summary.json's params: numbers and strings as written, anything else as its TOML text."""
+    return v if isinstance(v, (int, float, str)) and not isinstance(v, bool) else value_text(v)
+
+
+def _slug(v: Any) -> str:
+    text = value_text(v) if not isinstance(v, str) else v
+    return re.sub(r"[^A-Za-z0-9._+=-]", "_", text.replace(" ", "")) or "_"
+
+
+class _SuiteReader:
+    def __init__(self, path: Path, text: str):
+        self.path, self.text = path, text
+
+    def err(self, key: str, message: str, expected: str | None = None) -> SuiteError:
+        return SuiteError(message, file=str(self.path), key=key, expected=expected, line=_key_line(self.text, key))
+
+    def table(self, obj: Any, key: str, allowed: tuple[str, ...]) -> dict[str, Any]:
+        if not isinstance(obj, dict):
+            raise self.err(key, f"got {type(obj).__name__}", "a table")
+        for k in obj:
+            if k not in allowed:
+                raise self.err(f"{key}.{k}" if key else k, "unknown key", "one of " + ", ".join(allowed))
+        return obj
+
+    def string(self, obj: dict, key: str, k: str, default: str | None = None) -> str:
+        v = obj.get(k, default)
+        if not isinstance(v, str):
+            raise self.err(f"{key}.{k}", "missing" if v is None else f"got {type(v).__name__} {v!r}", "a string")
+        return v
+
+    def overrides(self, obj: dict, key: str) -> dict[str, Any]:
+        sets = self.table(obj.get("set", {}), f"{key}.set", tuple(obj.get("set", {}) or ()))
+        for k, v in sets.items():
+            self.value(v, f"{key}.set.{k}")
+        return dict(sets)
+
+    def value(self, v: Any, key: str) -> None:
+        if isinstance(v, _SCALARS) or (isinstance(v, list) and all(isinstance(x, _SCALARS) for x in v)):
+            return
+        raise self.err(key, f"got {type(v).__name__} {v!r}", "a number, a string (e.g. \"450 rad\"), true/false "
+                       "or a list of them")
+
+    def profiles(self, obj: dict, key: str) -> list[Path]:
+        raw = obj.get("profile")
+        items = raw if isinstance(raw, list) and raw else [raw]
+        out = []
+        for p in items:
+            if not isinstance(p, str) or not p:
+                raise self.err(f"{key}.profile", "missing" if p is None else f"got {p!r}",
+                               "a profile path relative to the suite file (or a list of them)")
+            out.append((self.path.parent / p).resolve())
+        return out
+
+
+def load_suite(path: str | Path, extra: Sequence[str] = (), *, check: bool = True) -> Suite:
+    """Read a suite file, expand its grids and (check=True) load every case's profile with its overrides.
+
+    extra: `hil suite --set` items, applied after the suite's own. Any problem: SuiteError or
+    InputError (exit 2) naming the suite file, the case and the key.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SuiteError("suite file not found", file=str(path), expected="a TOML suite file, e.g. "
+                         "suites/example.toml") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SuiteError(f"cannot read the suite file: {exc}", file=str(path)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        raise SuiteError(f"not valid TOML: {exc}", file=str(path), line=int(m.group(1)) if m else None) from None
+    path = path.resolve()
+    r = _SuiteReader(path, text)
+    r.table(data, "", ("suite", "cases", "grids"))
+    head = r.table(data.get("suite", {}), "suite", ("name", "description", "set"))
+    name = r.string(head, "suite", "name", path.stem)
+    description = r.string(head, "suite", "description", "")
+    common = [f"{k}={value_text(v)}" for k, v in r.overrides(head, "suite").items()]
+    extra = list(extra)
+
+    cases: list[tuple[Case, str]] = []  # (case, where it came from, for messages)
+    names: dict[str, str] = {}
+
+    def add(case_name: str | None, base: str, profile: Path, params: dict[str, Any], where: str) -> None:
+        if case_name is None:
+            case_name, n = base, 1
+            while case_name in names:
+                n += 1
+                case_name = f"{base}-{n}"
+        elif case_name in names:
+            raise r.err(where.split(" ")[0] + ".name", f"case name {case_name!r} is taken by {names[case_name]}",
+                        "a name unique in the suite")
+        names[case_name] = where
+        overrides = (*common, *(f"{k}={value_text(v)}" for k, v in params.items()), *extra)
+        cases.append((Case(name=case_name, profile=profile, params={k: _param(v) for k, v in params.items()},
+                           overrides=overrides), where))
+
+    def label(prefix: str, values: dict[str, Any], short: dict[str, str]) -> str:
+        return "-".join([prefix, *(f"{short[k]}={_slug(v)}" for k, v in values.items())])
+
+    def name_of(obj: dict, key: str) -> str | None:
+        v = obj.get("name")
+        if v is not None and (not isinstance(v, str) or not _NAME.match(v)):
+            raise r.err(f"{key}.name", f"got {v!r}", "a file name: letters, digits and . _ + = - (no spaces)")
+        return v
+
+    raw_cases = data.get("cases", [])
+    if not isinstance(raw_cases, list):
+        raise r.err("cases", "must be an array of tables", "[[cases]] entries")
+    for i, c in enumerate(raw_cases):
+        key = f"cases[{i}]"
+        r.table(c, key, ("profile", "name", "set"))
+        if isinstance(c.get("profile"), list):
+            raise r.err(f"{key}.profile", "a case runs one profile", "a path (for several profiles use [[grids]])")
+        (profile,) = r.profiles(c, key)
+        case_name = name_of(c, key)
+        sets = r.overrides(c, key)
+        add(case_name, label(_profile_stem(profile), sets, _short_keys(sets)), profile, sets, key)
+
+    raw_grids = data.get("grids", [])
+    if not isinstance(raw_grids, list):
+        raise r.err("grids", "must be an array of tables", "[[grids]] entries")
+    for j, g in enumerate(raw_grids):
+        key = f"grids[{j}]"
+        r.table(g, key, ("profile", "name", "set", "axes"))
+        profiles = r.profiles(g, key)
+        prefix = name_of(g, key)
+        sets = r.overrides(g, key)
+        axes = r.table(g.get("axes", {}), f"{key}.axes", tuple(g.get("axes", {}) or ()))
+        if not axes:
+            raise r.err(f"{key}.axes", "a grid without axes", "[grids.axes] with KEY = [values, ...]")
+        for k, values in axes.items():
+            if not isinstance(values, list) or not values:
+                raise r.err(f"{key}.axes.{k}", f"got {values!r}", "a non-empty list of values, e.g. [300, 400]")
+            for v in values:
+                r.value(v, f"{key}.axes.{k}")
+            if k in sets:
+                raise r.err(f"{key}.axes.{k}", "the key is also in the grid's set", "each key in set or in axes")
+        short = _short_keys({**sets, **axes})
+        for profile in profiles:
+            # a named grid: <name>[-<profile>]-<axes>; unnamed: <profile>-<its set values>-<axes>
+            if prefix is None:
+                head = label(_profile_stem(profile), sets, short)
+            else:
+                head = f"{prefix}-{_profile_stem(profile)}" if len(profiles) > 1 else prefix
+            for combo in itertools.product(*axes.values()):
+                point = dict(zip(axes, combo))
+                where = f"{key} ({', '.join(f'{k}={value_text(v)}' for k, v in point.items())})"
+                add(None, label(head, point, short), profile, {**sets, **point}, where)
+
+    if not cases:
+        raise r.err("cases", "the suite has no cases", "[[cases]] and/or [[grids]] entries")
+    if not check:
+        return Suite(name=name, path=path, description=description, cases=tuple(c for c, _ in cases))
+    checked, problems = [], []
+    for case, where in cases:
+        try:
+            p = load_profile(case.profile, case.overrides)
+        except ProfileError as exc:
+            problems.append(f"case '{case.name}' ({where}): {exc}")
+            continue
+        checked.append(Case(name=case.name, profile=case.profile, params=case.params, overrides=case.overrides,
+                            profile_name=p.name, actuator=p.actuator, duration=p.duration))
+    if problems:
+        more = f" (and {len(problems) - 1} more cases that do not load)" if len(problems) > 1 else ""
+        raise SuiteError(problems[0] + more, file=str(path))
+    return Suite(name=name, path=path, description=description, cases=tuple(checked))
+
+
+def _profile_stem(profile: Path) -> str:
+    return re.sub(r"[^A-Za-z0-9._+=-]", "_", profile.stem)
+
+
+def _short_keys(params: dict[str, Any]) -> dict[str, str]:
+    """Each key -> its last dotted part for case names, the whole key where two would clash."""
+    last = {k: k.rsplit(".", 1)[-1] for k in params}
+    clash = {v for v in last.values() if list(last.values()).count(v) > 1}
+    return {k: (k if last[k] in clash else last[k]) for k in params}
+
+
+# ---------------------------------------------------------------- results
+
+@dataclass
+class CaseResult:
+    case: Case
+    outcome: str = NOT_RUN
+    exit_code: int | None = None
+    error: str | None = None
+    log: Path | None = None
+    wall_s: float | None = None
+    metrics: dict[str, float | None] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)
+    verdicts: list[dict[str, Any]] = field(default_factory=list)
+
+    def as_dict(self, base: Path) -> dict[str, Any]:
+        c = self.case
+        log = None
+        if self.log is not None and self.log.exists():
+            log = os.path.relpath(self.log, base)
+        return {"name": c.name, "profile": str(c.profile), "profile_name": c.profile_name, "actuator": c.actuator,
+                "params": dict(c.params), "overrides": list(c.overrides), "outcome": self.outcome,
+                "exit_code": self.exit_code, "error": self.error, "log": log,
+                "wall_s": None if self.wall_s is None else round(self.wall_s, 3),
+                "metrics": {k: _finite(v) for k, v in self.metrics.items()}, "units": dict(self.units),
+                "verdicts": [_json_safe(v) for v in self.verdicts]}
+
+
+def _finite(v: Any) -> float | None:
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+
+
+def _json_safe(obj: Any) -> Any:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def read_verdict(log: Path) -> tuple[dict[str, Any] | None, str | None]:
+    """The last /bench/verdict record of a run log, or (None, why not)."""
+    from hil.log.reader import RunLogReader
+
+    if not log.exists():
+        return None, "no log was written"
+    try:
+        with RunLogReader(log) as reader:
+            records = [rec for _, rec in reader.iter_json("/bench/verdict")]
+    except (LogError, OSError) as exc:
+        return None, f"the log is unreadable: {exc}"
+    if not records:
+        return None, "the log has no /bench/verdict record"
+    return records[-1], None
+
+
+def failed_verdicts_text(verdicts: list[dict[str, Any]]) -> str:
+    parts = []
+    for v in verdicts:
+        if v.get("passed") is False:
+            unit = v.get("unit") or ""
+            unit = "" if unit == "1" else f" {unit}"
+            value = v.get("value")
+            got = "not measured" if value is None else f"{value:.4g}{unit}"
+            lim = " and ".join(x for x in (f">= {v['min']:g}" if v.get("min") is not None else "",
+                                           f"<= {v['max']:g}" if v.get("max") is not None else "") if x)
+            parts.append(f"{v.get('metric') or v.get('name')} = {got} (limits {lim}{unit})")
+    return "failed verdicts: " + "; ".join(parts) if parts else "failed"
+
+
+def _stderr_tail(path: Path, n: int = 800) -> str:
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace").strip()
+    except OSError:
+        return ""
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    errors = [ln for ln in lines if ln.startswith("hil ") and (": error:" in ln or "internal error:" in ln)]
+    if errors:
+        return errors[-1][-n:]
+    return "\n".join(lines[-12:])[-n:]
+
+
+# ---------------------------------------------------------------- running
+
+@dataclass
+class SuiteOptions:
+    out_dir: Path
+    jobs: int = 1
+    lockstep: bool = True
+    bus_argv: tuple[str, ...] = ()  # bus flags handed to every case (a given bus: jobs must be 1)
+    own_buses: bool = False  # host one embedded bus per case (vcan0 is the default here and jobs > 1)
+    live: bool = True
+    console: Console | None = None
+    case_timeout: float | None = None  # None: 60 s + 5 x the profile's duration
+    grace: float = 20.0  # after Ctrl-C, how long running cases get to finish their logs before SIGTERM
+    kill_wait: float = 5.0  # between SIGINT, SIGTERM and SIGKILL to a case's process group
+
+
+@dataclass
+class SuiteResult:
+    suite: Suite
+    results: list[CaseResult]
+    started: str
+    wall_s: float
+    interrupted: bool
+    out_dir: Path
+    summary_path: Path
+    csv_path: Path
+    mode: str = "lockstep"
+
+    @property
+    def exit_code(self) -> int:
+        return suite_exit_code([r.outcome for r in self.results], self.interrupted)
+
+    def summary(self) -> dict[str, Any]:
+        return summary_dict(self.suite, self.results, started=self.started, wall_s=self.wall_s,
+                            interrupted=self.interrupted, mode=self.mode, base=self.out_dir, complete=True)
+
+
+def suite_exit_code(outcomes: list[str], interrupted: bool) -> int:
+    if interrupted:
+        return EXIT_INTERRUPTED
+    if any(o in (ERROR, ABORTED, NOT_RUN) for o in outcomes):
+        return EXIT_BENCH
+    if any(o == FAIL for o in outcomes):
+        return EXIT_FAIL
+    return EXIT_PASS
+
+
+def summary_dict(suite: Suite, results: list[CaseResult], *, started: str, wall_s: float, interrupted: bool,
+                 mode: str, base: Path, complete: bool) -> dict[str, Any]:
+    counts = {o: sum(r.outcome == o for r in results) for o in (PASS, FAIL, ERROR, ABORTED, NOT_RUN)}
+    return {"suite": suite.name, "suite_path": str(suite.path), "description": suite.description, "mode": mode,
+            "started": started, "wall_s": round(wall_s, 3), "interrupted": interrupted, "complete": complete,
+            "counts": counts, "exit_code": suite_exit_code([r.outcome for r in results], interrupted)
+            if complete else None,
+            "cases": [r.as_dict(base) for r in results]}
+
+
+def write_summary(out_dir: Path, summary: dict[str, Any]) -> tuple[Path, Path]:
+    """OUT/summary.json and OUT/summary.csv, each replaced whole (never half written)."""
+    json_path, csv_path = out_dir / "summary.json", out_dir / "summary.csv"
+    _replace(json_path, json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    _replace(csv_path, summary_csv(summary))
+    return json_path, csv_path
+
+
+def summary_csv(summary: dict[str, Any]) -> str:
+    """One row per case: name, profile_name, outcome, exit_code, each param, each metric, error, wall_s, log."""
+    cases = summary["cases"]
+    params = list(dict.fromkeys(k for c in cases for k in c["params"]))
+    metrics = list(dict.fromkeys(k for c in cases for k in c["metrics"]))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["name", "profile_name", "outcome", "exit_code", *params, *metrics, "error", "wall_s", "log"])
+    for c in cases:
+        w.writerow([c["name"], c["profile_name"], c["outcome"], "" if c["exit_code"] is None else c["exit_code"],
+                    *(c["params"].get(k, "") for k in params),
+                    *("" if c["metrics"].get(k) is None else repr(c["metrics"][k]) for k in metrics),
+                    c["error"] or "", "" if c["wall_s"] is None else c["wall_s"], c["log"] or ""])
+    return buf.getvalue()
+
+
+def _replace(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+class _Running:
+    """One case's `hil run` subprocess, in its own process group (pgid = its pid)."""
+
+    def __init__(self, case: Case, proc: subprocess.Popen, log: Path, stderr: Path, timeout: float,
+                 bus: Any = None):
+        self.case, self.proc, self.log, self.stderr_path, self.bus = case, proc, log, stderr, bus
+        self.started = time.monotonic()
+        self.deadline = self.started + timeout
+        self.timeout = timeout
+        self.timed_out = False
+        self.stage = 0  # signals sent so far at the deadline: 1 SIGINT, 2 SIGTERM, 3 SIGKILL
+        self.interrupted = False
+
+    def exited(self) -> bool:
+        """Has the leader exited? Not reaped yet, so the pgid stays ours while we clean up the group."""
+        if hasattr(os, "waitid"):
+            try:
+                return os.waitid(os.P_PID, self.proc.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
+            except ChildProcessError:  # reaped already
+                return True
+        return self.proc.poll() is not None
+
+    def signal_group(self, sig: int) -> None:
+        """Send sig to this case's process group: only ever the group of a process we started and not yet reaped."""
+        if self.proc.returncode is not None:
+            return
+        try:
+            if hasattr(os, "killpg"):
+                os.killpg(self.proc.pid, sig)
+            else:  # pragma: no cover  (no process groups: the leader alone)
+                self.proc.send_signal(sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def reap(self) -> int:
+        self.signal_group(signal.SIGKILL)  # anything the case left behind in its group (the leader is a zombie)
+        rc = self.proc.wait(10.0)
+        if self.bus is not None:
+            with contextlib.suppress(Exception):
+                self.bus.close()
+        return rc
+
+
+class SuiteRun:
+    def __init__(self, suite: Suite, opts: SuiteOptions):
+        self.suite, self.o = suite, opts
+        self.console = opts.console or Console(stderr=True)
+        self.cases_dir = opts.out_dir / "cases"
+        self.results = {c.name: CaseResult(case=c) for c in suite.cases}
+        self._interrupts = 0
+        self._stopping = False
+        self._started_iso = datetime.now(timezone.utc).astimezone().isoformat(timespec="seconds")
+        self._t0 = time.monotonic()
+
+    @property
+    def mode(self) -> str:
+        return "lockstep" if self.o.lockstep else "realtime"
+
+    def timeout_for(self, case: Case) -> float:
+        return self.o.case_timeout if self.o.case_timeout is not None else 60.0 + 5.0 * case.duration
+
+    def argv(self, case: Case, log: Path, bus_argv: Sequence[str]) -> list[str]:
+        argv = [sys.executable, "-m", "hil.cli.main", "run", str(case.profile), "--no-live",
+                "--log", str(log), "--out", str(self.cases_dir)]
+        if self.o.lockstep:
+            argv.append("--lockstep")
+        for item in case.overrides:
+            argv += ["--set", item]
+        return argv + list(bus_argv)  # last: --bus-kwargs takes several values
+
+    # ------------------------------------------------------------ one case
+    def _start(self, case: Case) -> _Running:
+        log = self.cases_dir / f"{case.name}.mcap"
+        stderr = self.cases_dir / f"{case.name}.stderr.txt"
+        for stale in (log, stderr, self.cases_dir / f"{case.name}.stdout.txt"):
+            with contextlib.suppress(FileNotFoundError):
+                stale.unlink()
+        bus, bus_argv = None, list(self.o.bus_argv)
+        if self.o.own_buses:
+            from hil.can.embedded import start_embedded_bus_process
+
+            bus = start_embedded_bus_process()
+            bus_argv = bus.spec.to_argv()
+        env = dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="120")
+        with open(self.cases_dir / f"{case.name}.stdout.txt", "wb") as out, open(stderr, "wb") as err:
+            proc = subprocess.Popen(self.argv(case, log, bus_argv), stdin=subprocess.DEVNULL, stdout=out,
+                                    stderr=err, env=env, start_new_session=True)
+        return _Running(case, proc, log, stderr, self.timeout_for(case), bus)
+
+    def _finish(self, r: _Running) -> CaseResult:
+        rc = r.reap()
+        res = self.results[r.case.name]
+        res.wall_s = time.monotonic() - r.started
+        res.exit_code = rc
+        res.log = r.log if r.log.exists() else None
+        verdict, why = read_verdict(r.log)
+        tail = _stderr_tail(r.stderr_path)
+        if verdict is not None:
+            res.verdicts = list(verdict.get("verdicts") or [])
+            for m in verdict.get("metrics") or []:
+                if isinstance(m, dict) and "name" in m:
+                    res.metrics[m["name"]] = _finite(m.get("value"))
+                    res.units[m["name"]] = str(m.get("unit", ""))
+            res.outcome = str(verdict.get("outcome") or ERROR)
+            res.error = verdict.get("error")
+            if res.outcome not in (PASS, FAIL, ERROR, ABORTED):
+                res.outcome, res.error = ERROR, f"the log's verdict has outcome {res.outcome!r}"
+            elif verdict.get("exit_code") != rc:  # the run wrote its verdict, then something went wrong
+                res.outcome = ERROR if not (r.interrupted and rc in (EXIT_INTERRUPTED, -signal.SIGINT)) else ABORTED
+                res.error = (f"hil run exited with {rc} after writing its verdict {verdict.get('outcome')}"
+                             + (f": {tail}" if tail else ""))
+            elif res.outcome == FAIL and not res.error:
+                res.error = failed_verdicts_text(res.verdicts)
+        else:
+            interrupted = r.interrupted and rc in (EXIT_INTERRUPTED, -signal.SIGINT, -signal.SIGTERM,
+                                                   -signal.SIGKILL)
+            res.outcome = ABORTED if interrupted or rc == EXIT_INTERRUPTED else ERROR
+            res.error = tail or f"hil run exited with {rc}"
+            if why:
+                res.error += f" ({why})"
+        if r.timed_out:
+            detail = res.error if res.error and res.outcome != ABORTED else None  # (not the stop we caused)
+            res.outcome = ABORTED if r.interrupted else ERROR
+            res.error = (f"timed out: still running {r.timeout:.0f} s after it started (the profile lasts "
+                         f"{r.case.duration:g} s); its process group was stopped" + (f"; {detail}" if detail else ""))
+        elif r.interrupted and res.outcome == ABORTED and not res.error:
+            res.error = "interrupted (Ctrl-C)"
+        return res
+
+    def _escalate(self, r: _Running, now: float) -> None:
+        """Past its deadline: SIGINT (the bench finishes its log), then SIGTERM, then SIGKILL, to the group."""
+        if now < r.deadline:
+            return
+        if not r.interrupted:
+            r.timed_out = True
+        r.stage += 1
+        sig = {1: signal.SIGINT, 2: signal.SIGTERM}.get(r.stage, signal.SIGKILL)
+        r.signal_group(sig)
+        r.deadline = now + self.o.kill_wait
+
+    # ------------------------------------------------------------ Ctrl-C
+    def _on_sigint(self, signum: int, frame: Any) -> None:
+        self._interrupts += 1
+
+    def _interrupt(self, running: list[_Running], now: float) -> None:
+        if not self._stopping:
+            self._stopping = True
+            self.console.print("[yellow]interrupted:[/] stopping the running cases (they finish their logs); "
+                               "no more cases start. Ctrl-C again to stop them at once.")
+            for r in running:
+                r.interrupted = True
+                if r.stage == 0:  # (a case already past its timeout goes on being stopped as it was)
+                    r.stage = 1
+                    r.signal_group(signal.SIGINT)
+                    r.deadline = now + self.o.grace
+        elif self._interrupts >= 2:
+            for r in running:
+                if r.stage < 2:
+                    r.stage = 2
+                    r.signal_group(signal.SIGTERM)
+                    r.deadline = now + self.o.kill_wait
+
+    # ------------------------------------------------------------ the loop
+    def run(self) -> SuiteResult:
+        o = self.o
+        self.cases_dir.mkdir(parents=True, exist_ok=True)
+        pending = deque(self.suite.cases)
+        running: list[_Running] = []
+        total = len(pending)
+        done = 0
+        previous = None
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.signal(signal.SIGINT, self._on_sigint)
+        live = o.live and self.console.is_terminal
+        progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                            TimeElapsedColumn(), TextColumn("{task.fields[running]}"), console=self.console,
+                            disable=not live, transient=False)
+        self._write(complete=False)
+        try:
+            with progress:
+                task = progress.add_task(self.suite.name, total=total, running="")
+                while pending or running:
+                    now = time.monotonic()
+                    if self._interrupts:
+                        self._interrupt(running, now)
+                        for c in pending:
+                            self.results[c.name].error = "not run: the suite was interrupted"
+                        pending.clear()
+                    while pending and len(running) < o.jobs:
+                        case = pending.popleft()
+                        try:
+                            running.append(self._start(case))
+                        except Exception as exc:  # noqa: BLE001  (one case that cannot start does not stop the rest)
+                            res = self.results[case.name]
+                            res.outcome, res.error = ERROR, f"could not start: {type(exc).__name__}: {exc}"
+                            done += 1
+                            self._report(progress, res, done, total)
+                    for r in list(running):
+                        if r.exited():
+                            running.remove(r)
+                            res = self._finish(r)
+                            done += 1
+                            self._report(progress, res, done, total)
+                            self._write(complete=False)
+                        else:
+                            self._escalate(r, now)
+                    names = ", ".join(r.case.name for r in running)
+                    progress.update(task, completed=done, running=names[:80] + ("..." if len(names) > 80 else ""))
+                    time.sleep(0.05)
+        finally:
+            for r in running:  # only after an unexpected error of the suite itself: nothing is left behind
+                r.signal_group(signal.SIGKILL)
+                with contextlib.suppress(Exception):
+                    r.reap()
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
+        wall = time.monotonic() - self._t0
+        json_path, csv_path = self._write(complete=True, wall=wall)
+        return SuiteResult(suite=self.suite, results=list(self.results.values()), started=self._started_iso,
+                           wall_s=wall, interrupted=self._interrupts > 0, out_dir=o.out_dir,
+                           summary_path=json_path, csv_path=csv_path, mode=self.mode)
+
+    def _write(self, *, complete: bool, wall: float | None = None) -> tuple[Path, Path]:
+        wall = time.monotonic() - self._t0 if wall is None else wall
+        summary = summary_dict(self.suite, list(self.results.values()), started=self._started_iso, wall_s=wall,
+                               interrupted=self._interrupts > 0, mode=self.mode, base=self.o.out_dir,
+                               complete=complete)
+        return write_summary(self.o.out_dir, summary)
+
+    def _report(self, progress: Progress, res: CaseResult, done: int, total: int) -> None:
+        style = {PASS: "green", FAIL: "red", ERROR: "red", ABORTED: "yellow"}.get(res.outcome, "dim")
+        wall = "" if res.wall_s is None else f" ({res.wall_s:.1f} s)"
+        why = f": {res.error}" if res.error and res.outcome != PASS else ""
+        progress.console.print(f"[{done:>{len(str(total))}}/{total}] [{style}]{res.outcome:<7}[/] "
+                               f"{res.case.name}{wall}{why}", highlight=False, markup=True, soft_wrap=True)
+
+
+# ---------------------------------------------------------------- the table
+
+def print_summary(console: Console, result: SuiteResult) -> None:
+    rs = result.results
+    counts = {o: sum(r.outcome == o for r in rs) for o in (PASS, FAIL, ERROR, ABORTED, NOT_RUN)}
+    title = f"{result.suite.name} ({result.mode}): " + ", ".join(f"{n} {o}" for o, n in counts.items() if n)
+    table = Table(title=title, title_style="bold green" if counts[PASS] == len(rs) else "bold red")
+    params = list(dict.fromkeys(k for r in rs for k in r.case.params))
+    judged = list(dict.fromkeys(str(v.get("metric")) for r in rs for v in r.verdicts))[:3]
+    table.add_column("case", overflow="fold")
+    table.add_column("outcome")
+    for k, short in _short_keys(dict.fromkeys(params)).items():
+        table.add_column(short, justify="right")
+    for m in judged:
+        unit = next((r.units.get(m) for r in rs if r.units.get(m)), "")
+        table.add_column(m + ("" if unit in ("", "1") else f" [{unit}]"), justify="right")
+    table.add_column("wall", justify="right")
+    table.add_column("why")
+    style = {PASS: "green", FAIL: "red", ERROR: "red", ABORTED: "yellow", NOT_RUN: "dim"}
+    for r in rs:
+        vals = []
+        for m in judged:
+            v = r.metrics.get(m)
+            passed = next((x.get("passed") for x in r.verdicts if x.get("metric") == m), None)
+            text = "" if v is None else f"{v:.4g}"
+            vals.append(f"[red]{text}[/]" if passed is False else text)
+        if r.outcome == FAIL:
+            why = ", ".join(str(v.get("metric")) for v in r.verdicts if v.get("passed") is False) or (r.error or "")
+        else:
+            why = "" if r.outcome == PASS else (r.error or "")
+            why = why if len(why) <= 120 else why[:117] + "..."
+        table.add_row(r.case.name, f"[{style[r.outcome]}]{r.outcome}[/]",
+                      *(str(r.case.params.get(k, "")) for k in params), *vals,
+                      "" if r.wall_s is None else f"{r.wall_s:.1f} s", why)
+    console.print(table)
+    console.print(f"summary: {result.summary_path} and {result.csv_path.name}; logs in {result.out_dir / 'cases'}; "
+                  f"wall {result.wall_s:.1f} s")
+
+
+__all__ = ["Case", "CaseResult", "Suite", "SuiteError", "SuiteOptions", "SuiteResult", "SuiteRun", "load_suite",
+           "print_summary", "read_verdict", "summary_dict", "write_summary", "suite_exit_code", "value_text"]
