@@ -104,6 +104,16 @@ def test_cases_grids_sets_and_the_order_of_overrides(tmp_path):
     assert load_profile(s.cases[5].profile, s.cases[5].overrides).seed == 2
 
 
+def test_a_grid_without_axes_is_one_case_per_profile(tmp_path):
+    s = load_suite(write_suite(tmp_path, f"""
+        [[grids]]
+        name = "all"
+        profile = ["{IEPB}", "{PROFILES / 'iepb_np_492.toml'}"]
+        """))
+    assert [(c.name, c.profile_name, c.params) for c in s.cases] == [("all-iepb_smc_492", "iepb_smc_492", {}),
+                                                                     ("all-iepb_np_492", "iepb_np_492", {})]
+
+
 def test_generated_names_that_clash_get_a_number_and_given_ones_must_be_unique(tmp_path):
     s = load_suite(write_suite(tmp_path, f"""
         [[cases]]
@@ -135,7 +145,6 @@ def test_suite_values_reach_load_profile_unchanged(value):
     ('[[cases]]\nprofile = "missing.toml"', "profile not found"),
     ('[[cases]]\nprofile = "{p}"\nprofil = 1', "key 'cases[0].profil': unknown key"),
     ('[[grids]]\nprofile = "{p}"\n[grids.axes]\nseed = []', "key 'grids[0].axes.seed'"),
-    ('[[grids]]\nprofile = "{p}"', "a grid without axes"),
     ('[suite]\nname = "x"', "the suite has no cases"),
     ('[[cases]]\nprofile = "{p}"\nname = "a b"', "a file name"),
     ('[[cases]]\nprofile = "{p}"\nset = {{ seed = {{ a = 1 }} }}', "key 'cases[0].set.seed'"),

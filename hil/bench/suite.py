@@ -28,6 +28,7 @@ an IEPB, Nm on a FIXEWB torque profile). A case's overrides are, in this order (
 one wins): the suite's `set`, the case's or grid's `set`, the grid's axes, then `hil suite
 --set`. Grid cases are named `<prefix>-<key>=<value>-...` with the last part of each axis
 key (`sweep-target=300-controller=np-seed=1`); names are file names, unique in the suite.
+A grid without axes is one case per profile of its list (`<name>-<profile>`).
 
 Every case is checked (its profile loaded with its overrides) before anything runs; bad
 input is an InputError (exit 2) naming the suite file, the case and the key. Each case is
@@ -269,8 +270,6 @@ def load_suite(path: str | Path, extra: Sequence[str] = (), *, check: bool = Tru
         prefix = name_of(g, key)
         sets = r.overrides(g, key)
         axes = r.table(g.get("axes", {}), f"{key}.axes", tuple(g.get("axes", {}) or ()))
-        if not axes:
-            raise r.err(f"{key}.axes", "a grid without axes", "[grids.axes] with KEY = [values, ...]")
         for k, values in axes.items():
             if not isinstance(values, list) or not values:
                 raise r.err(f"{key}.axes.{k}", f"got {values!r}", "a non-empty list of values, e.g. [300, 400]")

@@ -71,8 +71,9 @@ def run(args: argparse.Namespace) -> int:
     if args.case_timeout is not None and not args.case_timeout > 0:
         raise InputError(f"--case-timeout {args.case_timeout:g}", key="--case-timeout", expected="seconds > 0")
     suite = load_suite(args.suite, args.overrides)  # every case checked before anything runs
+    out_console = Console(width=None if sys.stdout.isatty() else 160)  # a log file gets the whole table
     if args.list:
-        _list(Console(), suite)
+        _list(out_console, suite)
         return 0
     out = args.out
     if out is None:
@@ -95,7 +96,6 @@ def run(args: argparse.Namespace) -> int:
     result = SuiteRun(suite, opts).run()
     if args.junit is not None:
         write_junit(args.junit, result.summary())
-    out_console = Console(width=None if sys.stdout.isatty() else 160)  # a log file gets the whole table
     print_summary(out_console, result)
     if args.junit is not None:
         out_console.print(f"junit: {args.junit}")
