@@ -381,3 +381,34 @@ def test_a_case_past_its_timeout_is_stopped_and_is_an_error(tmp_path):
     assert res.returncode == 3, res.stdout + res.stderr
     (case,) = json.loads((out / "summary.json").read_text())["cases"]
     assert case["outcome"] == "ERROR" and case["error"].startswith("timed out")
+
+
+@pytest.mark.slow
+def test_cases_running_at_once_on_buses_the_suite_hosts_get_one_bus_each(tmp_path):
+    """Where vcan0 is the default, the suite starts an embedded bus per case (forced here)."""
+    import io
+
+    from rich.console import Console
+
+    from hil.bench.suite import SuiteOptions, SuiteRun
+    from hil.log.reader import RunLogReader
+
+    suite = load_suite(write_suite(tmp_path, f"""
+        [suite]
+        set = {{ duration = "0.3 s" }}
+        [[grids]]
+        profile = "{IEPB}"
+        [grids.axes]
+        seed = [1, 2]
+        """))
+    result = SuiteRun(suite, SuiteOptions(out_dir=tmp_path / "out", jobs=2, own_buses=True, live=False,
+                                          console=Console(file=io.StringIO()))).run()
+    assert [r.outcome for r in result.results] == ["FAIL", "FAIL"], [r.error for r in result.results]
+    buses = []
+    for r in result.results:
+        with RunLogReader(r.log) as reader:
+            meta = reader.metadata["hil"]
+        assert meta["embedded_bus"] == "false" and meta["bus"].startswith("remote:ws://127.0.0.1:")
+        buses.append(meta["bus"])
+    assert len(set(buses)) == 2
+    assert result.exit_code == 1
