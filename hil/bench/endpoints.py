@@ -23,7 +23,15 @@ class Endpoint(ABC):
     alive_role: str
 
     @abstractmethod
-    def start(self, profile_path: Path, spec: BusSpec, ready_timeout: float) -> None: ...
+    def launch(self, profile_path: Path, spec: BusSpec) -> None:
+        """Start it (if ours) without waiting: the ECU and the plant start side by side."""
+
+    def wait_ready(self, timeout: float) -> None:
+        """Until it is on the bus (if ours)."""
+
+    def start(self, profile_path: Path, spec: BusSpec, ready_timeout: float) -> None:
+        self.launch(profile_path, spec)
+        self.wait_ready(ready_timeout)
 
     @abstractmethod
     def dead(self) -> str | None:
@@ -58,11 +66,14 @@ class VirtualEndpoint(Endpoint):
     def pid(self) -> int | None:
         return self.child.pid if self.child else None
 
-    def start(self, profile_path: Path, spec: BusSpec, ready_timeout: float) -> None:
+    def launch(self, profile_path: Path, spec: BusSpec) -> None:
         self.child = ChildProcess(self.role, self.module,
                                   ["--profile", str(profile_path), *self.extra_args, *spec.to_argv()])
         self.child.start()
-        self.child.wait_ready(ready_timeout)
+
+    def wait_ready(self, timeout: float) -> None:
+        assert self.child is not None, "launch() first"
+        self.child.wait_ready(timeout)
 
     def dead(self) -> str | None:
         if self.child is None:
@@ -87,7 +98,7 @@ class ExternalEndpoint(Endpoint):
         self.role = role
         self.alive_role = alive_role
 
-    def start(self, profile_path: Path, spec: BusSpec, ready_timeout: float) -> None:
+    def launch(self, profile_path: Path, spec: BusSpec) -> None:
         return None
 
     def dead(self) -> str | None:

@@ -430,8 +430,10 @@ class BenchRun:
     def _run_on_bus(self, bus: can.BusABC, spec: BusSpec, logger: _Logger) -> str | None:
         """The timed part; returns an error text if the bench failed (a process died, no frames)."""
         p, o = self.p, self.o
+        for ep in (self.plant, self.ecu):  # side by side: each child's start-up is mostly its imports
+            ep.launch(p.path, spec)
         for ep in (self.plant, self.ecu):
-            ep.start(p.path, spec, o.ready_timeout)
+            ep.wait_ready(o.ready_timeout)
             if ep.kind == "virtual":
                 self._event("process_start", process=ep.role, pid=ep.pid, module=getattr(ep, "module", ""))
         if o.lockstep:
