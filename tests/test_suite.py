@@ -148,6 +148,8 @@ def test_suite_values_reach_load_profile_unchanged(value):
     ('[suite]\nname = "x"', "the suite has no cases"),
     ('[[cases]]\nprofile = "{p}"\nname = "a b"', "a file name"),
     ('[[cases]]\nprofile = "{p}"\nset = {{ seed = {{ a = 1 }} }}', "key 'cases[0].set.seed'"),
+    ('[[cases]]\nprofile = "{p}"\nset = 3', "key 'cases[0].set': got int"),
+    ('[[grids]]\nprofile = "{p}"\naxes = 3', "key 'grids[0].axes': got int"),
 ])
 def test_bad_suites_are_refused_naming_the_file_the_case_and_the_key(tmp_path, body, says):
     suite = write_suite(tmp_path, body.format(p=IEPB) + "\n")
@@ -412,3 +414,31 @@ def test_cases_running_at_once_on_buses_the_suite_hosts_get_one_bus_each(tmp_pat
         buses.append(meta["bus"])
     assert len(set(buses)) == 2
     assert result.exit_code == 1
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG, /proc")
+def test_a_killed_suite_leaves_no_run_behind(tmp_path):
+    suite = write_suite(tmp_path, f'[[cases]]\nname = "long"\nprofile = "{IEPB}"\nset = {{ duration = "60 s" }}\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "suite", str(suite), "--out", str(out),
+                             "--no-live"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path,
+                            start_new_session=True)
+    seen: dict[int, str] = {}
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (out / "cases" / "long.mcap").exists():
+            seen.update(_descendants(proc.pid))
+            time.sleep(0.02)
+        time.sleep(0.5)
+        seen.update(_descendants(proc.pid))
+        assert any("hil.cli.main run" in c.replace("\0", " ") for c in seen.values())
+    finally:
+        proc.kill()  # the suite alone, by its PID
+        proc.wait(10)
+    deadline = time.monotonic() + 20  # the run gets SIGINT from the kernel and finishes its log
+    while time.monotonic() < deadline and any(_alive(p, c) for p, c in seen.items()):
+        time.sleep(0.1)
+    assert not [c for p, c in seen.items() if _alive(p, c)]
+    verdict, why = read_verdict(out / "cases" / "long.mcap")
+    assert verdict is not None and verdict["outcome"] == "ABORTED", why

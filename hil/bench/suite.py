@@ -40,7 +40,9 @@ never stops the others. A case still running far past its profile's duration
 (`case_timeout`, default 60 s + 5 x the duration) gets SIGINT, then SIGTERM, then SIGKILL
 to its process group and is an ERROR "timed out". Ctrl-C (SIGINT to the suite) sends SIGINT
 to the process group of every running case (they finish their logs as ABORTED), starts no
-more cases (NOT_RUN) and writes the summary; a second Ctrl-C sends SIGTERM.
+more cases (NOT_RUN) and writes the summary; a second Ctrl-C sends SIGTERM. SIGTERM to the
+suite is handled as Ctrl-C; a suite killed outright interrupts its running cases through
+the kernel (Linux PR_SET_PDEATHSIG), so nothing runs on without it.
 
 Results come from each case's log (`/bench/verdict`), else from its exit code and the tail
 of its stderr (kept in OUT/cases/<case>.stderr.txt). OUT/summary.json (rewritten after
@@ -170,7 +172,8 @@ class _SuiteReader:
         return v
 
     def overrides(self, obj: dict, key: str) -> dict[str, Any]:
-        sets = self.table(obj.get("set", {}), f"{key}.set", tuple(obj.get("set", {}) or ()))
+        raw = obj.get("set", {})
+        sets = self.table(raw, f"{key}.set", tuple(raw) if isinstance(raw, dict) else ())
         for k, v in sets.items():
             self.value(v, f"{key}.set.{k}")
         return dict(sets)
@@ -269,7 +272,8 @@ def load_suite(path: str | Path, extra: Sequence[str] = (), *, check: bool = Tru
         profiles = r.profiles(g, key)
         prefix = name_of(g, key)
         sets = r.overrides(g, key)
-        axes = r.table(g.get("axes", {}), f"{key}.axes", tuple(g.get("axes", {}) or ()))
+        raw_axes = g.get("axes", {})
+        axes = r.table(raw_axes, f"{key}.axes", tuple(raw_axes) if isinstance(raw_axes, dict) else ())
         for k, values in axes.items():
             if not isinstance(values, list) or not values:
                 raise r.err(f"{key}.axes.{k}", f"got {values!r}", "a non-empty list of values, e.g. [300, 400]")
@@ -489,6 +493,15 @@ def _replace(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _interrupt_when_parent_dies() -> None:
+    """In the child before exec (Linux): SIGINT when the suite dies, so a killed suite leaves no run behind
+    (the run finishes its log as ABORTED). Its own session keeps the terminal's Ctrl-C away from it."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGINT, 0, 0, 0)  # PR_SET_PDEATHSIG
+
+
 class _Running:
     """One case's `hil run` subprocess, in its own process group (pgid = its pid)."""
 
@@ -575,7 +588,9 @@ class SuiteRun:
         env = dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="120")
         with open(self.cases_dir / f"{case.name}.stdout.txt", "wb") as out, open(stderr, "wb") as err:
             proc = subprocess.Popen(self.argv(case, log, bus_argv), stdin=subprocess.DEVNULL, stdout=out,
-                                    stderr=err, env=env, start_new_session=True)
+                                    stderr=err, env=env, start_new_session=True,
+                                    preexec_fn=_interrupt_when_parent_dies if sys.platform.startswith("linux")
+                                    else None)
         return _Running(case, proc, log, stderr, self.timeout_for(case), bus)
 
     def _finish(self, r: _Running) -> CaseResult:
@@ -659,9 +674,9 @@ class SuiteRun:
         running: list[_Running] = []
         total = len(pending)
         done = 0
-        previous = None
+        previous: dict[int, Any] = {}
         if threading.current_thread() is threading.main_thread():
-            previous = signal.signal(signal.SIGINT, self._on_sigint)
+            previous = {sig: signal.signal(sig, self._on_sigint) for sig in (signal.SIGINT, signal.SIGTERM)}
         live = o.live and self.console.is_terminal
         progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                             TimeElapsedColumn(), TextColumn("{task.fields[running]}"), console=self.console,
@@ -703,8 +718,8 @@ class SuiteRun:
                 r.signal_group(signal.SIGKILL)
                 with contextlib.suppress(Exception):
                     r.reap()
-            if previous is not None:
-                signal.signal(signal.SIGINT, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
         wall = time.monotonic() - self._t0
         json_path, csv_path = self._write(complete=True, wall=wall)
         return SuiteResult(suite=self.suite, results=list(self.results.values()), started=self._started_iso,
