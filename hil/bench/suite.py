@@ -536,9 +536,17 @@ class _Running:
         except (ProcessLookupError, PermissionError):
             pass
 
-    def reap(self) -> int:
+    @property
+    def abandoned(self) -> bool:
+        """SIGKILLed and still not gone a while later (a process stuck in the kernel): stop waiting for it."""
+        return self.stage > 4
+
+    def reap(self) -> int | None:
         self.signal_group(signal.SIGKILL)  # anything the case left behind in its group (the leader is a zombie)
-        rc = self.proc.wait(10.0)
+        try:
+            rc = self.proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            rc = None
         if self.bus is not None:
             with contextlib.suppress(Exception):
                 self.bus.close()
@@ -624,7 +632,11 @@ class SuiteRun:
             res.error = tail or f"hil run exited with {rc}"
             if why:
                 res.error += f" ({why})"
-        if r.timed_out:
+        if rc is None:
+            res.outcome = ABORTED if r.interrupted else ERROR
+            res.error = "did not end after SIGKILL to its process group; left behind" + (
+                f" ({res.error})" if res.error else "")
+        elif r.timed_out:
             detail = res.error if res.error and res.outcome != ABORTED else None  # (not the stop we caused)
             res.outcome = ABORTED if r.interrupted else ERROR
             res.error = (f"timed out: still running {r.timeout:.0f} s after it started (the profile lasts "
@@ -702,7 +714,7 @@ class SuiteRun:
                             done += 1
                             self._report(progress, res, done, total)
                     for r in list(running):
-                        if r.exited():
+                        if r.exited() or r.abandoned:
                             running.remove(r)
                             res = self._finish(r)
                             done += 1
