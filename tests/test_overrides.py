@@ -191,3 +191,20 @@ def test_replay_check_reads_the_overrides_from_the_log_metadata(tmp_path):
     assert _logged_overrides({}, tmp_path) == []
     with pytest.raises(LogError, match="overrides"):
         _logged_overrides({"overrides": "controller=np"}, tmp_path)
+
+
+@pytest.mark.slow
+def test_a_run_with_overrides_replays_against_the_ecu_it_ran_with(tmp_path):
+    """replay_check rebuilds the ECU from the log's profile *with the logged overrides*: a lockstep run
+    with --set controller=np re-runs without divergence; the same file without them (SMC) diverges."""
+    from hil.log.replay import replay_against_ecu
+    from tests.hilrun import hil
+
+    log = tmp_path / "np.mcap"
+    res = hil("run", str(IEPB), "--lockstep", "--no-live", "--set", "controller=np", "--set", "target=150",
+              "--set", "duration=0.6", "--log", str(log), cwd=tmp_path, timeout=120)
+    assert res.returncode in (0, 1), res.stderr
+    same = replay_against_ecu(log)
+    assert same.commands >= 500 and not same.diverged and same.max_duty_diff_pct == 0.0
+    other = replay_against_ecu(log, profile=IEPB)  # the profile as the file has it: SMC to 492 rad
+    assert other.diverged
