@@ -98,6 +98,13 @@ def compare(paper: float, bench: float, abs_tol: float, rel_tol: float = 0.25) -
     return "yes" if abs(bench - paper) <= max(abs_tol, rel_tol * abs(paper)) else "sign only"
 
 
+def overshoot_agrees(paper: float, bench: float) -> str:
+    """An overshoot: 'no' where the bench has none (< 0.1 %) and the paper has some."""
+    if math.isfinite(bench) and bench < 0.1 <= paper:
+        return "no"
+    return compare(paper, bench, 1.0, 0.3)
+
+
 def _f(x: float, unit: str = "", digits: int = 2) -> str:
     return "n/a" if not math.isfinite(x) else f"{x:+.{digits}f}{(' ' + unit) if unit else ''}"
 
@@ -189,6 +196,16 @@ def iepb_claims(s: Summary) -> tuple[list[Claim], list[str]]:
     return claims, lines
 
 
+NOTES: dict[str, str] = {}  # reason text -> note label, in order of first use (filled while building)
+
+
+def note(text: str) -> str:
+    """A long reason once, as a numbered note under the table; the table cell names the note."""
+    if text not in NOTES:
+        NOTES[text] = f"note {len(NOTES) + 1}"
+    return NOTES[text]
+
+
 FIXEWB_REASON_FAST = ("the paper's 0.36 s to 100 % is out of reach on its own G(s) with a 12 V motor: G(s)'s poles "
                       "at 0.87 rad/s need 8,000-24,000 rad/s of shaft speed to get there (docs/fixewb.md, 'Why the "
                       "paper's fastest figures are out of reach'); the bench's gains trade the fast rise for low "
@@ -233,9 +250,9 @@ def fixewb_claims(s: Summary) -> tuple[list[Claim], list[str]]:
     paper_step = {400: (5.0, 1.38), 800: (5.0, 7.5), 1200: (5.0, 6.3)}
     for a, (sim, rig) in paper_step.items():
         ov = metric(s.by_profile(f"fixewb_step_{a}"), "torque_overshoot")
-        agree = compare(sim, ov, 1.0, 0.3)
+        agree = overshoot_agrees(sim, ov)
         claims.append(Claim("Fig. 14", f"step to {a} Nm: overshoot", f"{sim:g} % (rig {rig:g} %)", _u(ov, "%"),
-                            agree, "" if agree == "yes" else FIXEWB_REASON_GAINS))
+                            agree, "" if agree == "yes" else note(FIXEWB_REASON_GAINS)))
     for a in (800, 1200):
         st = metric(s.by_profile(f"fixewb_step_{a}"), "torque_settling_time")
         agree = compare(4.8, st, 0.5, 0.25)
@@ -244,12 +261,17 @@ def fixewb_claims(s: Summary) -> tuple[list[Claim], list[str]]:
     for a, paper in ((400, 12.37), (800, 22.5), (1200, 23.34)):
         c = s.by_profile(f"fixewb_square_{a}")
         ov, t100 = metric(c, "torque_overshoot"), metric(c, "torque_time_to_target")
-        agree = compare(paper, ov, 1.0, 0.3)
+        agree = overshoot_agrees(paper, ov)
         claims.append(Claim("Fig. 17", f"square 0 <-> {a} Nm: overshoot", f"{paper:g} %", _u(ov, "%"), agree,
-                            "" if agree == "yes" else FIXEWB_REASON_FAST))
-        agree = compare(0.36, t100, 0.1, 0.3)
-        claims.append(Claim("Fig. 17", f"square 0 <-> {a} Nm: time to 100 %", "~0.36 s", _u(t100, "s"), agree,
-                            "" if agree == "yes" else FIXEWB_REASON_FAST))
+                            "" if agree == "yes" else note(FIXEWB_REASON_FAST)))
+        ran = c is not None and c["outcome"] in ("PASS", "FAIL")
+        if ran and math.isnan(t100):  # the torque approaches the demand from below and never reaches it
+            claims.append(Claim("Fig. 17", f"square 0 <-> {a} Nm: time to 100 %", "~0.36 s",
+                                "never (approaches from below)", "no", note(FIXEWB_REASON_FAST)))
+        else:
+            agree = compare(0.36, t100, 0.1, 0.3)
+            claims.append(Claim("Fig. 17", f"square 0 <-> {a} Nm: time to 100 %", "~0.36 s", _u(t100, "s"), agree,
+                                "" if agree == "yes" else note(FIXEWB_REASON_FAST)))
     for shape, fig, text in (("sine", "Fig. 15", "the sine demand is followed closely"),
                              ("sawtooth", "Fig. 16", "the sawtooth is followed except at its peaks")):
         rms = [metric(s.by_profile(f"fixewb_{shape}_{a}"), "torque_rms_error") / a * 100 for a in (400, 800, 1200)]
@@ -258,9 +280,9 @@ def fixewb_claims(s: Summary) -> tuple[list[Claim], list[str]]:
                             "the bench's error is the loop's lag behind a 10 s period (no feedforward); the paper's "
                             "demands also go negative, the bench's model clamps at zero force"))
     ov = metric(s.by_profile("fixewb_step_400_paper_gains"), "torque_overshoot")
+    agree = overshoot_agrees(5.0, ov)
     claims.append(Claim("Table 1", "the paper's PID gains on a 400 Nm step: overshoot", "~5 %", _u(ov, "%"),
-                        compare(5.0, ov, 1.0, 0.3), FIXEWB_REASON_GAINS if compare(5.0, ov, 1.0, 0.3) != "yes"
-                        else ""))
+                        agree, "" if agree == "yes" else note(FIXEWB_REASON_GAINS)))
     return claims, lines
 
 
@@ -306,6 +328,10 @@ def write_doc(summaries: dict[str, Summary], figures: dict[str, list[Path]]) -> 
     for key, s in summaries.items():
         claims, lines = builders[key](s)
         out += [titles[key], "", *claims_table(claims), "", *lines]
+        if NOTES:
+            out += [f"{label}: {text}." for text, label in NOTES.items()]
+            out.append("")
+            NOTES.clear()
         agree = sum(c.agree == "yes" for c in claims)
         out += [f"{agree} of {len(claims)} claims agree in sign and magnitude; "
                 f"{sum(c.agree == 'sign only' for c in claims)} in sign or trend only; "
