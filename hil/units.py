@@ -64,7 +64,8 @@ def units_of(dimension: str) -> list[str]:
 
 def parse_quantity(value: object, dimension: str) -> float:
     """'492 rad' -> 492.0 (SI), for the given dimension; raises UnitError otherwise."""
-    expected = f"a {dimension} with its unit, e.g. {example(dimension)} (units: {', '.join(units_of(dimension))})"
+    article = "an" if dimension[:1] in "aeiou" else "a"
+    expected = f"{article} {dimension} with its unit, e.g. {example(dimension)} (units: {', '.join(units_of(dimension))})"
     if isinstance(value, bool):
         raise UnitError(f"got {value!r}; expected {expected}")
     if isinstance(value, (int, float)):
@@ -79,7 +80,7 @@ def parse_quantity(value: object, dimension: str) -> float:
         raise UnitError(f"unknown unit '{unit}' in {value!r}; expected {expected}")
     dim, factor = UNITS[unit]
     if dim != dimension:
-        raise UnitError(f"{value!r} is a {dim}; expected {expected}")
+        raise UnitError(f"{value!r} is {'an' if dim[:1] in 'aeiou' else 'a'} {dim}; expected {expected}")
     if not math.isfinite(number):
         raise UnitError(f"{value!r} is not finite; expected {expected}")
     return number * factor
