@@ -500,16 +500,20 @@ def test_suite_family_overlay_without_params(tmp_path, db, codec, capsys):
                       "params": {}, "overrides": [], "outcome": "PASS", "exit_code": 0, "error": None,
                       "log": f"{name}.mcap", "wall_s": 1.0, "metrics": {"torque_overshoot": 1.5},
                       "units": {"torque_overshoot": "%"}, "verdicts": []})
+    validation = {**cases[0], "name": "fig10-fixewb_validation_step", "profile_name": "fixewb_validation_step",
+                  "metrics": {}}
     path = tmp_path / "summary.json"
     path.write_text(json.dumps({"suite": "fixewb_steps", "suite_path": "", "mode": "realtime", "started": "",
-                                "wall_s": 1.0, "interrupted": False, "cases": cases}))
+                                "wall_s": 1.0, "interrupted": False, "cases": [*cases, validation]}))
     p = plan(load_summary(path), lambda case: rs.load_run(case.log, series=False))
-    (e,) = p.experiments
-    assert e.varying == [SETPOINT] and [i.setpoint for i in p.infos] == [400.0, 800.0]
+    e, alone = p.experiments  # the steps, and the validation run of another profile family
+    assert e.varying == [SETPOINT] and [i.setpoint for i in e.infos] == [400.0, 800.0]
     assert [(o.kind, len(o.cases)) for o in e.overlays] == [("family", 2)]
+    assert [i.case.name for i in alone.infos] == ["fig10-fixewb_validation_step"] and not alone.has_figures
     assert main(["report", str(path)]) == 0
     out = tmp_path / "summary_report"
-    assert sorted(f.name for f in out.glob("*.png")) == ["overlay_01_fixewb_steps_cascade_pid.png",
+    assert sorted(f.name for f in out.glob("*.png")) == ["case_fig10_fixewb_validation_step_timeseries.png",
+                                                         "overlay_01_fixewb_steps_cascade_pid.png",
                                                          "step_metrics.png"]
     for f in out.glob("*.png"):
         assert_sane_png(f)

@@ -12,7 +12,9 @@ A run log gives:
 - `<stem>_tracking.png` (when the requests set a target): the tracked quantity and its
   target (a); for a set-point step a zoom on it, as the paper's Fig. 6(b), with the
   final error written in (b); measured minus target over time (c).
-A suite summary gives the figures `hil.report.suite.plan` picks (its docstring says how).
+A suite summary gives the figures `hil.report.suite.plan` picks (its docstring says how),
+and for an experiment of one case (FIXEWB Fig. 10-12, a model validation run) that
+case's time series as `case_<name>_timeseries.png` (at most MAX_SINGLES).
 """
 
 from __future__ import annotations
@@ -64,6 +66,10 @@ OVERLAY_PANELS = {"fixewb": ("torque", "angle", "speed", "duty", "force"), "iepb
 FINAL_ERROR_METRIC = {"angle": "final_angle_error", "torque": "torque_steady_state_error"}
 #: the metric a waveform's error panel writes in, per tracked quantity
 WAVEFORM_ERROR_METRIC = {"torque": "torque_rms_error"}
+
+
+#: at most this many time-series figures of single-case experiments per suite
+MAX_SINGLES = 12
 
 
 class PlottingUnavailable(InputError):
@@ -172,6 +178,12 @@ def _subtitle(run: RunData) -> str:
     return ", ".join(parts)
 
 
+def _degrees_axis(ax: Any) -> None:
+    """A right-hand axis in degrees beside one in rad (the FIXEWB paper gives the drive-shaft angle in deg)."""
+    sec = ax.secondary_yaxis("right", functions=(np.degrees, np.radians))
+    sec.set_ylabel("[deg]")
+
+
 def _plot_target(ax: Any, run: RunData, q: str, label: str | None = None) -> None:
     """The target of quantity q, dashed black ("demand" for a torque, as the FIXEWB paper says)."""
     target = run.targets.get(q)
@@ -202,8 +214,10 @@ def _zoom_window(measured: Series, target: Series) -> tuple[float, float, float,
         return None  # never came near: (a) shows it
     t_in = float(t[near[0]])
     t_end = max(float(t[-1]), end)
-    moving = np.flatnonzero(np.abs(np.diff(y[near[0]:])) > 1e-4 * abs(value))
-    t_still = float(t[near[0] + moving[-1] + 1]) if moving.size else t_in
+    tail = y[-max(1, len(y) // 10):]  # the last tenth: where it came to rest
+    band = max(0.002 * abs(value), 3.0 * float(np.std(tail)))  # sensor noise is not motion
+    moving = np.flatnonzero(np.abs(y[near[0]:] - float(np.median(tail))) > band)
+    t_still = float(t[near[0] + moving[-1]]) if moving.size else t_in
     w = max(t_still - t_in, 0.1 * (t_end - start), 1e-3)
     x0, x1 = max(start, t_in - 0.25 * w), min(t_end, t_still + 0.75 * w)
     window = (t >= t_in) & (t <= x1)
@@ -251,6 +265,8 @@ def timeseries_figure(run: RunData) -> Any:
             ax.legend(loc="best")
         ax.set_ylabel(axis_label(s))
         ax.set_xlim(0.0, end)
+        if q == "angle" and run.actuator == "fixewb" and s.unit == "rad":
+            _degrees_axis(ax)
     axes[-1].set_xlabel("Time since run start [s]")
     fig.suptitle(f"{_title(run)}\n{_subtitle(run)}" if _subtitle(run) else _title(run))
     _state_legend(fig, [run])
@@ -309,7 +325,7 @@ def suite_figures(plan: Plan, title: str, out_dir: Path, load_series: Callable[[
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     several = sum(1 for e in plan.experiments if e.has_figures) > 1
-    n = 0
+    n = singles = 0
     for e in plan.experiments:
         head = f"{slug(e.label)}_" if several else ""
         e_title = f"{title} {e.label}" if several else title  # as the overlays' titles (suite.plan)
@@ -318,6 +334,12 @@ def suite_figures(plan: Plan, title: str, out_dir: Path, load_series: Callable[[
             written.append(_draw(lambda k=key, m=metric: error_figure(e, e_title, k, m), out_dir / name))
         if e.bar_metrics and len(bar_cases(e)) > 1:
             written.append(_draw(lambda: bars_figure(e, e_title), out_dir / f"{head}step_metrics.png"))
+        if len(e.infos) == 1 and e.infos[0].run is not None and singles < MAX_SINGLES:
+            run = load_series(e.infos[0])  # an experiment of one case: its own time series
+            if run is not None and run.series:
+                singles += 1
+                written.append(_draw(lambda r=run: timeseries_figure(r),
+                                     out_dir / f"case_{slug(e.infos[0].case.name)}_timeseries.png"))
         for overlay in e.overlays:
             runs = []
             for info in overlay.cases:
@@ -503,6 +525,8 @@ def controllers_overlay(overlay: Overlay, runs: Sequence[tuple[CaseInfo, RunData
             ax.set_xlim(0.0, end)
             ax.set_title(f"({letters[n]}) {unit_series.label if unit_series else q}", loc="left")
         ax.set_ylabel(axis_label(unit_series, q))
+        if quantity == "angle" and first.actuator == "fixewb" and unit_series is not None and unit_series.unit == "rad":
+            _degrees_axis(ax)
         if n == 0 or q == "zoom":
             ax.legend(loc="best", ncols=2 if len(runs) > 3 else 1)
     axes[-1].set_xlabel("Time since run start [s]")

@@ -24,7 +24,7 @@ families). Within an experiment:
   give one figure with a line per controller (IEPB Fig. 6-8: Bb, NP, SMC at 492 rad).
   Cases left over that differ in set-point give one figure with a panel per set-point
   (FIXEWB Fig. 14: a) 400, b) 800, c) 1200 Nm). At most MAX_OVERLAYS in all.
-An experiment of one case gets no figure (`hil report` on its log draws it).
+An experiment of one case gets its time series (hil.report.figures).
 """
 
 from __future__ import annotations
