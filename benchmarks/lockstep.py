@@ -1,0 +1,169 @@
+"""Lockstep throughput: simulated seconds per wall second through the real bus path.
+
+Three ways, side by side on the same profile (iepb_smc_492, 1.6 s, SMC to 492 rad):
+- `hil run --lockstep` on the embedded bus: the bench, the plant and the ECU in three
+  processes and python-can-remote's server in a fourth, every frame logged (the
+  loop's figure, and the whole command's wall time including start-up);
+- the same PlantProcess and EcuProcess loops in threads of one process on python-can's
+  `virtual` bus, with the bench's request schedule and no logging: what the loop costs
+  without a transport between processes;
+- the IEPB paper suite (suites/iepb_paper.toml, 27 cases) end to end with --jobs 1 and 2.
+"""
+
+from __future__ import annotations
+
+import itertools
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import can
+
+from benchmarks.core import Result
+
+NAME = "lockstep"
+TITLE = "lockstep throughput: simulated / wall time on the embedded bus, in-process, and the IEPB paper suite"
+
+ROOT = Path(__file__).resolve().parent.parent
+PROFILE = ROOT / "bench_profiles" / "iepb_smc_492.toml"
+SUITE = ROOT / "suites" / "iepb_paper.toml"
+_channels = itertools.count()
+
+
+class _Stop:
+    """StopFlag's interface without signal handlers (threads cannot install them)."""
+
+    def __init__(self) -> None:
+        self.set = False
+
+    def check_parent(self) -> bool:
+        return self.set
+
+
+def embedded_run(overrides: tuple[str, ...]) -> tuple[float, float, float]:
+    """(simulated s, loop wall s, whole run wall s) of one lockstep `hil run` in-process (BenchRun)."""
+    from hil.bench.runner import BenchRun, RunOptions
+    from hil.profile import load_profile
+
+    p = load_profile(PROFILE, overrides)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        res = BenchRun(p, RunOptions(out_dir=Path(tmp), live=False, lockstep=True)).run()
+        whole = time.perf_counter() - t0
+    if res.error:
+        raise RuntimeError(f"lockstep run failed: {res.error}")
+    return res.sim_s or 0.0, res.wall_s or float("nan"), whole
+
+
+def in_process_run(overrides: tuple[str, ...]) -> tuple[float, float]:
+    """(simulated s, wall s) of the plant and ECU loops on python-can's virtual bus, in threads."""
+    from ecu_sim.ecu import EcuProcess
+    from hil.bench.runner import CTRL_LABEL, MODE_LABEL, TTYPE_LABEL
+    from hil.can.codec import FrameCodec, enum_value, load_dbc
+    from hil.can.e2e import AliveCounter
+    from hil.lockstep import request_ticks, ticks
+    from hil.plant.process import PlantProcess
+    from hil.profile import load_profile
+
+    p = load_profile(PROFILE, overrides)
+    db = load_dbc(p.station.dbc)
+    codec = FrameCodec(db, p.station.role_map(None))
+    channel = f"hil-bench-lockstep-{next(_channels)}"
+    buses = [can.Bus(interface="virtual", channel=channel) for _ in range(3)]
+    plant_bus, ecu_bus, bench_bus = buses
+    try:
+        plant = PlantProcess(p, plant_bus, codec, lockstep=True)
+        ecu = EcuProcess(p, ecu_bus, codec, lockstep=True)
+        stops = [_Stop(), _Stop()]
+        threads = [threading.Thread(target=plant.run, args=(stops[0],), daemon=True),
+                   threading.Thread(target=ecu.run, args=(stops[1],), daemon=True)]
+        rq = codec["request"]
+        sig = rq.spec.signals
+        mode = {k: enum_value(db, rq.name, sig["mode"], v) for k, v in MODE_LABEL.items()}
+        ttype = {k: enum_value(db, rq.name, sig["target_type"], v) for k, v in TTYPE_LABEL.items()}
+        ctrl = {k: enum_value(db, rq.name, sig["controller"], v) for k, v in CTRL_LABEL.items()}
+        counter = AliveCounter()
+        pending = list(request_ticks(p))
+        n = ticks(p)
+        cmd = codec["command"]
+
+        def send_due(tick: int) -> None:
+            while pending and pending[0].tick <= tick:
+                r = pending.pop(0)
+                bench_bus.send(rq.encode({"mode": mode[r.step.mode], "target": r.target,
+                                          "target_type": ttype[r.step.target_type],
+                                          "controller": ctrl[r.step.controller]}, counter.next()))
+
+        for t in threads:
+            t.start()
+        t0 = time.perf_counter()
+        tick = 0
+        send_due(0)
+        while tick < n:
+            msg = bench_bus.recv(5.0)
+            if msg is None:
+                raise RuntimeError(f"in-process lockstep stalled at tick {tick}")
+            if msg.arbitration_id == cmd.frame_id:
+                tick += 1
+                send_due(tick)
+        wall = time.perf_counter() - t0
+        for s in stops:
+            s.set = True
+        for t in threads:
+            t.join(2.0)
+        return tick * p.plant.frame_period, wall
+    finally:
+        for b in buses:
+            b.shutdown()
+
+
+def suite_run(suite: Path, jobs: int) -> tuple[int, float]:
+    """(cases, wall s) of `hil suite SUITE --jobs N` as a user runs it."""
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        res = subprocess.run([sys.executable, "-m", "hil.cli.main", "suite", str(suite), "--jobs", str(jobs),
+                              "--out", tmp], capture_output=True, text=True, timeout=900)
+        wall = time.perf_counter() - t0
+        if res.returncode not in (0, 1):
+            raise RuntimeError(f"hil suite exited {res.returncode}: {res.stderr[-800:]}")
+        import json
+
+        cases = len(json.loads((Path(tmp) / "summary.json").read_text())["cases"])
+    return cases, wall
+
+
+def _smoke_suite(tmp: Path) -> Path:
+    s = tmp / "smoke.toml"
+    s.write_text(f'[suite]\nname = "smoke"\nset = {{ duration = "0.2 s" }}\n[[grids]]\nprofile = "{PROFILE}"\n'
+                 '[grids.axes]\ncontroller = ["smc", "bangbang"]\n')
+    return s
+
+
+def run(size: str) -> Result:
+    r = Result(NAME, TITLE, size)
+    smoke = size == "smoke"
+    over = ("duration=0.3",) if smoke else ()
+    rounds = 1 if smoke else 3
+    emb = [embedded_run(over) for _ in range(rounds)]
+    sim, loop, whole = max(emb, key=lambda e: e[0] / e[1])  # the best of the rounds: the machine is shared
+    r.add("embedded_sim_s", sim, "s")
+    r.add("embedded_speedup", sim / loop, "x", "simulated / wall time of the loop, best of rounds")
+    r.add("embedded_whole_run_s", whole, "s", "the whole run incl. starting 3 processes and the bus")
+    inp = [in_process_run(over) for _ in range(rounds)]
+    sim_i, wall_i = max(inp, key=lambda e: e[0] / e[1])
+    r.add("in_process_speedup", sim_i / wall_i, "x", "plant + ECU loops in threads on python-can's virtual bus")
+    r.add("embedded_vs_in_process", (sim / loop) / (sim_i / wall_i), "x")
+    r.target("embedded_speedup", ">=", 3.0, "x")
+    with tempfile.TemporaryDirectory() as tmp:
+        suite = _smoke_suite(Path(tmp)) if smoke else SUITE
+        for jobs in (1, 2):
+            cases, wall = suite_run(suite, jobs)
+            r.add(f"suite_jobs{jobs}_wall_s", wall, "s", f"{cases} cases end to end")
+            r.add(f"suite_jobs{jobs}_s_per_case", wall / cases, "s")
+    r.add("suite_jobs2_gain", r.figure("suite_jobs1_wall_s").value / r.figure("suite_jobs2_wall_s").value, "x")
+    r.notes.append("the embedded-bus loop is bound by the round trip plant -> server -> ECU -> server -> plant; "
+                   "a suite case is bound by starting 4 Python processes (bench, bus, plant, ECU)")
+    return r
