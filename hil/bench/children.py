@@ -5,7 +5,11 @@ exactly as any other ECU program would be; it prints one HIL-READY line when it
 is on the bus and one HIL-REPORT line with its statistics when it stops. A reader
 thread collects its stdout; stderr goes to a temporary file so a crash's message
 can be shown. Stopping is by the child's own PID: SIGTERM, then SIGKILL after a
-grace period; the child is always reaped.
+grace period; the child is always reaped, and every wait is bounded.
+
+The child learns the bench's PID from `HIL_PARENT_PID` (hil.proc.die_with_parent): a
+bench that dies while the child is still starting is noticed too, not only one that
+dies later (PR_SET_PDEATHSIG).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import time
 from collections.abc import Sequence
 
 from hil.errors import EXIT_USAGE, HilTimeout, InputError, ProcessDied
-from hil.proc import READY_PREFIX, parse_report_lines
+from hil.proc import PARENT_PID_ENV, READY_PREFIX, parse_report_lines
 
 
 class ChildProcess:
@@ -43,6 +47,7 @@ class ChildProcess:
 
     def start(self) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env[PARENT_PID_ENV] = str(os.getpid())
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=self._stderr, text=True,
                                      stdin=subprocess.DEVNULL, env=env, start_new_session=False)
         self.started_at = time.time()
@@ -88,7 +93,11 @@ class ChildProcess:
         return (text[-n:] if text else "(no output on stderr)")
 
     def stop(self, grace: float = 3.0) -> int | None:
-        """SIGTERM by PID, SIGKILL after `grace`; always reaps. Returns the exit code."""
+        """SIGTERM by PID, SIGKILL after `grace`; reaps. Returns the exit code.
+
+        None only for a child that outlives even SIGKILL for `grace` seconds (stuck in the
+        kernel): it is left to be reaped when it ends, and the bench goes on.
+        """
         if self.proc is None:
             return None
         self.stopping = True
@@ -98,8 +107,11 @@ class ChildProcess:
                 self.proc.wait(grace)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
-                self.proc.wait(grace)
-        rc = self.proc.wait()
+                try:
+                    self.proc.wait(grace)
+                except subprocess.TimeoutExpired:
+                    return None
+        rc = self.proc.returncode
         if self._reader is not None:
             self._reader.join(2.0)
         if self.exited_at is None:
@@ -113,3 +125,6 @@ class ChildProcess:
     def close(self) -> None:
         self.stop()
         self._stderr.close()
+        if self.proc is not None and self.proc.stdout is not None and (
+                self._reader is None or not self._reader.is_alive()):
+            self.proc.stdout.close()
