@@ -391,6 +391,30 @@ def test_without_matplotlib_the_table_then_how_to_install(iepb_log, tmp_path, ca
     assert "pip install 'brake-hil[plot]'" in out.err and "Traceback" not in out.err
     assert not list(tmp_path.glob("r/*.png"))
     assert main(["report", str(path), "--no-figures"]) == 0
+    capsys.readouterr()
+
+
+def test_without_matplotlib_a_suite_table_then_how_to_install(summary_path, tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setenv("COLUMNS", "160")  # rich: a terminal this wide (the table's rows one line each)
+    assert main(["report", str(summary_path), "--out", str(tmp_path / "r")]) == 2
+    out = capsys.readouterr()
+    assert "smc_300" in out.out and "bangbang_492" in out.out and "NOT_RUN" in out.out
+    assert "pip install 'brake-hil[plot]'" in out.err and not (tmp_path / "r").exists()
+
+
+def test_a_suite_case_with_a_killed_log_is_noted(summary_path, tmp_path, capsys):
+    data = json.loads(summary_path.read_text())
+    cut = tmp_path / "cut.mcap"
+    whole = (summary_path.parent / data["cases"][0]["log"]).read_bytes()
+    cut.write_bytes(whole[: len(whole) // 2])
+    data["cases"] = data["cases"][:2]
+    data["cases"][0]["log"] = str(cut)
+    data["cases"][1]["log"] = str(summary_path.parent / data["cases"][1]["log"])
+    path = tmp_path / "summary.json"
+    path.write_text(json.dumps(data))
+    assert main(["report", str(path), "--no-figures"]) == 0
+    assert "its log was not finished" in capsys.readouterr().out
 
 
 # -- suites ---------------------------------------------------------------------------------------

@@ -233,6 +233,9 @@ def plan(summary: Summary, load: Callable[[Case], RunData]) -> Plan:
     for i in infos:
         if i.problem:
             p.notes.append(f"case {i.case.name}: {i.problem}")
+        elif i.run is not None and not i.run.complete:
+            p.notes.append(f"case {i.case.name}: its log was not finished (the run was killed); what could be "
+                           "read is shown")
     groups: dict[tuple, list[CaseInfo]] = {}
     for i in infos:
         keys = tuple(sorted(k for k in i.case.params if k not in CONTROLLER_KEYS and not is_seed_key(k)))
