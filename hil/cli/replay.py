@@ -1,11 +1,16 @@
 """`hil replay LOG.mcap [bus flags] [--speed F] [--from T] [--to T] [--sender ecu|plant|bench ...]
-[--loop] [--against-ecu internal]`: a run's frames back onto a bus with their logged timing
-(absolute schedule), or the ECU re-run on the logged inputs.
+[--loop] [--against-ecu internal [--set KEY=VALUE ...] [--profile P.toml] [--tolerance PCT]]`:
+a run's frames back onto a bus with their logged timing (absolute schedule), or the ECU re-run
+on the logged inputs.
 
 Bus: as elsewhere (`--bus`, -i/-c, --bus-config); without one, socketcan:vcan0 where it
 exists, else the embedded bus is started in its own process, its URL printed, and the
 replay begins after --wait seconds (default 2) so a listener can join it.
-`--against-ecu internal` needs no bus: exit 0 within --tolerance, 1 beyond it.
+`--against-ecu internal` needs no bus: the virtual ECU, built from the log's profile and its run's
+overrides (plus --set: e.g. `--set ecu.smc.h1_clamp=5` for a changed gain), re-runs on the logged
+inputs; exit 0 when its commands match the logged ones within --tolerance, 1 beyond it (or where
+the bridge enable differs). A lockstep log is compared exactly; on a real-time log the re-run
+finds which inputs each logged command answered (python -m ecu_sim.replay_check --help).
 `--against-ecu external` (a real ECU on the bus) is not implemented.
 """
 
@@ -61,6 +66,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="with --against-ecu: duty difference (percent points) allowed (default 1)")
     p.add_argument("--profile", type=Path, default=None,
                    help="with --against-ecu: re-run with this profile instead of the log's own")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="with --against-ecu: override a profile key for the re-run, as hil run --set "
+                        "(after the run's own overrides; repeatable)")
     p.set_defaults(func=run)
 
 
@@ -73,6 +81,8 @@ def _fmt(v: float | None, unit: str = "") -> str:
 def run(args: argparse.Namespace) -> int:
     from hil.errors import InputError
 
+    if args.overrides and not args.against_ecu:
+        raise InputError("--set applies to the ECU re-run only", key="--set", expected="--against-ecu internal")
     if args.start is not None and args.stop is not None and args.stop < args.start:
         raise InputError(f"--to {args.stop:g} is before --from {args.start:g}", key="--to")
     con = Console()
@@ -84,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
 def _against_ecu(args: argparse.Namespace, con: Console) -> int:
     from hil.log.replay import replay_against_ecu
 
-    d = replay_against_ecu(args.log, tolerance=args.tolerance, profile=args.profile)
+    d = replay_against_ecu(args.log, tolerance=args.tolerance, profile=args.profile, overrides=args.overrides)
     t = Table(title=f"ECU re-run on {args.log.name} vs the logged commands")
     t.add_column("figure")
     t.add_column("value", justify="right")
@@ -95,11 +105,20 @@ def _against_ecu(args: argparse.Namespace, con: Console) -> int:
     t.add_row("RMS duty difference", _fmt(d.rms_duty_diff_pct, " %"))
     t.add_row("enable mismatches", str(d.enable_mismatches))
     t.add_row("tolerance", _fmt(d.tolerance_pct, " %"))
+    t.add_row("log mode", d.mode + (" (exact: one command per sensor frame)" if d.mode == "lockstep" else ""))
+    if d.mode != "lockstep":
+        t.add_row("commands placed by the mailbox search", str(d.reordered_commands))
+        t.add_row("inputs answered later than logged", str(d.late_inputs))
+    if d.overrides:
+        t.add_row("overrides", " ".join(d.overrides))
     con.print(t)
     for problem in d.problems:
         con.print(f"[yellow]warning:[/] {problem}")
     if d.diverged:
-        con.print(f"[red]DIVERGED[/]: max duty difference {d.max_duty_diff_pct:.3f} % > {d.tolerance_pct:g} %")
+        why = (f"max duty difference {d.max_duty_diff_pct:.3f} % > {d.tolerance_pct:g} %"
+               if d.max_duty_diff_pct > d.tolerance_pct else f"the bridge enable differs on {d.enable_mismatches} commands")
+        con.print(f"[red]DIVERGED[/] from {d.first_divergence_s:.3f} s: {why}" if d.first_divergence_s is not None
+                  else f"[red]DIVERGED[/]: {why}")
         return 1
     con.print("[green]no divergence beyond the tolerance[/]")
     return 0

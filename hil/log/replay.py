@@ -194,24 +194,30 @@ def replay_log(log_path: str | os.PathLike[str], bus: can.BusABC, *, speed: floa
 @dataclass(frozen=True)
 class Divergence:
     commands: int  # logged ECU commands compared
-    first_divergence_s: float | None  # first beyond the tolerance, s from the log's first frame
+    first_divergence_s: float | None  # first beyond the tolerance (or enable differing), s from the log's first frame
     first_difference_s: float | None  # first differing by more than one DBC step
     max_duty_diff_pct: float
     rms_duty_diff_pct: float
     enable_mismatches: int
     tolerance_pct: float
     problems: tuple[str, ...] = ()
+    mode: str = "realtime"  # the log's run mode: lockstep logs are compared exactly, nothing searched
+    reordered_commands: int = 0  # real-time: commands that answered fewer inputs than were logged before them
+    late_inputs: int = 0  # real-time: inputs answered by a later command than the log order says
+    overrides: tuple[str, ...] = ()  # the --set items the re-run applied (the run's own, then the given ones)
 
     @property
     def diverged(self) -> bool:
-        return self.max_duty_diff_pct > self.tolerance_pct
+        return self.first_divergence_s is not None or self.max_duty_diff_pct > self.tolerance_pct
 
 
 def replay_against_ecu(log_path: str | os.PathLike[str], *, tolerance: float = 1.0,
-                       profile: str | os.PathLike[str] | None = None, timeout: float = 120.0) -> Divergence:
+                       profile: str | os.PathLike[str] | None = None, overrides: Iterable[str] = (),
+                       timeout: float = 120.0) -> Divergence:
     """Re-run the virtual ECU (`python -m ecu_sim.replay_check`) on the log's inputs.
 
-    `profile`: re-run with this profile instead of the log's own (e.g. changed gains).
+    `profile`: re-run with this profile instead of the log's own. `overrides`: "KEY=VALUE" items
+    (as `hil run --set`) applied on top, e.g. "ecu.smc.h1_clamp=5" for a changed gain.
     """
     if not (tolerance >= 0 and math.isfinite(tolerance)):
         raise InputError(f"tolerance {tolerance!r} is not a number >= 0", key="--tolerance")
@@ -221,6 +227,8 @@ def replay_against_ecu(log_path: str | os.PathLike[str], *, tolerance: float = 1
     argv = [sys.executable, "-m", "ecu_sim.replay_check", str(path), "--tolerance", repr(float(tolerance))]
     if profile is not None:
         argv += ["--profile", str(profile)]
+    for item in overrides:
+        argv += ["--set", item]
     try:
         done = subprocess.run(argv, check=False, capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL,
                               env=dict(os.environ, PYTHONUNBUFFERED="1"))
@@ -237,7 +245,9 @@ def replay_against_ecu(log_path: str | os.PathLike[str], *, tolerance: float = 1
     return Divergence(commands=int(r["commands"]), first_divergence_s=r["first_divergence_s"],
                       first_difference_s=r["first_difference_s"], max_duty_diff_pct=float(r["max_duty_diff_pct"]),
                       rms_duty_diff_pct=float(r["rms_duty_diff_pct"]), enable_mismatches=int(r["enable_mismatches"]),
-                      tolerance_pct=float(r["tolerance_pct"]), problems=tuple(r.get("problems", ())))
+                      tolerance_pct=float(r["tolerance_pct"]), problems=tuple(r.get("problems", ())),
+                      mode=str(r.get("mode", "realtime")), reordered_commands=int(r.get("reordered_commands", 0)),
+                      late_inputs=int(r.get("late_inputs", 0)), overrides=tuple(r.get("overrides", ())))
 
 
 __all__ = ["SENDERS", "Divergence", "Player", "ReplayStats", "replay_against_ecu", "replay_frames", "replay_log"]
