@@ -235,3 +235,26 @@ def test_default_sensors_use_the_dbc_scaling():
     assert sensors["shaft_angle"].spec.resolution == 0.001
     assert sensors["clamp_force"].spec.resolution == 0.1
     assert sensors["motor_current"].spec.resolution == 0.01
+
+
+def test_a_standing_shaft_with_the_current_still_negative_moves_when_driven_forward():
+    """Standing clamped (the load back-drives it: the band's low edge above 0), the current still
+    negative from a release command, then full forward voltage: the current must rise and the shaft
+    move. The integrator once slipped it backward at once, reversed at once and made no progress,
+    every substep: the shaft froze at full duty (seen as a 400 N m sawtooth stuck at ~100 N m)."""
+    from hil.plant.base import PlantInput
+    from hil.plant.registry import make_plant
+
+    q = make_plant("fixewb", {})
+    for _ in range(1500):
+        q.step(PlantInput(0.3, True), 1e-3)
+    for _ in range(300):
+        q.step(PlantInput(0.0, True), 1e-3)  # stop and stand, bridge shorted
+    force = q.force_model.force
+    assert q._load(force, -1) - q._ts > 0.0  # the case: the clamp load alone would back-drive the shaft
+    q._stuck, q._w, q._i, q._state = True, 0.0, -0.54, None
+    a0 = q.state.shaft_angle
+    for _ in range(20):
+        st = q.step(PlantInput(1.0, True), 1e-3)
+    assert st.current > 10.0
+    assert st.shaft_angle - a0 > 0.5

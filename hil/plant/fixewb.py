@@ -392,8 +392,23 @@ class FixewbPlant(Plant):
                 self._i, self._w = 0.0, 0.0
                 return 0.0
             t, d = 0.0, (1 if 0.0 > hi else -1)
-        elif self._km * self._i > hi or self._km * self._i < lo:   # already beyond the band: slips now
-            t, d = 0.0, (1 if self._km * self._i > hi else -1)
+        elif self._km * self._i > hi or self._km * self._i < lo:   # already beyond the band
+            d = 1 if self._km * self._i > hi else -1
+            edge = (hi if d > 0 else lo) / self._km
+            back = self.motor.time_to_current(self._i, volts, 0.0, edge)
+            if back < math.inf:
+                # The drive is already pulling the current back into the band (e.g. full forward
+                # voltage on a still-negative current): it slips only for the microseconds until
+                # the current crosses the edge, a motion far below the sensors' resolution. Stay
+                # standing and let the current get there; a slip now would reverse at once and the
+                # substep would make no progress (it froze the shaft at full duty for seconds).
+                t = min(rem, back)
+                i_inf = volts / self.motor.resistance
+                self._i, self._w = i_inf + (self._i - i_inf) * math.exp(-t / self.motor.tau_e), 0.0
+                if t >= rem:
+                    return 0.0
+                return rem - t
+            t = 0.0
         else:
             i0 = self._i
             km = self._km
