@@ -4,10 +4,14 @@ truncated one by a streaming scan of what is readable.
 `RunLogReader(path)` never hands out half a record: a finished log (footer, summary)
 is read through the mcap reader's summary (`SeekingReader.get_summary()`: channels,
 statistics, chunk, metadata and attachment indexes). A log without a readable
-footer/summary, as a SIGKILLed run leaves it, is scanned record by record up to the
-first incomplete or corrupt one; `complete` is False then and `problems` says what was
-missing. A chunk that fails its CRC is skipped (and named in `problems`) in both cases.
-Not MCAP, empty, or not even a readable header: `LogError` naming the file.
+footer/summary, as a SIGKILLed run leaves it, is walked record by record with the
+strict scan of `hil.log.recover` (every field checked against the bytes that are
+there): the chunks whose CRC checks, the complete records of a chunk cut by the end of
+the file, and, past unreadable bytes, whatever follows from the next chunk whose CRC
+checks; `complete` is False then and `problems` says what was missing or skipped. A
+chunk that fails its CRC is skipped (and named in `problems`) in both cases.
+Not MCAP, empty, or not even a readable header: `LogError` naming the file; nothing
+else is raised for what a file holds, and every read is bounded by the file's size.
 """
 
 from __future__ import annotations
@@ -18,9 +22,11 @@ import heapq
 import io
 import itertools
 import json
+import mmap
 import os
 import struct
 import zlib
+from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,29 +34,17 @@ from typing import Any
 
 import can
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError, UnsupportedCompressionError
+from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import (
-    Attachment,
-    Channel,
-    Chunk,
-    DataEnd,
-    Footer,
-    Header,
-    Message,
-    Metadata,
-    Schema,
-)
-from mcap.stream_reader import breakup_chunk
+from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
 
 from hil.errors import LogError
+from hil.log.recover import MAGIC, ChunkScan, check_magic, file_bytes, scan, scan_chunk
 
-MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")
 _FOOTER_SIZE = 9 + 8 + 8 + 4
 _FRAMES_TOPIC = "/can/frames"
-_KNOWN_OPCODES = {int(op) for op in Opcode}
 
 
 @dataclass(frozen=True)
@@ -81,6 +75,7 @@ class RunLogReader:
         self._metadata: list[Metadata] = []
         self._attachments: list[Attachment] = []
         self._time_range = (0, 0)
+        self._buf: Any = b""
         try:
             self._file = open(self.path, "rb")
         except OSError as exc:
@@ -88,10 +83,10 @@ class RunLogReader:
         try:
             self._open()
         except LogError:
-            self._file.close()
+            self.close()
             raise
         except Exception as exc:  # anything the mcap parser raises on bytes it cannot make sense of
-            self._file.close()
+            self.close()
             raise LogError(f"unreadable MCAP: {type(exc).__name__}: {exc}", file=str(self.path)) from exc
 
     # -- context manager ---------------------------------------------------------------
@@ -102,6 +97,8 @@ class RunLogReader:
         self.close()
 
     def close(self) -> None:
+        if isinstance(self._buf, mmap.mmap):
+            self._buf.close()
         self._file.close()
 
     # -- the API -------------------------------------------------------------------------
@@ -173,15 +170,9 @@ class RunLogReader:
     # -- opening -------------------------------------------------------------------------
     def _open(self) -> None:
         f = self._file
-        self._size = size = os.fstat(f.fileno()).st_size
-        if size == 0:
-            raise LogError("empty file, not an MCAP log", file=str(self.path))
-        head = f.read(len(MAGIC))
-        if head != MAGIC:
-            if MAGIC.startswith(head):
-                raise LogError(f"truncated to {size} bytes: ends inside the MCAP magic", file=str(self.path))
-            raise LogError("not an MCAP file (it does not start with the MCAP magic)", file=str(self.path),
-                           expected="an MCAP log written by hil run")
+        self._buf = file_bytes(f)
+        self._size = len(self._buf)
+        check_magic(self._buf, self.path)
         header = self._read_header()
         self.profile, self.library = header.profile, header.library
         if not self._read_summary():
@@ -256,86 +247,90 @@ class RunLogReader:
         return True
 
     def _scan(self) -> None:
-        """Walk the records from the start, keeping every complete, valid one."""
-        f, size, pos = self._file, self._size, len(MAGIC)
-        seen_footer = seen_data_end = False
-        counts: dict[int, int] = {}
-        while pos < size:
-            f.seek(pos)
-            head = f.read(_RECORD_HEAD.size)
-            if len(head) < _RECORD_HEAD.size:
-                self._problem(f"truncated: the file ends inside a record header at byte {pos}")
-                break
-            opcode, length = _RECORD_HEAD.unpack(head)
-            name = _opcode_name(opcode)
-            if opcode not in _KNOWN_OPCODES and opcode < 0x80:
-                self._problem(f"corrupt: unknown record opcode 0x{opcode:02X} at byte {pos}; nothing after it read")
-                break
-            end = pos + _RECORD_HEAD.size + length
-            if end > size:
-                self._problem(f"truncated: the file ends inside a {name} record at byte {pos} "
-                              f"({end - size} of its {length + _RECORD_HEAD.size} bytes missing)")
-                break
-            body = f.read(length)
-            stream = ReadDataStream(io.BytesIO(body))
-            try:
-                if opcode == Opcode.CHUNK:
-                    chunk = Chunk.read(stream)
-                    records = breakup_chunk(chunk, validate_crc=True)
-                    n = 0
-                    for record in records:
-                        if isinstance(record, Schema):
-                            self._schemas[record.id] = record
-                        elif isinstance(record, Channel):
-                            self._channels[record.id] = record
-                        elif isinstance(record, Message):
-                            counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
-                            n += 1
-                    if n:
-                        self._chunks.append(_ChunkRef(pos, end - pos, chunk.message_start_time,
-                                                      chunk.message_end_time))
-                elif opcode == Opcode.SCHEMA:
-                    record = Schema.read(stream)
-                    self._schemas[record.id] = record
-                elif opcode == Opcode.CHANNEL:
-                    record = Channel.read(stream)
-                    self._channels[record.id] = record
-                elif opcode == Opcode.MESSAGE:
-                    record = Message.read(stream, length)
-                    self._loose.append(record)
-                    counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
-                elif opcode == Opcode.METADATA:
-                    self._metadata.append(Metadata.read(stream))
-                elif opcode == Opcode.ATTACHMENT:
-                    self._attachments.append(Attachment.read(stream))
-                elif opcode == Opcode.DATA_END:
-                    DataEnd.read(stream)
-                    seen_data_end = True
-                elif opcode == Opcode.FOOTER:
-                    Footer.read(stream)
-                    seen_footer = True
-                # other records (indexes, statistics, summary offsets) are not needed here
-            except Exception as exc:
-                if opcode == Opcode.CHUNK:  # length is sound, so the records after it can still be read
-                    self._problem(_chunk_problem(pos, exc))
+        """Walk the records from the start (hil.log.recover.scan), keeping every readable one.
+
+        Chunks whose CRC checks are indexed (read again when their messages are asked for);
+        the complete records of a chunk cut by the end of the file are kept in memory; a
+        chunk that fails its CRC is skipped; after unreadable bytes the walk resumes at the
+        next chunk whose CRC checks.
+        """
+        buf = self._buf
+        counts: Counter[int] = Counter()
+        spare: dict[str, dict[int, Any]] = {"schema": {}, "channel": {}}
+        salvaged = 0  # messages from chunks cut by the end of the file
+        ended, seen_data_end = "eof", False
+        for found in scan(buf, messages=False):
+            kind, record = found.kind, found.record
+            if kind == "schema":
+                self._schemas.setdefault(record.id, record)
+            elif kind == "channel":
+                self._channels.setdefault(record.id, record)
+            elif found.summary:
+                if kind == "end":
+                    ended = record
+                continue
+            elif kind == "message":
+                self._loose.append(record)
+                counts[record.channel_id] += 1
+            elif kind == "metadata":
+                self._metadata.append(record)
+            elif kind == "attachment":
+                self._attachments.append(record)
+            elif kind == "data_end":
+                seen_data_end = True
+            elif kind == "problem":
+                self._problem(record)
+            elif kind == "end":
+                ended = record
+            elif kind == "chunk":
+                cs: ChunkScan = record
+                if cs.status == "ok":
+                    self._define(cs.records, self._schemas, self._channels)
+                    if cs.messages:
+                        self._chunks.append(_ChunkRef(cs.offset, 0, cs.start, cs.end))
+                        counts.update(cs.counts)
+                elif cs.status == "truncated":
+                    cs = scan_chunk(buf, cs.offset)  # again, with its messages
+                    self._define(cs.records, self._schemas, self._channels)
+                    self._loose.extend(r for r in cs.records if isinstance(r, Message))
+                    counts.update(cs.counts)
+                    salvaged += cs.messages
+                    self._problem(f"truncated: chunk at byte {cs.offset} is cut ({cs.detail}): {cs.messages} "
+                                  f"messages recovered of it")
                 else:
-                    self._problem(f"corrupt {name} record at byte {pos} ({type(exc).__name__}: {exc}); "
-                                  f"nothing after it read")
-                    break
-            pos = end
-            if seen_footer:
-                break
-        self._counts = counts
-        if seen_footer:
-            f.seek(pos)
-            self.complete = f.read(len(MAGIC)) == MAGIC
-            if not self.complete:
-                self._problem("the footer is not followed by the end magic")
-        elif not seen_data_end and not any(p.startswith(("truncated", "corrupt")) for p in self.problems):
-            self._problem(f"truncated: the file ends after byte {pos} with no data-end record or footer")
+                    self._define(cs.records, spare["schema"], spare["channel"])
+                    self._problem(_chunk_problem(cs))
+        borrowed = sorted(cid for cid in spare["channel"] if cid not in self._channels)
+        for sid, schema in spare["schema"].items():
+            self._schemas.setdefault(sid, schema)
+        for cid in borrowed:
+            self._channels[cid] = spare["channel"][cid]
+        if borrowed:
+            self._problem("channel records of " + ", ".join(sorted({self._channels[c].topic for c in borrowed}))
+                          + " read from chunks that fail their CRC (no other copy)")
+        self._counts = dict(counts)
+        self.complete = ended == "footer"
+        if ended == "eof" and not seen_data_end and not any(p.startswith(("truncated", "corrupt"))
+                                                            for p in self.problems):
+            self._problem(f"truncated: the file ends after byte {len(buf)} with no data-end record or footer")
         if not self.complete:
-            self._problem(f"recovered {sum(counts.values())} messages in {len(self._chunks)} complete chunks"
-                          + (f" and {len(self._loose)} unchunked messages" if self._loose else ""))
+            loose = len(self._loose) - salvaged
+            total = sum(counts.values())
+            parts = [f"{total - salvaged - loose} in {len(self._chunks)} complete chunks"]
+            if salvaged:
+                parts.append(f"{salvaged} of a truncated chunk")
+            if loose:
+                parts.append(f"{loose} unchunked")
+            self._problem(f"recovered {total} messages" + (f": {', '.join(parts)}" if len(parts) > 1
+                                                           else f" in {len(self._chunks)} complete chunks"))
+
+    @staticmethod
+    def _define(records: list[Any], schemas: dict[int, Schema], channels: dict[int, Channel]) -> None:
+        for r in records:
+            if isinstance(r, Schema):
+                schemas.setdefault(r.id, r)
+            elif isinstance(r, Channel):
+                channels.setdefault(r.id, r)
 
     def _set_time_range(self) -> None:
         if self._time_range != (0, 0):
@@ -378,42 +373,27 @@ class RunLogReader:
                     heapq.heappush(heap, (message.log_time, 1, next(order), message))
 
     def _read_chunk(self, ref: _ChunkRef) -> list[Message]:
-        try:
-            self._file.seek(ref.offset)
-            opcode, length = _RECORD_HEAD.unpack(self._file.read(_RECORD_HEAD.size))
-            if opcode != Opcode.CHUNK:
-                raise McapError(f"expected a chunk record, found opcode 0x{opcode:02X}")
-            body = self._file.read(length)
-            if len(body) != length:
-                raise McapError("chunk runs past the end of the file")
-            chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
-            return [r for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, Message)]
-        except Exception as exc:
-            self._problem(_chunk_problem(ref.offset, exc))
+        cs = scan_chunk(self._buf, ref.offset)
+        if cs.status != "ok":
+            self._problem(_chunk_problem(cs))
             return []
+        return [r for r in cs.records if isinstance(r, Message)]
 
     def _problem(self, text: str) -> None:
         if text not in self.problems:
             self.problems.append(text)
 
 
-def _chunk_problem(offset: int, exc: Exception) -> str:
-    if isinstance(exc, UnsupportedCompressionError):
-        return (f"chunk at byte {offset} skipped: {exc} (install the `zstandard` or `lz4` package "
+def _chunk_problem(cs: ChunkScan) -> str:
+    if cs.status == "unsupported":
+        return (f"chunk at byte {cs.offset} skipped: {cs.detail} (install the `zstandard` or `lz4` package "
                 f"to read it)")
-    return f"corrupt chunk at byte {offset} skipped ({type(exc).__name__}: {exc})"
+    return f"corrupt chunk at byte {cs.offset} skipped ({cs.detail}; {cs.messages} messages)"
 
 
 def _seeking_reader(f: Any) -> SeekingReader:
     f.seek(0)  # SeekingReader checks the magic at the current position
     return SeekingReader(f, validate_crcs=True)
-
-
-def _opcode_name(opcode: int) -> str:
-    try:
-        return Opcode(opcode).name.lower().replace("_", " ")
-    except ValueError:
-        return f"opcode 0x{opcode:02X}"
 
 
 __all__ = ["RunLogReader"]
