@@ -344,6 +344,35 @@ def write_doc(summaries: dict[str, Summary], figures: dict[str, list[Path]]) -> 
     return "\n".join(out).rstrip() + "\n"
 
 
+#: the figures the doc shows (of all `hil report` draws for a suite), by file-name pattern
+SHOWN = {"iepb": ("overlay_*_492_rad.png", "overlay_*_300_rad.png", "*final_angle_error_vs_target.png",
+                  "*final_angle_error_vs_screw_friction.png", "overlay_*screw_friction_0.4.png"),
+         "fixewb": ("case_*validation_step_timeseries.png", "overlay_*_step_*.png", "overlay_*_square_*.png",
+                    "overlay_*_sine_*.png", "overlay_*_sawtooth_*.png", "case_table1*_timeseries.png")}
+
+
+def _figures(key: str, summary: Path) -> list[Path]:
+    """`hil report` on the summary into runs/paper/<key>/report, then the shown ones copied to docs/figures."""
+    import shutil
+
+    report = summary.parent / "report"
+    rc = subprocess.call([sys.executable, "-m", "hil.cli.main", "report", str(summary), "--out", str(report)],
+                         stdout=subprocess.DEVNULL)
+    if rc != 0:
+        print(f"paper_results: hil report exited {rc} (is matplotlib installed? pip install -e '.[plot]'); "
+              "the doc has no figures", file=sys.stderr)
+        return []
+    dest = FIGURES / key
+    if dest.exists():
+        shutil.rmtree(dest)
+    dest.mkdir(parents=True)
+    out = []
+    for pattern in SHOWN[key]:
+        for f in sorted(report.glob(pattern)):
+            out.append(Path(shutil.copy2(f, dest / f.name)))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-run", action="store_true", help="use the summaries already in runs/paper/")
@@ -358,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
         out = RUNS / key
         if not args.no_run:
             rc = subprocess.call([sys.executable, "-m", "hil.cli.main", "suite", str(SUITES[key]), "--out", str(out),
-                                  "--jobs", str(args.jobs)])
+                                  "--jobs", str(args.jobs), "--overwrite"])
             if rc not in (0, 1):
                 print(f"paper_results: hil suite {SUITES[key].name} exited {rc}; the doc shows what finished",
                       file=sys.stderr)
@@ -368,10 +397,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         summaries[key] = Summary(path)
         if not args.no_figures:
-            fig_dir = FIGURES / key
-            rc = subprocess.call([sys.executable, "-m", "hil.cli.main", "report", str(path), "--out", str(fig_dir)],
-                                 stdout=subprocess.DEVNULL)
-            figures[key] = sorted(fig_dir.glob("*.png")) if rc == 0 else []
+            figures[key] = _figures(key, path)
     DOC.write_text(write_doc(summaries, figures))
     print(f"wrote {DOC.relative_to(ROOT)}")
     return 0

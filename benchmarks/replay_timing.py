@@ -1,0 +1,130 @@
+"""Replay timing: `hil replay` against python-can's `can.player` on the same log.
+
+The log is a lockstep run (its frames lie on an exact 1 ms grid, a clean reference),
+exported to ASC for `can.player`. Each player puts it onto an embedded bus; python-can's
+own `can.logger`, in another process, captures what arrives. The figure is the error of
+each inter-frame interval, captured minus logged, p50/p99/max, over the same frames.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.core import Result
+
+NAME = "replay"
+TITLE = "replay timing: hil replay vs can.player, captured by can.logger in another process"
+
+ROOT = Path(__file__).resolve().parent.parent
+PROFILE = ROOT / "bench_profiles" / "iepb_smc_492.toml"
+
+
+def _hil(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    res = subprocess.run([sys.executable, "-m", "hil.cli.main", *args], capture_output=True, text=True,
+                         timeout=timeout)
+    if res.returncode not in (0, 1):
+        raise RuntimeError(f"hil {' '.join(args[:2])} exited {res.returncode}: {res.stderr[-600:]}")
+    return res
+
+
+def _capture(url: str, out: Path, play: list[str], timeout: float) -> None:
+    """Start can.logger on the bus, run the player, stop the logger (SIGINT: it flushes)."""
+    logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "remote", "-c", url, "-f", str(out)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(2.5)  # its start-up (imports, connecting): nothing is sent before it listens
+        if logger.poll() is not None:
+            raise RuntimeError(f"can.logger exited at start: {logger.stderr.read()[-600:]}")
+        res = subprocess.run(play, capture_output=True, text=True, timeout=timeout)
+        if res.returncode != 0:
+            raise RuntimeError(f"{' '.join(play[:4])} exited {res.returncode}: {res.stderr[-600:]}")
+        time.sleep(0.5)
+    finally:
+        if logger.poll() is None:
+            logger.send_signal(signal.SIGINT)
+            try:
+                logger.wait(10)
+            except subprocess.TimeoutExpired:
+                logger.kill()
+                logger.wait()
+
+
+def _frames_of_log(path: Path) -> list[tuple[float, int, bytes]]:
+    from hil.log.reader import RunLogReader
+
+    with RunLogReader(path) as r:
+        return [(m.timestamp, m.arbitration_id, bytes(m.data)) for m, _s in r.iter_frames()]
+
+
+def _frames_of_capture(path: Path) -> list[tuple[float, int, bytes]]:
+    import can
+
+    with can.LogReader(str(path)) as reader:
+        return [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in reader]
+
+
+def interval_errors(logged: list[tuple[float, int, bytes]], captured: list[tuple[float, int, bytes]]) -> np.ndarray:
+    """|captured interval - logged interval| over the frames both hold, matched in order by (id, data)."""
+    want = [(i, d) for _t, i, d in logged]
+    got = [(i, d) for _t, i, d in captured]
+    if got != want[:len(got)] or len(got) < len(want):
+        # match the captured sequence to the logged one; what was not captured breaks an interval
+        j = 0
+        pairs = []
+        for t, i, d in captured:
+            while j < len(logged) and (logged[j][1], logged[j][2]) != (i, d):
+                j += 1
+            if j < len(logged):
+                pairs.append((logged[j][0], t, j))
+                j += 1
+        errs = [abs((b[1] - a[1]) - (b[0] - a[0])) for a, b in zip(pairs, pairs[1:]) if b[2] == a[2] + 1]
+        return np.asarray(errs)
+    lt = np.asarray([t for t, _i, _d in logged])
+    ct = np.asarray([t for t, _i, _d in captured])
+    return np.abs(np.diff(ct) - np.diff(lt))
+
+
+def run(size: str) -> Result:
+    from hil.can.embedded import start_embedded_bus_process
+
+    r = Result(NAME, TITLE, size)
+    duration = 0.3 if size == "smoke" else 5.0
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_path = Path(tmp)
+        log = tmp_path / "run.mcap"
+        _hil("run", str(PROFILE), "--lockstep", "--no-live", "--set", f"duration={duration}", "--log", str(log))
+        asc = tmp_path / "run.asc"
+        _hil("export", str(log), "--format", "asc", "-o", str(asc))
+        logged = _frames_of_log(log)
+        r.add("frames", len(logged), "", f"{duration:g} s of an iepb_smc_492 lockstep run")
+        with start_embedded_bus_process() as bus:
+            url = bus.spec.channel
+            cap_hil = tmp_path / "hil.log"
+            _capture(url, cap_hil, [sys.executable, "-m", "hil.cli.main", "replay", str(log), "--bus",
+                                    f"remote:{url}"], timeout=duration * 5 + 60)
+            cap_player = tmp_path / "player.log"
+            _capture(url, cap_player, [sys.executable, "-m", "can.player", "-i", "remote", "-c", url, str(asc)],
+                     timeout=duration * 5 + 60)
+        for tag, cap in (("hil_replay", cap_hil), ("can_player", cap_player)):
+            got = _frames_of_capture(cap)
+            e = interval_errors(logged, got)
+            r.add(f"{tag}_captured", len(got), "", f"of {len(logged)} frames")
+            for q in (50, 99):
+                r.add(f"{tag}_err_p{q}", float(np.percentile(e, q)) if e.size else math.nan, "s")
+            r.add(f"{tag}_err_max", float(e.max()) if e.size else math.nan, "s")
+        a, b = r.figure("hil_replay_err_p99").value, r.figure("can_player_err_p99").value
+        r.add("p99_hil_over_player", a / b if b > 0 else math.nan, "x", "< 1: hil replay keeps time better")
+        r.target("hil_replay_captured", ">=", len(logged))
+        r.target("p99_hil_over_player", "<=", 1.0, "x")
+    r.notes.append("both send on an absolute schedule (start + logged offset); hil replay sleeps to 0.5 ms "
+                   "before each deadline and spins the rest, can.player (MessageSync) only sleeps, and not at all "
+                   "for less than 0.1 ms, so its sends land by the sleep's granularity")
+    return r
