@@ -50,7 +50,8 @@ from can_remote.websocket import BINARY, WebSocket, WebsocketClosed, get_accept_
 
 import hil
 from hil.can.bus import BusSpec
-from hil.errors import BusError, HilError, HilTimeout, InputError
+from hil.errors import EXIT_USAGE, BusError, HilError, HilTimeout, InputError
+from hil.proc import PARENT_PID_ENV, expected_parent
 
 logger = logging.getLogger(__name__)
 
@@ -86,6 +87,12 @@ def _url_host(host: str) -> str:
     if host == "::":
         return "[::1]"
     return f"[{host}]" if ":" in host else host
+
+
+class PortInUseError(BusError):
+    """The port asked for is taken (exit 2: the user's to change, e.g. `--port 0`)."""
+
+    exit_code = EXIT_USAGE
 
 
 def _check_port(port: int) -> int:
@@ -281,13 +288,16 @@ class _Peers(list):
 
 
 class _Server(RemoteServer):
-    # Handler threads are joined by server_close() (after stop() closed their sockets).
-    daemon_threads = False
-    block_on_close = True
+    # Handler threads are joined by server_close() (after stop() closed their sockets), for at
+    # most `join_timeout` in all; daemon threads (kept in our own list: socketserver tracks only
+    # non-daemon ones), so one that never ends cannot hold the process at exit either.
+    daemon_threads = True
+    join_timeout = 5.0
 
     def __init__(self, host: str, port: int, **config: object) -> None:
         self.address_family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._connections: set[socket.socket] = set()
+        self._handlers: list[threading.Thread] = []
         self._connections_lock = threading.Lock()
         self.stopping = False
         super().__init__(host, port, **config)
@@ -311,6 +321,26 @@ class _Server(RemoteServer):
             self._connections.discard(request)
         super().shutdown_request(request)
 
+    def process_request(self, request: socket.socket, client_address: object) -> None:
+        thread = threading.Thread(target=self.process_request_thread, args=(request, client_address),
+                                  name=f"embedded-bus-client:{client_address}", daemon=True)
+        with self._connections_lock:
+            self._handlers = [t for t in self._handlers if t.is_alive()]
+            self._handlers.append(thread)
+        thread.start()
+
+    def server_close(self) -> None:
+        socketserver.TCPServer.server_close(self)  # the listening socket: the port is free from here
+        with self._connections_lock:
+            threads = list(self._handlers)
+        deadline = time.monotonic() + self.join_timeout
+        for thread in list(threads):
+            thread.join(max(0.0, deadline - time.monotonic()))
+        stuck = [t.name for t in threads if t.is_alive()]
+        if stuck:
+            logger.warning("embedded bus: %d connection thread(s) still running after %.0f s: %s", len(stuck),
+                           self.join_timeout, ", ".join(stuck))
+
     def close_connections(self) -> None:
         with self._connections_lock:
             connections = list(self._connections)
@@ -322,7 +352,7 @@ class _Server(RemoteServer):
 
     def handle_error(self, request: object, client_address: object) -> None:
         exc = sys.exc_info()[1]
-        if self.stopping or isinstance(exc, (ConnectionError, WebsocketClosed)):
+        if self.stopping or isinstance(exc, (OSError, WebsocketClosed)):  # a client gone mid-stream
             logger.info("embedded bus: connection %s ended: %s", client_address, exc)
             return
         super().handle_error(request, client_address)
@@ -348,7 +378,7 @@ class EmbeddedBusServer:
                              interface="virtual", channel=self.channel, ignore_config=True)
         except OSError as exc:
             if exc.errno == errno.EADDRINUSE:
-                raise BusError(f"cannot start the embedded bus on {where}: port {self.requested_port} is in use "
+                raise PortInUseError(f"cannot start the embedded bus on {where}: port {self.requested_port} is in use "
                                f"(another `hil bus serve`? choose another --port, or 0 for a free one)") from exc
             raise BusError(f"cannot start the embedded bus on {where}: {exc}") from exc
         self._server = server
@@ -368,7 +398,7 @@ class EmbeddedBusServer:
         server.close_connections()
         server.server_close()
         if thread is not None:
-            thread.join()
+            thread.join(server.join_timeout)
         self._server = self._thread = None
 
     @property
@@ -414,7 +444,9 @@ def serve_until_stopped(*, watch_parent: bool = False, on_ready: Callable[[], No
     ``on_ready`` runs once the signal handlers are in place (so a SIGTERM right after
     "READY" is a clean stop, not a kill). Returns what ended the wait: "SIGTERM", "SIGINT" or "parent gone". Call from the main thread.
     The parent is watched by polling os.getppid() (not PR_SET_PDEATHSIG, which fires when the
-    *thread* that started us ends, e.g. a worker thread of the bench).
+    *thread* that started us ends, e.g. a worker thread of the bench), against the PID the
+    starter named in HIL_PARENT_PID (start_embedded_bus_process sets it), so a parent that
+    died before this function ran is noticed too.
     """
     stop = threading.Event()
     reason: list[str] = []
@@ -423,7 +455,7 @@ def serve_until_stopped(*, watch_parent: bool = False, on_ready: Callable[[], No
         reason.append(signal.Signals(signum).name)
         stop.set()
 
-    parent = os.getppid()
+    parent = expected_parent() if watch_parent else os.getppid()
     previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         if on_ready is not None:
@@ -494,7 +526,10 @@ class EmbeddedBusProcess:
                 popen.wait(timeout)
             except subprocess.TimeoutExpired:
                 popen.kill()
-                popen.wait()
+                try:
+                    popen.wait(timeout)
+                except subprocess.TimeoutExpired:  # stuck in the kernel even after SIGKILL: do not hang on it
+                    logger.warning("embedded bus process %d did not end after SIGKILL", popen.pid)
         if popen.stdout is not None:
             popen.stdout.close()
         return popen.returncode
@@ -546,6 +581,7 @@ def start_embedded_bus_process(host: str = DEFAULT_HOST, port: int = 0, timeout:
     _check_port(port)
     root = str(Path(hil.__file__).resolve().parent.parent)  # so `-m hil.can.embedded` imports this very package
     env = dict(os.environ)
+    env[PARENT_PID_ENV] = str(os.getpid())  # it ends when this process is gone, even if that was before it looked
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
     stderr_file = tempfile.TemporaryFile()
     command = [sys.executable, "-m", "hil.can.embedded", "--host", host, "--port", str(port)]
@@ -571,7 +607,7 @@ def start_embedded_bus_process(host: str = DEFAULT_HOST, port: int = 0, timeout:
     return process
 
 
-__all__ = ["EmbeddedBusServer", "EmbeddedBusProcess", "start_embedded_bus_process", "serve_until_stopped",
+__all__ = ["EmbeddedBusServer", "EmbeddedBusProcess", "PortInUseError", "start_embedded_bus_process", "serve_until_stopped",
            "is_loopback", "DEFAULT_HOST", "main"]
 
 if __name__ == "__main__":
