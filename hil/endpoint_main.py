@@ -4,6 +4,8 @@ Both read the same profile, open the bus the bench names on their command line, 
 their loop, say HIL-READY, run until SIGTERM (or their parent dies) and print one
 HIL-REPORT line with their statistics. Bad input exits 2 with one line naming the
 file and key, before HIL-READY, so the bench can report it as the user's to fix.
+A bus that goes away mid-run is one line and exit 3 (exit 0 if the process was being
+stopped anyway); the bus is always shut down, and never waited for more than 2 s.
 """
 
 from __future__ import annotations
@@ -11,10 +13,11 @@ from __future__ import annotations
 import argparse
 import gc
 import sys
+import threading
 from collections.abc import Callable
 from typing import Any, Protocol
 
-from hil.errors import HilError
+from hil.errors import EXIT_BENCH, HilError
 
 
 class Loop(Protocol):
@@ -50,6 +53,7 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
     e2e = None if args.e2e is None else args.e2e == "on"
     die_with_parent()
     stop = StopFlag()
+    name = prog.split()[-1]
     try:
         profile = load_profile(args.profile, args.set)
         spec = bus_spec_from_args(args) or default_bus_spec()
@@ -57,15 +61,62 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
             parser.error("no bus given and no vcan0 here: pass --bus (e.g. remote:ws://127.0.0.1:54701/)")
         codec = FrameCodec(load_dbc(profile.station.dbc), profile.station.role_map(e2e),
                            dbc_path=str(profile.station.dbc))
-        with open_bus(spec) as bus:
-            loop = make_loop(profile, bus, codec, lockstep=args.lockstep)
-            announce(kind, bus=str(spec), **ready_fields(profile))
-            sched = raise_priority(args.rt_priority)
-            gc.collect()
-            gc.freeze()  # start-up objects out of the collector's way: shorter pauses in the loop
-            stats = loop.run(stop)
+        bus = open_bus(spec)
     except HilError as exc:
-        print(f"{prog.split()[-1]}: error: {exc}", file=sys.stderr)
+        print(f"{name}: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    try:
+        loop = make_loop(profile, bus, codec, lockstep=args.lockstep)
+        announce(kind, bus=str(spec), **ready_fields(profile))
+        sched = raise_priority(args.rt_priority)
+        gc.collect()
+        gc.freeze()  # start-up objects out of the collector's way: shorter pauses in the loop
+        stats = loop.run(stop)
+    except HilError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except _bus_errors() as exc:  # the bus went away under the loop (its server died, the adapter was pulled)
+        if stop.set:  # told to stop (or the bench is gone) and the bus went with it: nothing is wrong here
+            return 0
+        print(f"{name}: error: the bus {spec} failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_BENCH
+    finally:
+        close_bus(bus)
     report(kind, scheduling=sched, **stats)
     return 0
+
+
+def _bus_errors() -> tuple[type[BaseException], ...]:
+    """What a bus raises when it goes away: python-can's errors, OS errors, python-can-remote's close."""
+    import can
+
+    errors: list[type[BaseException]] = [can.CanError, OSError]
+    try:
+        from can_remote.websocket import WebsocketClosed
+    except ImportError:  # pragma: no cover - python-can-remote is a dependency, but not every bus needs it
+        pass
+    else:
+        errors.append(WebsocketClosed)
+    return tuple(errors)
+
+
+def close_bus(bus: Any, timeout: float = 2.0) -> bool:
+    """Shut the bus down, waiting at most `timeout` s; False if it failed or did not finish.
+
+    python-can-remote's client waits for its server to close the connection, without a
+    deadline (a stalled server would hold this process forever); a dead connection raises.
+    The process is ending either way: neither may keep it from exiting.
+    """
+    done = threading.Event()
+    failed: list[BaseException] = []
+
+    def shutdown() -> None:
+        try:
+            bus.shutdown()
+        except Exception as exc:  # a bus already gone: nothing left to close
+            failed.append(exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=shutdown, name="bus-shutdown", daemon=True).start()
+    return done.wait(timeout) and not failed
