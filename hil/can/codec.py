@@ -4,8 +4,11 @@
 message or signal is a `DbcError` naming both), then gives one `RoleCodec` per
 role. Encoding clamps each physical value to its signal's [min, max] (a sensor
 saturates on the wire, it does not crash the plant), fills in the alive counter
-and CRC for E2E roles; decoding returns the fields in physical units and the
-CRC verdict for the receiver's `E2EReceiver`.
+and CRC for E2E roles; decoding returns the fields in physical units, the CRC verdict
+for the receiver's `E2EReceiver` and the fields outside their DBC range. A frame of a
+role's ID that is not the DBC's message (another length, a remote or error frame)
+is `BadFrame` from `RoleCodec.decode` and None from `FrameCodec.decode`: never
+anything else, whatever the bytes.
 """
 
 from __future__ import annotations
@@ -42,12 +45,18 @@ def load_dbc(path: str | os.PathLike[str] = DEFAULT_DBC) -> Database:
     return db
 
 
+class BadFrame(ValueError):
+    """A frame with a known ID that is not the DBC's message: wrong length, a remote or error frame."""
+
+
 @dataclass(frozen=True)
 class DecodedFrame:
     role: str
     values: dict[str, float]  # field -> physical value
     counter: int | None
     crc_ok: bool
+    #: fields whose raw value lies outside the DBC signal's [min, max] (a receiver should not trust them)
+    out_of_range: tuple[str, ...] = ()
 
 
 class RoleCodec:
@@ -111,11 +120,23 @@ class RoleCodec:
                            timestamp=timestamp)
 
     def decode(self, msg: can.Message) -> DecodedFrame:
-        """A received frame -> physical field values and the CRC verdict."""
+        """A received frame -> physical field values, the CRC verdict and any field out of its range.
+
+        BadFrame for a frame that is not this message as the DBC defines it: another data
+        length (shorter or longer), a remote or error frame. Nothing else is raised.
+        """
         data = msg.data
-        raw = self.dbc_message.decode(data, decode_choices=False, scaling=True)
+        if len(data) != self.length or msg.is_remote_frame or msg.is_error_frame:
+            kind = "remote frame" if msg.is_remote_frame else "error frame" if msg.is_error_frame else "frame"
+            raise BadFrame(f"{self.name}: {kind} with {len(data)} data bytes, the DBC says {self.length}")
+        try:
+            raw = self.dbc_message.decode(data, decode_choices=False, scaling=True)
+        except Exception as exc:  # cantools' DecodeError and kin: the bytes are not this message
+            raise BadFrame(f"{self.name}: {type(exc).__name__}: {exc}") from exc
         fos = self._field_of_signal
         values = {fos[s]: v for s, v in raw.items() if s in fos}
+        out_of_range = tuple(fos[s] for s, (lo, hi) in self._limits.items()
+                             if s in raw and ((lo is not None and raw[s] < lo) or (hi is not None and raw[s] > hi)))
         for f, k in self.spec.scale.items():
             if f in values:
                 values[f] = values[f] * k
@@ -125,7 +146,7 @@ class RoleCodec:
             counter = int(values.pop("counter"))
             values.pop("crc", None)
             crc_ok = e2e_crc(self.data_id, data, self.crc_byte) == data[self.crc_byte]
-        return DecodedFrame(self.role, values, counter, crc_ok)
+        return DecodedFrame(self.role, values, counter, crc_ok, out_of_range)
 
 
 class FrameCodec:
@@ -182,13 +203,13 @@ class FrameCodec:
         return self.by_id.get((msg.arbitration_id, msg.is_extended_id))
 
     def decode(self, msg: can.Message) -> DecodedFrame | None:
-        """Decode a frame of a known role; None for unknown ids or undecodable data (wrong DLC)."""
+        """Decode a frame of a known role; None for unknown ids or a frame that is not its message (BadFrame)."""
         rc = self.by_id.get((msg.arbitration_id, msg.is_extended_id))
         if rc is None:
             return None
         try:
             return rc.decode(msg)
-        except Exception:  # cantools raises DecodeError/ValueError/IndexError on short or odd data
+        except BadFrame:
             return None
 
 
