@@ -7,9 +7,11 @@ wall clock, `dt` is always given.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -87,3 +89,21 @@ class Plant(ABC):
     @abstractmethod
     def reset(self) -> None:
         """Back to the initial point A0: angle 0, at rest, no force."""
+
+    # -- parameters changed mid-run (faults: wear, supply sag, demagnetisation, ...) ------
+    params: Any
+
+    def set_params(self, **changes: float) -> None:
+        """Change model parameters mid-run, keeping the state (angle, speed, current, force).
+
+        The new parameter set is validated as at construction (a ValueError names the
+        field), then everything the model derives from it is recomputed (`_derive`).
+        """
+        if not changes:
+            return
+        self.params = dataclasses.replace(self.params, **changes)
+        self._derive()
+
+    def _derive(self) -> None:
+        """Recompute what the model derives from `self.params` (the models that support set_params)."""
+        raise NotImplementedError(f"{type(self).__name__} cannot change its parameters mid-run")

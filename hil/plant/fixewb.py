@@ -257,6 +257,15 @@ class FixewbPlant(Plant):
         if not isinstance(p, FixewbParams):
             raise TypeError(f"params must be FixewbParams, got {type(p).__name__}")
         self.params = p
+        self.force_model: ClampForceModel | None = None
+        self._derive()
+        self.reset()
+
+    def _derive(self) -> None:
+        """Everything computed from the parameters (at start, and again when a fault changes one).
+
+        The clamp-force model keeps its state (force and rate) through a change of G(s)."""
+        p = self.params
         n = p.gear_ratio
         #: slider travel per radian of MOTOR angle [m/rad]
         self._c = p.slider_travel_per_rad / n
@@ -266,7 +275,11 @@ class FixewbPlant(Plant):
                              torque_constant=p.torque_constant, inertia=inertia, viscous=viscous,
                              coulomb=p.motor_coulomb, static=p.motor_static,
                              stribeck_speed=p.stribeck_speed, stribeck_exponent=p.stribeck_exponent)
-        self.force_model = ClampForceModel(p.tf_gain, p.tf_a1, p.tf_a0)
+        old = self.force_model
+        if old is None or (old.b0, old.a1, old.a0) != (p.tf_gain, p.tf_a1, p.tf_a0):
+            self.force_model = ClampForceModel(p.tf_gain, p.tf_a1, p.tf_a0)
+            if old is not None:
+                self.force_model.force, self.force_model.rate = old.force, old.rate
         # hot-loop constants
         self._n = n
         self._gap = p.gap_angle
@@ -282,7 +295,7 @@ class FixewbPlant(Plant):
         self._vclamp = p.supply_voltage + 2.0 * p.diode_drop
         self._ts = p.motor_static
         self._tan_wedge = math.tan(p.wedge_angle)
-        self.reset()
+        self._state = None
 
     # -- Plant interface -----------------------------------------------------------------
     def reset(self) -> None:

@@ -157,6 +157,12 @@ class IepbPlant(Plant):
         if not isinstance(p, IepbParams):
             raise TypeError(f"params must be IepbParams, got {type(p).__name__}")
         self.params = p
+        self._derive()
+        self.reset()
+
+    def _derive(self) -> None:
+        """Everything computed from the parameters (at start, and again when a fault changes one)."""
+        p = self.params
         self.screw = ScrewNut(gear_ratio=p.gear_ratio, pitch=p.screw_pitch, radius=p.screw_radius,
                               friction=p.screw_friction, nut_viscous=p.nut_viscous, nut_mass=p.nut_mass,
                               gap_angle=p.gap_angle, stiffness=p.brake_stiffness, damping=p.brake_damping)
@@ -181,7 +187,7 @@ class IepbPlant(Plant):
         self._ke = p.emf_constant
         self._stop = p.end_stop_angle
         self._vclamp = p.supply_voltage + 2.0 * p.diode_drop
-        self.reset()
+        self._state = None
 
     # -- Plant interface -----------------------------------------------------------------
     def reset(self) -> None:
