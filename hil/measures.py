@@ -16,10 +16,13 @@ class MetricDef:
     unit: str
     dimension: str | None  # for parsing verdict limits; None = dimensionless/count
     description: str
+    #: (role, field) whose DBC value table labels the metric's values (`equals = "SENSOR_TIMEOUT"`)
+    labels: tuple[str, str] | None = None
 
 
-def _m(name: str, unit: str, dimension: str | None, description: str) -> tuple[str, MetricDef]:
-    return name, MetricDef(name, unit, dimension, description)
+def _m(name: str, unit: str, dimension: str | None, description: str,
+       labels: tuple[str, str] | None = None) -> tuple[str, MetricDef]:
+    return name, MetricDef(name, unit, dimension, description, labels)
 
 
 METRICS: dict[str, MetricDef] = dict([
@@ -60,4 +63,16 @@ METRICS: dict[str, MetricDef] = dict([
     _m("ecu_jitter_p99", "s", "time", "99th percentile |period - nominal| of ECU_MotorCommand on the bus"),
     _m("latency_p50", "s", "time", "median PLANT_Sensors -> next ECU_MotorCommand on the bus"),
     _m("latency_p99", "s", "time", "99th percentile PLANT_Sensors -> next ECU_MotorCommand on the bus"),
+    # reactions to injected faults ([[faults]]): times from the first fault's start (a process fault: the
+    # instant the bench signalled it), in run time
+    _m("fault_reaction_time", "s", "time", "first fault's start -> the first ECU_Status with State FAULT"),
+    _m("motor_off_time", "s", "time", "first fault's start -> the first ECU_MotorCommand of those at duty 0 or "
+       "disabled to the end of the run (motor off for good)"),
+    _m("safe_state_time", "s", "time", "first fault's start -> FAULT reported and the motor off, whichever is later"),
+    _m("ecu_fault_code", "1", None, "ECU_Status.FaultCode of the first FAULT report of the run (a DBC label in "
+       "verdicts: equals = \"SENSOR_TIMEOUT\")", labels=("status", "fault_code")),
+    _m("plant_cut_time", "s", "time", "the plant's last accepted command -> its duty 0 (command timeout), the "
+       "first cut after the first fault's start, by the plant's clock"),
+    _m("plant_duty_cuts", "1", None, "times the plant cut the duty for lack of commands during the run"),
+    _m("faults_injected", "1", None, "faults of the profile that started during the run"),
 ])

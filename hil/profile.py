@@ -23,7 +23,15 @@ from typing import Any
 from hil.can.codec import DEFAULT_DBC
 from hil.can.roles import DEFAULT_ROLES, MessageRole, RoleMap
 from hil.demand import PERIODIC, SHAPES, DemandSignal
-from hil.errors import ProfileError
+from hil.errors import InputError, ProfileError
+from hil.faults import (
+    GAP_PARAMETER,
+    KINDS,
+    SENSOR_DIMENSIONS,
+    FaultSpec,
+    unit_of,
+    unused_ids,
+)
 from hil.units import UnitError, parse_quantity
 
 MODES = ("off", "apply", "hold", "release")
@@ -68,12 +76,16 @@ class RequestStep:
 
 @dataclass(frozen=True)
 class VerdictSpec:
-    """A metric's limits; the run passes when every verdict holds."""
+    """A metric's limits (or the value it must equal); the run passes when every verdict holds."""
 
     metric: str
     min: float | None = None
     max: float | None = None
     description: str = ""
+    #: the value the metric must have (a DBC label's number for a labelled metric)
+    equals: float | None = None
+    #: the DBC label `equals` was given as (e.g. "SENSOR_TIMEOUT"), for messages
+    equals_label: str | None = None
 
 
 @dataclass(frozen=True)
@@ -111,7 +123,16 @@ class EcuConfig:
     status_period: float = 10e-3
     overcurrent: float = 40.0  # A
     overcurrent_time: float = 20e-3  # s above the limit before FAULT
-    max_e2e_errors: int = 10  # rejected input frames in a row before FAULT
+    max_e2e_errors: int = 10  # rejected frames in a row on one input stream before FAULT
+    #: sensor plausibility monitor (ecu_sim/core.py, docs/design-notes.md "ECU states and recovery")
+    plausibility: bool = True
+    plausibility_window: float = 50e-3  # s the rules look back over
+    plausibility_duty: float = 0.5  # |duty| (fraction) at or above which the motor counts as driven
+    plausibility_angle: float = 0.01  # rad: an angle span below this counts as not moving
+    plausibility_force: float = 2000.0  # N: a force change beyond this needs the angle to move
+    plausibility_current: float = 0.05  # A: a driven motor draws more than this
+    plausibility_speed: float = 5000.0  # rad/s: an angle step faster than this is a spike, not motion
+    plausibility_samples: int = 3  # spikes in a row before FAULT
 
 
 @dataclass(frozen=True)
@@ -129,6 +150,8 @@ class Profile:
     text: str  # the file as read, for the log's attachment
     #: the `--set KEY=VALUE` overrides applied on top of the file, as given (the log's metadata keeps them)
     overrides: tuple[str, ...] = ()
+    #: the faults to inject ([[faults]], hil/faults.py), in profile order, windows in run time
+    faults: tuple[FaultSpec, ...] = ()
 
     @property
     def actuator(self) -> str:
@@ -256,6 +279,16 @@ class _Loader:
     def __init__(self, path: Path, text: str, applied: _Applied | None = None):
         self.path, self.text = path, text
         self.applied = applied or _Applied()
+        self.dbc_path: Path = DEFAULT_DBC
+        self._db: Any = None
+
+    def db(self) -> Any:
+        """The station's DBC, loaded when a check needs it (labels, message lengths, free IDs)."""
+        if self._db is None:
+            from hil.can.codec import load_dbc
+
+            self._db = load_dbc(self.dbc_path)
+        return self._db
 
     def error(self, key: str, message: str, expected: str | None = None) -> ProfileError:
         ov = self.applied.owner(key)
@@ -531,9 +564,6 @@ def _signal(r: _Reader, dimension: str, limit: float) -> DemandSignal:
     return sig
 
 
-SENSOR_DIMENSIONS = {"shaft_angle": "angle", "motor_current": "current", "clamp_force": "force"}
-
-
 def _plant_params(r: _Reader, actuator: str) -> dict[str, Any]:
     """Model parameter overrides, converted with the unit each model parameter declares."""
     from hil.plant.registry import parameter_dimensions
@@ -552,7 +582,30 @@ def _plant_params(r: _Reader, actuator: str) -> dict[str, Any]:
     return out
 
 
-def _load(path: Path, text: str, overrides: Sequence[str] = ()) -> Profile:
+def _dbc_path(st: _Reader, profile: Path, allow_outside: bool) -> Path:
+    """[station] dbc: resolved against the profile's folder and confined to it.
+
+    A path that resolves (symlinks followed) outside the profile's folder, or an absolute
+    one, is refused unless `allow_outside` (`hil run --allow-outside-paths`); the DBC
+    shipped with the package is always allowed. A profile is data: it names files, and
+    only the ones it may.
+    """
+    raw = st.raw("dbc")
+    if raw is None:
+        return DEFAULT_DBC
+    if not isinstance(raw, str) or not raw.strip():
+        raise st.err("dbc", f"got {type(raw).__name__} {raw!r}", "a path string")
+    folder = profile.parent.resolve()
+    dbc = (folder / raw).resolve()
+    if dbc != DEFAULT_DBC.resolve() and not allow_outside and not dbc.is_relative_to(folder):
+        raise st.err("dbc", f"{raw!r} resolves to {dbc}, outside the profile's folder {folder}",
+                     "a path inside the profile's folder, the bench's own DBC, or --allow-outside-paths")
+    if not dbc.is_file():
+        raise st.err("dbc", f"file {dbc} does not exist", "a path to a DBC file, relative to the profile")
+    return dbc
+
+
+def _load(path: Path, text: str, overrides: Sequence[str] = (), allow_outside_paths: bool = False) -> Profile:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -570,15 +623,7 @@ def _load(path: Path, text: str, overrides: Sequence[str] = ()) -> Profile:
     prof.finish()
 
     st = top.table_("station")
-    dbc_raw = st.raw("dbc")
-    if dbc_raw is None:
-        dbc = DEFAULT_DBC
-    elif isinstance(dbc_raw, str):
-        dbc = (path.parent / dbc_raw).resolve()
-        if not dbc.is_file():
-            raise st.err("dbc", f"file {dbc} does not exist", "a path to a DBC file, relative to the profile")
-    else:
-        raise st.err("dbc", f"got {type(dbc_raw).__name__}", "a path string")
+    dbc = ld.dbc_path = _dbc_path(st, path, allow_outside_paths)
     station = StationConfig(dbc=dbc, bitrate=st.qty("bitrate", "bitrate", 1e6, lo=10e3, hi=8e6),
                             e2e=st.bool_("e2e", True), roles=_roles(top.table_("roles")))
     st.finish()
@@ -629,7 +674,17 @@ def _load(path: Path, text: str, overrides: Sequence[str] = ()) -> Profile:
         overcurrent=ec.qty("overcurrent", "current", 40.0, lo=0.1),
         overcurrent_time=ec.qty("overcurrent_time", "time", 20e-3, lo=0.0, hi=10.0),
         max_e2e_errors=ec.int_("max_e2e_errors", 10),
+        plausibility=ec.bool_("plausibility", True),
+        plausibility_window=ec.qty("plausibility_window", "time", 50e-3, lo=frame_period, hi=10.0),
+        plausibility_duty=ec.qty("plausibility_duty", "ratio", 0.5, lo=0.01, hi=1.0),
+        plausibility_angle=ec.qty("plausibility_angle", "angle", 0.01, lo=0.0),
+        plausibility_force=ec.qty("plausibility_force", "force", 2000.0, lo=0.0),
+        plausibility_current=ec.qty("plausibility_current", "current", 0.05, lo=0.0),
+        plausibility_speed=ec.qty("plausibility_speed", "speed", 5000.0, lo=1.0),
+        plausibility_samples=ec.int_("plausibility_samples", 3),
     )
+    if ecu.plausibility_samples < 0:
+        raise ec.err("plausibility_samples", f"got {ecu.plausibility_samples}", "0 or more frames")
     ec.finish()
 
     reqs_raw = top.raw("requests", [])
@@ -681,18 +736,164 @@ def _load(path: Path, text: str, overrides: Sequence[str] = ()) -> Profile:
             lo, hi = vr.number("min"), vr.number("max")
         else:
             lo, hi = vr.qty("min", dim), vr.qty("max", dim)
-        if lo is None and hi is None:
-            raise vr.err("max", "a verdict needs a limit", "min and/or max")
+        equals, label = _equals(vr, ld, station, metric)
+        if equals is not None and (lo is not None or hi is not None):
+            raise vr.err("equals", "a verdict has either equals or limits, not both", "equals, or min and/or max")
+        if lo is None and hi is None and equals is None:
+            raise vr.err("max", "a verdict needs a limit", "min and/or max, or equals")
         desc = vr.str_("description", "")
         vr.finish()
-        verdicts.append(VerdictSpec(metric=metric, min=lo, max=hi, description=desc))
+        verdicts.append(VerdictSpec(metric=metric, min=lo, max=hi, description=desc, equals=equals,
+                                    equals_label=label))
+    faults = _faults(top, ld, duration, requests, actuator, station)
     top.finish()
     return Profile(name=name, path=path, description=description, duration=duration, seed=seed,
                    station=station, plant=plant, ecu=ecu, requests=tuple(requests), verdicts=tuple(verdicts),
-                   text=text, overrides=tuple(overrides))
+                   text=text, overrides=tuple(overrides), faults=faults)
 
 
-def load_profile(path: str | Path, overrides: Sequence[str] = ()) -> Profile:
+def value_labels(db: Any, station: StationConfig, role: str, field_: str) -> dict[int, str]:
+    """The DBC value table of a role's field: number -> label ({} if it has none)."""
+    spec = station.roles.get(role)
+    if spec is None or field_ not in spec.signals:
+        return {}
+    try:
+        sig = db.get_message_by_name(spec.message).get_signal_by_name(spec.signals[field_])
+    except KeyError:
+        return {}
+    return {int(v): str(n) for v, n in (sig.choices or {}).items()}
+
+
+def _equals(vr: _Reader, ld: _Loader, station: StationConfig, metric: str) -> tuple[float | None, str | None]:
+    """`equals = "SENSOR_TIMEOUT"` (a label of the metric's DBC value table) or a plain number."""
+    from hil.measures import METRICS
+
+    v = vr.raw("equals")
+    if v is None:
+        return None, None
+    m = METRICS[metric]
+    if isinstance(v, str):
+        if m.labels is None:
+            raise vr.err("equals", f"got {v!r}, but {metric} has no value table", "a plain number")
+        labels = value_labels(ld.db(), station, *m.labels)
+        by_label = {name: num for num, name in labels.items()}
+        if v not in by_label:
+            raise vr.err("equals", f"{v!r} is not a label of {metric}",
+                         "one of " + ", ".join(by_label) if by_label else "a number")
+        return float(by_label[v]), v
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or m.dimension is not None:
+        raise vr.err("equals", f"got {type(v).__name__} {v!r}",
+                     "a plain number or a DBC label" if m.dimension is None else "min and/or max with units")
+    return float(v), None
+
+
+def _faults(top: _Reader, ld: _Loader, duration: float, requests: Sequence[RequestStep], actuator: str,
+            station: StationConfig) -> tuple[FaultSpec, ...]:
+    """[[faults]]: kind, target, start (+ stop or duration, when) and the kind's parameters (hil/faults.py)."""
+    raw = top.raw("faults", [])
+    if not isinstance(raw, list) or not all(isinstance(x, dict) for x in raw):
+        raise ld.error("faults", "must be an array of tables", "[[faults]] entries")
+    out = []
+    for i, fd in enumerate(raw):
+        r = _Reader(ld, fd, f"faults[{i}]")
+        kind = r.str_("kind", None, tuple(KINDS))
+        kd = KINDS[kind]
+        target = r.str_("target", kd.targets[0] if len(kd.targets) == 1 else None, kd.targets)
+        if kd.actuators is not None and actuator not in kd.actuators:
+            raise r.err("kind", f"the {actuator} plant has no {kind}", f"a fault of the {actuator} plant "
+                        f"({kind} is for {', '.join(kd.actuators)})")
+        when = r.raw("when")
+        offset = 0.0
+        if when is not None:
+            when = r.str_("when", None, ("apply", "release"))
+            first = next((q for q in requests if q.mode == when), None)
+            if first is None:
+                raise r.err("when", f"the profile has no {when} request", f"a [[requests]] with mode = \"{when}\"")
+            offset = first.at
+        start = r.qty("start", "time", required=True, lo=0.0) + offset
+        stop_ = r.qty("stop", "time", None, lo=0.0)
+        dur = r.qty("duration", "time", None, lo=1e-6)
+        if stop_ is not None and dur is not None:
+            raise r.err("duration", "a fault has either a stop or a duration, not both", "one of them")
+        stop = start + dur if dur is not None else (stop_ + offset if stop_ is not None else None)
+        if kd.window == "forbidden" and stop is not None:
+            raise r.err("stop" if stop_ is not None else "duration", f"a {kind} has no end", "no stop or duration")
+        if kd.window == "required" and stop is None:
+            raise r.err("duration", "missing", f"a stop or a duration: a {kind} ends")
+        if start >= duration:
+            raise r.err("start", f"{start:g} s is at or after the end of the run ({duration:g} s)",
+                        "a time within the run")
+        if stop is not None and stop <= start:
+            raise r.err("stop", f"{stop:g} s is not after the start {start:g} s", "stop > start")
+        if stop is not None and stop > duration + 1e-9:
+            raise r.err("stop" if stop_ is not None else "duration", f"the fault ends at {stop:g} s, after the "
+                        f"end of the run ({duration:g} s)", "a fault that ends within the run (or no end)")
+        tdim = SENSOR_DIMENSIONS.get(target) if kd.klass == "sensor" else (
+            GAP_PARAMETER[actuator][1] if kind == "gap_change" else None)
+        params: dict[str, float] = {}
+        units: dict[str, str] = {}
+        for pd in kd.params:
+            given = r.has(pd.name)
+            if pd.type == "qty":
+                dim = tdim if pd.dimension in ("@target", "@gap") else pd.dimension
+                v = r.qty(pd.name, dim, pd.default, lo=pd.lo, hi=pd.hi)
+            elif pd.type == "number":
+                v = r.number(pd.name, pd.default, lo=pd.lo, hi=pd.hi)
+            else:
+                v = r.raw(pd.name, pd.default)
+                if v is not None:
+                    v = r.int_(pd.name, pd.default)
+                    r._check_range(pd.name, float(v), pd.lo, pd.hi)
+            if v is not None:
+                params[pd.name] = v
+                units[pd.name] = unit_of(pd, tdim)
+            elif given:
+                raise r.err(pd.name, "no value", pd.doc or "a value")
+        for group in kd.one_of:
+            n = sum(r.has(k) for k in group)
+            if n != 1:
+                raise r.err(group[n and 1], "given both" if n > 1 else "missing", f"exactly one of {', '.join(group)}")
+        for group in kd.any_of:
+            if not any(r.has(k) for k in group):
+                raise r.err(group[0], "missing", f"{' and/or '.join(group)} ({kd.doc})")
+        if kd.klass == "sensor" and kind == "saturation" and "min" in params and "max" in params \
+                and params["min"] >= params["max"]:
+            raise r.err("max", f"max {params['max']:g} is not above min {params['min']:g}", "min < max")
+        if kd.klass == "frames":
+            _check_frame_fault(r, ld, station, kind, target, params)
+        if kind == "flood":
+            free = unused_ids(ld.db())
+            if "id" not in params:
+                params["id"] = free[0]
+                units["id"] = "1"
+            elif params["id"] not in free:
+                raise r.err("id", f"0x{int(params['id']):X} is a message of the DBC", "an ID the DBC does not use")
+        r.finish()
+        out.append(FaultSpec(index=i, kind=kind, target=target, start=round(start, 9),
+                             stop=None if stop is None else round(stop, 9), params=params,
+                             when=when, units=units))
+    return tuple(out)
+
+
+def _check_frame_fault(r: _Reader, ld: _Loader, station: StationConfig, kind: str, target: str,
+                       params: Mapping[str, Any]) -> None:
+    role = station.roles.get(target)
+    if role is None:  # every frame target is a required role: cannot happen with the bench's roles
+        raise r.err("target", f"no role {target!r}", "a role of the station")
+    need = KINDS[kind].needs
+    if need is not None and need not in role.signals:
+        raise r.err("kind", f"{role.message} has no {'alive counter' if need == 'counter' else 'CRC'} mapped",
+                    f"a message with signals.{need} in [roles.{target}]")
+    if kind == "corrupt_byte":
+        try:
+            length = ld.db().get_message_by_name(role.message).length
+        except (KeyError, InputError):
+            return
+        if params["byte"] >= length:
+            raise r.err("byte", f"{role.message} has {length} bytes", f"a byte index 0..{length - 1}")
+
+
+def load_profile(path: str | Path, overrides: Sequence[str] = (), *, allow_outside_paths: bool = False) -> Profile:
     """Read and validate a profile; any problem is a ProfileError (exit 2) naming file, key and expectation.
 
     overrides: "KEY=VALUE" strings (`hil run --set`), applied in order (a later one wins) to the
@@ -720,6 +921,10 @@ def load_profile(path: str | Path, overrides: Sequence[str] = ()) -> Profile:
       of every request that names its own, so the run uses that controller.
 
     Profile.text stays the file as read; Profile.overrides holds the items as given.
+
+    Paths in the profile ([station] dbc) resolve against the profile's folder and must stay
+    in it; allow_outside_paths lifts that (`hil run --allow-outside-paths`). The bench's own
+    DBC is always allowed.
     """
     path = Path(path)
     try:
@@ -729,4 +934,4 @@ def load_profile(path: str | Path, overrides: Sequence[str] = ()) -> Profile:
                            "bench_profiles/iepb_smc_492.toml") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ProfileError(f"cannot read profile: {exc}", file=str(path)) from None
-    return _load(path.resolve(), text, tuple(overrides))
+    return _load(path.resolve(), text, tuple(overrides), allow_outside_paths)
