@@ -9,9 +9,23 @@ States IDLE -> APPLY -> HOLD -> RELEASE -> IDLE, and FAULT from anywhere.
 - RELEASE: the release controller drives back to the release angle; done -> IDLE.
 - FAULT (safe state: bridge off, duty 0, fault code set) on: sensor or force
   stream timeout, request stream timeout, more than `max_e2e_errors` rejected
-  input frames in a row, over-current for longer than `overcurrent_time`, or a
-  target it cannot serve. FAULT latches: it is left only by an OFF request
-  while every input stream is healthy (then IDLE).
+  frames in a row on one input stream, over-current for longer than
+  `overcurrent_time`, implausible sensors (the plausibility monitor below), or a
+  target it cannot serve. FAULT never clears by itself. IMPLAUSIBLE_SENSORS
+  latches until the ECU restarts (a sensor that contradicted the physics is not
+  trusted again); every other fault is left by an OFF request while the sensor
+  and force streams are healthy (then IDLE).
+
+Plausibility monitor (angle vs current vs force), over the last `plausibility_window`
+of accepted sensor frames (a full window only), FAULT IMPLAUSIBLE_SENSORS when
+1. the motor is driven (|duty| >= `plausibility_duty` in every command of the window,
+   APPLY or RELEASE) and the angle does not move (span < `plausibility_angle`);
+2. the motor is driven so and the current stays below `plausibility_current`;
+3. the clamp force changes by more than `plausibility_force` while the angle does
+   not move (the force follows the angle; no actuator can clamp without travel);
+4. the angle steps faster than `plausibility_speed` from the last plausible sample
+   (a spike): the frame is rejected, not controlled on (counted in `implausible_samples`);
+   more than `plausibility_samples` such frames in a row is the fault.
 
 Inputs are frames already decoded (physical units) with their counter and CRC
 verdict; times are given, never read: the process loop owns the clock.
@@ -20,6 +34,7 @@ verdict; times are given, never read: the process loop owns the clock.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -49,9 +64,21 @@ class EcuSettings:
     overcurrent: float = 40.0
     overcurrent_time: float = 20e-3
     max_e2e_errors: int = 10
+    plausibility: bool = True
+    plausibility_window: float = 50e-3  # s
+    plausibility_duty: float = 0.5  # fraction
+    plausibility_angle: float = 0.01  # rad
+    plausibility_force: float = 2000.0  # N
+    plausibility_current: float = 0.05  # A
+    plausibility_speed: float = 5000.0  # rad/s: no motor here turns this fast (IEPB no-load ~1200 rad/s)
+    plausibility_samples: int = 3  # implausible angle steps in a row before FAULT
     max_target: float = 2000.0  # rad: beyond this an angle target is refused
     max_torque: float = 5000.0  # N m: beyond this a torque demand is refused
     release_target: float = 0.0  # rad
+
+
+#: faults that only a restart clears (the rest: an OFF request with healthy inputs)
+LATCHING_FAULTS = ("IMPLAUSIBLE_SENSORS",)
 
 
 @dataclass(frozen=True)
@@ -82,7 +109,9 @@ class EcuCore:
         self.force = 0.0
         self.tracking_error = 0.0
         self.rejected = 0
-        self._consecutive_rejects = 0
+        self._consecutive_rejects: dict[str, int] = {"sensors": 0, "force": 0, "request": 0}
+        #: (time, angle, force, current, |duty| in force) of the accepted sensor frames of the last window
+        self._window: deque[tuple[float, float, float, float, float]] = deque()
         self._over_since: float | None = None
         self._last_request: tuple | None = None
         to = settings.sensor_timeout
@@ -92,20 +121,25 @@ class EcuCore:
             "request": E2EReceiver("request", settings.request_timeout),
         }
         self.transitions: list[tuple[float, str, str]] = []  # (time, state, fault)
+        #: which plausibility rule fired ("angle", "current", "force", "spikes"), for the report
+        self.implausible: str | None = None
+        self.implausible_samples = 0
+        self._spike_run = 0
+        self._last_plausible: tuple[float, float] | None = None  # (time, angle)
 
     # ------------------------------------------------------------ inputs
     def _accept(self, stream: str, counter: int | None, crc_ok: bool, now: float) -> bool:
         if counter is None:  # E2E off for this stream
             self.rx[stream].last_ok_time = now
-            self._consecutive_rejects = 0
+            self._consecutive_rejects[stream] = 0
             return True
         ok = self.rx[stream].check(counter, crc_ok, now).accepted
         if ok:
-            self._consecutive_rejects = 0
+            self._consecutive_rejects[stream] = 0
         else:
             self.rejected += 1
-            self._consecutive_rejects += 1
-            if self._consecutive_rejects > self.s.max_e2e_errors:
+            self._consecutive_rejects[stream] += 1
+            if self._consecutive_rejects[stream] > self.s.max_e2e_errors:
                 self._enter_fault("E2E_ERRORS", now)
         return ok
 
@@ -119,7 +153,7 @@ class EcuCore:
             return  # the periodic repeat of the request in force
         self._last_request = key
         if self.state == "FAULT":
-            if mode == "OFF" and self._inputs_healthy(now):
+            if mode == "OFF" and self.fault not in LATCHING_FAULTS and self._inputs_healthy(now):
                 self._set_state("IDLE", now, fault="NONE")
             return
         if mode == "OFF":
@@ -178,6 +212,8 @@ class EcuCore:
         prev = self.rx["sensors"].last_counter
         if not self._accept("sensors", counter, crc_ok, now):
             return False
+        if self.s.plausibility and not self._plausible_step(float(fields["angle"]), now):
+            return False
         self._pending_periods += (counter - prev) % 15 if counter is not None and prev is not None else 1
         self._pending = Measurement(shaft_angle=float(fields["angle"]), motor_current=float(fields["current"]),
                                     clamp_force=self.force)
@@ -193,6 +229,8 @@ class EcuCore:
         self._pending, self._pending_periods = None, 0
         self.last_meas = meas
         self.tick(now)
+        if self.s.plausibility:
+            self._monitor_plausibility(meas, now)
         if self.state in ("APPLY", "RELEASE") and self.controller is not None:
             out: ControlOutput = self.controller.step(meas, self.target, self.s.period * periods)
             self.internals = dict(out.internals)
@@ -218,6 +256,45 @@ class EcuCore:
                 self._enter_fault("OVERCURRENT", now)
         else:
             self._over_since = None
+
+    def _plausible_step(self, angle: float, now: float) -> bool:
+        """Rule 4: an angle step no motor can make is a spike: reject the frame; too many in a row: FAULT."""
+        last = self._last_plausible
+        if last is not None:
+            dt = max(now - last[0], self.s.period)
+            if abs(angle - last[1]) > self.s.plausibility_speed * dt + self.s.plausibility_angle:
+                self.implausible_samples += 1
+                self._spike_run += 1
+                if self._spike_run > self.s.plausibility_samples:
+                    self.implausible = "spikes"
+                    self._enter_fault("IMPLAUSIBLE_SENSORS", now)
+                return False
+        self._spike_run = 0
+        self._last_plausible = (now, angle)
+        return True
+
+    def _monitor_plausibility(self, meas: Measurement, now: float) -> None:
+        """Angle vs current vs force over the last window (rules in the module docstring)."""
+        s, w = self.s, self._window
+        c = self.command
+        w.append((now, meas.shaft_angle, meas.clamp_force, meas.motor_current, abs(c.duty) if c.enable else 0.0))
+        while w and w[0][0] < now - s.plausibility_window - 1e-9:
+            w.popleft()
+        if self.state == "FAULT" or len(w) < 2 or now - w[0][0] < s.plausibility_window - 0.5 * s.period:
+            return
+        angles = [x[1] for x in w]
+        frozen = max(angles) - min(angles) < s.plausibility_angle
+        driven = self.state in ("APPLY", "RELEASE") and all(x[4] >= s.plausibility_duty for x in w)
+        why = None
+        if driven and frozen:
+            why = "angle"
+        elif driven and all(abs(x[3]) < s.plausibility_current for x in w):
+            why = "current"
+        elif frozen and abs(w[-1][2] - w[0][2]) > s.plausibility_force:
+            why = "force"
+        if why is not None:
+            self.implausible = why
+            self._enter_fault("IMPLAUSIBLE_SENSORS", now)
 
     def _inputs_healthy(self, now: float) -> bool:
         return not any(self._stream_timed_out(k, now) for k in ("sensors", "force"))

@@ -18,6 +18,7 @@ from ecu_sim.core import FAULTS, MODES, STATES, EcuCore, EcuSettings
 from hil.can.codec import FrameCodec, enum_value
 from hil.can.e2e import AliveCounter
 from hil.errors import ProfileError
+from hil.faults import lockstep_sync, sync_frame, sync_id, sync_party
 from hil.proc import StopFlag
 from hil.profile import Profile
 
@@ -27,7 +28,11 @@ def settings_from_profile(p: Profile) -> EcuSettings:
     return EcuSettings(period=p.plant.frame_period, default_controller=e.controller,
                        sensor_timeout=e.sensor_timeout, request_timeout=e.request_timeout,
                        overcurrent=e.overcurrent, overcurrent_time=e.overcurrent_time,
-                       max_e2e_errors=e.max_e2e_errors)
+                       max_e2e_errors=e.max_e2e_errors, plausibility=e.plausibility,
+                       plausibility_window=e.plausibility_window, plausibility_duty=e.plausibility_duty,
+                       plausibility_angle=e.plausibility_angle, plausibility_force=e.plausibility_force,
+                       plausibility_current=e.plausibility_current, plausibility_speed=e.plausibility_speed,
+                       plausibility_samples=e.plausibility_samples)
 
 
 class EcuProcess:
@@ -147,7 +152,8 @@ class EcuProcess:
         wall = clock() - wall0
         return {"frames_sent": self.sent, "frames_received": self.received, "frames_unknown": self.unknown,
                 "rejected": self.core.rejected, "cpu_s": time.process_time() - cpu0, "wall_s": wall,
-                "final_state": self.core.state, "fault": self.core.fault,
+                "final_state": self.core.state, "fault": self.core.fault, "implausible": self.core.implausible,
+                "implausible_samples": self.core.implausible_samples,
                 "transitions": [[t - wall0, s, f] for t, s, f in self.core.transitions]}
 
     def run_lockstep(self, stop: StopFlag) -> dict[str, float]:
@@ -155,7 +161,14 @@ class EcuProcess:
 
         Status and internals go out before the command when due, so the command is always the
         ECU's last frame of a tick: the plant steps on it, and nothing of this tick follows it.
+
+        With frame faults on the plant's streams the plant ends its turns with a sync frame
+        (hil.faults.LockstepSync): the tick is then that frame, the sensor frames of the tick
+        are taken as they come (a mailbox), and the ECU answers with its command as in real
+        time (after a control step, or in FAULT), else with its own sync frame.
         """
+        if lockstep_sync(self.p.faults).plant:
+            return self._run_lockstep_synced(stop)
         period = self.p.plant.frame_period
         status_period = self.p.ecu.status_period
         sensors = self.codec["sensors"]
@@ -187,6 +200,48 @@ class EcuProcess:
         return {"mode": "lockstep", "ticks": k, "frames_sent": self.sent, "frames_received": self.received,
                 "frames_unknown": self.unknown, "rejected": core.rejected, "cpu_s": time.process_time() - cpu0,
                 "wall_s": time.perf_counter() - wall0, "final_state": core.state, "fault": core.fault,
+                "implausible": core.implausible, "implausible_samples": core.implausible_samples,
+                "transitions": [[t, s, f] for t, s, f in core.transitions]}
+
+
+    def _run_lockstep_synced(self, stop: StopFlag) -> dict[str, float]:
+        period = self.p.plant.frame_period
+        status_period = self.p.ecu.status_period
+        sid = sync_id(self.codec.db)
+        k = 0
+        next_status = 0.0
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        idle = 0
+        bus, core = self.bus, self.core
+        while not stop.set:
+            msg = bus.recv(0.1)
+            if msg is None:
+                idle += 1
+                if idle % 10 == 0:
+                    stop.check_parent()
+                continue
+            now = k * period
+            party = sync_party(msg, sid)
+            if party is None:
+                self.handle(msg, now)
+                continue
+            if party != "plant":
+                continue
+            k += 1
+            cmd = core.control(now)
+            core.tick(now)
+            if now >= next_status - 1e-9:
+                self.send_status()
+                next_status += status_period
+            if cmd is not None or core.state == "FAULT":
+                self.send_command(now)
+            else:
+                bus.send(sync_frame(sid, "ecu"))
+                self.sent += 1
+        return {"mode": "lockstep", "ticks": k, "frames_sent": self.sent, "frames_received": self.received,
+                "frames_unknown": self.unknown, "rejected": core.rejected, "cpu_s": time.process_time() - cpu0,
+                "wall_s": time.perf_counter() - wall0, "final_state": core.state, "fault": core.fault,
+                "implausible": core.implausible, "implausible_samples": core.implausible_samples,
                 "transitions": [[t, s, f] for t, s, f in core.transitions]}
 
 
