@@ -7,6 +7,14 @@ send PLANT_ClampForce then PLANT_Sensors (the ECU's control step is triggered
 by the sensor frame, so the force it uses is of the same cycle); PLANT_Truth
 every `truth_period`. Between deadlines the loop waits in the bus receive, so
 commands are taken as soon as they arrive; the last 0.2 ms it spins.
+
+Faults (hil/faults.py) the plant applies: sensor faults on the measured values, plant
+faults through `Plant.set_params`, frame faults on its own frames before they are sent
+and on the ECU's commands as they are received (a gateway in front of the plant). Their
+times are run times: in lockstep tick k is k x frame_period; in real time the plant takes
+the arrival of the bench's first request frame as the bench's t0 (the bench sends OFF
+requests from t0 on). Every duty cut for lack of commands is kept (run time, time since
+the last accepted command) and reported.
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ import numpy as np
 from hil.can.codec import FrameCodec
 from hil.can.e2e import AliveCounter, E2EReceiver
 from hil.clock import PeriodicClock
+from hil.faults import PlantFaults, sync_frame, sync_id, sync_party
 from hil.plant.base import Plant, PlantInput
 from hil.plant.registry import make_plant
 from hil.plant.sensors import build_sensors
@@ -26,6 +35,8 @@ from hil.proc import StopFlag
 from hil.profile import Profile
 
 SAFE_INPUT = PlantInput(duty=0.0, enable=False)
+MAX_CUTS_REPORTED = 100
+
 
 class PlantProcess:
     def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec, plant: Plant | None = None,
@@ -52,14 +63,61 @@ class PlantProcess:
         self.unknown = 0
         self._timed_out = True
         self.loop_closed = False
+        self._req = codec["request"]
+        self.requests = 0
+        self.faults = PlantFaults(profile.faults, profile.plant.actuator, codec.__getitem__, profile.seed,
+                                  profile.plant.frame_period)
+        #: real time: perf_counter at the bench's first request frame, the run's t0 (None before it)
+        self.t0: float | None = None
+        #: (run time, seconds since the last accepted command) of every duty cut for lack of commands
+        self.cuts: list[tuple[float | None, float]] = []
+        self._sync_id = sync_id(codec.db)
+
+    def run_time(self, now: float) -> float | None:
+        """Real time: seconds since the bench's t0 (None before its first request)."""
+        return None if self.t0 is None else now - self.t0
+
+    def _send(self, role: str, msg: can.Message, t: float | None) -> None:
+        gate = self.faults.out[role]
+        for m in (gate.push(msg, t) if gate and t is not None else (msg,)):
+            self.bus.send(m)
+
+    def _flush_due(self, t: float) -> None:
+        """Frames the faults held back (delayed, reordered) whose time has come."""
+        for gate in self.faults.out.values():
+            if gate:
+                for m in gate.due(t):
+                    self.bus.send(m)
+        if self.faults.command:
+            for m in self.faults.command.due(t):
+                self._take_realtime(m)
 
     def _poll(self, timeout: float) -> None:
+        faults = self.faults
+        if faults and self.t0 is not None:
+            due = faults.next_due()
+            if due is not None:
+                timeout = max(0.0, min(timeout, due - (time.perf_counter() - self.t0)))
         msg = self.bus.recv(timeout)
+        if faults and self.t0 is not None:
+            self._flush_due(time.perf_counter() - self.t0)
         if msg is None:
+            return
+        if msg.arbitration_id == self._req.frame_id and msg.is_extended_id == self._req.is_extended:
+            self.requests += 1
+            if self.t0 is None:  # the bench's first request: its t0 (it sends from t0 on)
+                self.t0 = time.perf_counter()
             return
         if msg.arbitration_id != self._cmd.frame_id or msg.is_extended_id != self._cmd.is_extended:
             self.unknown += 1
             return
+        if faults.command and self.t0 is not None:
+            for m in faults.command.push(msg, time.perf_counter() - self.t0):
+                self._take_realtime(m)
+            return
+        self._take_realtime(msg)
+
+    def _take_realtime(self, msg: can.Message) -> None:
         try:
             d = self._cmd.decode(msg)
         except Exception:  # wrong DLC / garbage
@@ -74,33 +132,45 @@ class PlantProcess:
         self.last_cmd = time.perf_counter()
         self.u = PlantInput(duty=float(d.values["duty"]) / 100.0, enable=bool(round(d.values.get("enable", 1))))
 
+    def _input(self, now: float, last: float | None, t_run: float | None) -> PlantInput:
+        """The command in force, or duty 0 with the bridge open once none came for `command_timeout`."""
+        if last is None or now - last > self.p.plant.command_timeout + 1e-9:
+            if not self._timed_out and last is not None:
+                self.timeouts += 1
+                if len(self.cuts) < MAX_CUTS_REPORTED:
+                    self.cuts.append((t_run, now - last))
+            self._timed_out = True
+            return SAFE_INPUT
+        self._timed_out = False
+        return self.u
+
     def step(self, periods: int, now: float) -> None:
         dt = self.p.plant.frame_period
-        if self.last_cmd is None or now - self.last_cmd > self.p.plant.command_timeout:
-            if not self._timed_out and self.last_cmd is not None:
-                self.timeouts += 1
-            self._timed_out = True
-            u = SAFE_INPUT
-        else:
-            self._timed_out = False
-            u = self.u
+        t = self.run_time(now)
+        u = self._input(now, self.last_cmd, t)
+        if t is not None and self.faults.plant:
+            self.faults.update_plant(self.plant, t - periods * dt)
         for _ in range(periods):
             state = self.plant.step(u, dt)
-        self._send_measurements(state, periods)
+        self._send_measurements(state, periods, t)
 
-    def _send_measurements(self, state, periods: int = 1) -> None:
+    def _send_measurements(self, state, periods: int = 1, t: float | None = None) -> None:
         s, span = self.sensors, self.p.plant.frame_period * periods
         force = s["clamp_force"].measure(state.clamp_force, span)
         angle = s["shaft_angle"].measure(state.shaft_angle, span)
         current = s["motor_current"].measure(state.current, span)
-        bus = self.bus
+        chain = self.faults.sensors
+        if chain and t is not None:
+            force = chain.apply("clamp_force", force, t)
+            angle = chain.apply("shaft_angle", angle, t)
+            current = chain.apply("motor_current", current, t)
         # the counters count periods, not frames: periods stepped but not sent show as lost
         # frames, up to what a receiver still accepts (E2EReceiver.max_delta = 3)
         skipped = min(periods - 1, 2)
         self._force_counter.skip(skipped)
         self._sensor_counter.skip(skipped)
-        bus.send(self._force.encode({"force": force}, self._force_counter.next()))
-        bus.send(self._sens.encode({"angle": angle, "current": current}, self._sensor_counter.next()))
+        self._send("force", self._force.encode({"force": force}, self._force_counter.next()), t)
+        self._send("sensors", self._sens.encode({"angle": angle, "current": current}, self._sensor_counter.next()), t)
 
     def send_truth(self) -> None:
         if self._truth is None:
@@ -134,13 +204,29 @@ class PlantProcess:
         stats.update({"frames_sent": 2 * n + n // truth_every, "commands": self.commands,
                       "rejected": self.rejected, "command_timeouts": self.timeouts, "frames_unknown": self.unknown,
                       "cpu_s": time.process_time() - cpu0, "wall_s": clock.now() - clock.t0,
-                      "sim_time_s": self.plant.t, "startup_missed_cycles": startup_missed or 0})
+                      "sim_time_s": self.plant.t, "startup_missed_cycles": startup_missed or 0,
+                      "requests": self.requests, **self._fault_report()})
         return stats
+
+    def _fault_report(self) -> dict:
+        out: dict = {"duty_cuts": [[t, after] for t, after in self.cuts]}
+        if self.faults:
+            out["faults"] = self.faults.stats()
+        return out
 
     # ------------------------------------------------------------------ lockstep
     def _wait_frame(self, stop: StopFlag, want_command: bool, want_requests: int, now: float) -> bool:
-        """Receive until an accepted command (want_command) or `want_requests` requests in all; False on stop."""
+        """Receive until the ECU's turn ends (want_command) or the bench's turns add up to `want_requests`;
+        False on stop.
+
+        The ECU's turn ends with an accepted command; with faults on the commands, with any command
+        frame (the gateway may drop or spoil it after it was on the bus); with frame faults on the
+        plant's streams, also with the ECU's sync frame. The bench's turns are its request frames;
+        with faults on the requests, its sync frames (hil.faults.LockstepSync).
+        """
         cmd, req = self._cmd, self._req
+        sync = self.faults.sync
+        gate = self.faults.command
         polls = 0
         while not stop.set:
             msg = self.bus.recv(0.1)
@@ -151,12 +237,26 @@ class PlantProcess:
                 continue
             if msg.arbitration_id == req.frame_id and msg.is_extended_id == req.is_extended:
                 self.requests += 1
+                if not sync.bench:
+                    self.bench_turns += 1
             elif msg.arbitration_id == cmd.frame_id and msg.is_extended_id == cmd.is_extended:
-                if self._take_command(msg, now) and want_command:
+                if gate:
+                    for m in gate.push(msg, now):
+                        self._take_command(m, now)
+                    if want_command:
+                        return True
+                elif self._take_command(msg, now) and want_command:
                     return True
             else:
-                self.unknown += 1
-            if not want_command and self.requests >= want_requests:
+                party = sync_party(msg, self._sync_id)
+                if party == "bench":
+                    self.bench_turns += 1
+                elif party == "ecu":
+                    if want_command:
+                        return True
+                else:
+                    self.unknown += 1
+            if not want_command and self.bench_turns >= want_requests:
                 return True
         return False
 
@@ -170,6 +270,7 @@ class PlantProcess:
             self.rejected += 1
             return False
         self.commands += 1
+        self.last_cmd = now
         self.u = PlantInput(duty=float(d.values["duty"]) / 100.0, enable=bool(round(d.values.get("enable", 1))))
         return True
 
@@ -184,25 +285,38 @@ class PlantProcess:
         dt = self.p.plant.frame_period
         truth_every = max(1, round(self.p.plant.truth_period / dt))
         n = ticks(self.p)
-        self._req = self.codec["request"]
         self.requests = 0
-        due = [rt.tick for rt in request_ticks(self.p)]
+        self.bench_turns = 0
+        sync = self.faults.sync
+        # the bench's turns: its request ticks, or every tick where it ends them with a sync frame
+        due = list(range(n)) if sync.bench else [rt.tick for rt in request_ticks(self.p)]
         wall0, cpu0 = time.perf_counter(), time.process_time()
         self.u = SAFE_INPUT
+        self.last_cmd = None
+        self._timed_out = True
         state = self.plant.state
         need = 0
         k = 0
+        faults = self.faults
         while k < n and not stop.set:
             t = k * dt
+            if faults.command:
+                for m in faults.command.due(t):
+                    self._take_command(m, t)
             if k > 0:
-                state = self.plant.step(self.u, dt)
+                u = self._input(t, self.last_cmd, t)
+                if faults.plant:
+                    faults.update_plant(self.plant, t - dt)
+                state = self.plant.step(u, dt)
             while need < len(due) and due[need] <= k:
                 need += 1
-            if self.requests < need and not self._wait_frame(stop, False, need, t):
+            if self.bench_turns < need and not self._wait_frame(stop, False, need, t):
                 break
             if k % truth_every == 0:
                 self.send_truth()
-            self._send_measurements(state)
+            self._send_measurements(state, 1, t)
+            if sync.plant:
+                self.bus.send(sync_frame(self._sync_id, "plant"))
             if not self._wait_frame(stop, True, 0, t):
                 break
             k += 1
@@ -212,5 +326,6 @@ class PlantProcess:
                 stop.check_parent()
         return {"mode": "lockstep", "ticks": k, "frames_sent": 2 * k + (k + truth_every - 1) // truth_every,
                 "commands": self.commands, "requests": self.requests, "rejected": self.rejected,
-                "frames_unknown": self.unknown, "cpu_s": time.process_time() - cpu0, "wall_s": wall,
-                "sim_time_s": self.plant.t, "speedup": self.plant.t / wall if wall > 0 else 0.0}
+                "command_timeouts": self.timeouts, "frames_unknown": self.unknown, "cpu_s": time.process_time() - cpu0,
+                "wall_s": wall, "sim_time_s": self.plant.t, "speedup": self.plant.t / wall if wall > 0 else 0.0,
+                **self._fault_report()}
