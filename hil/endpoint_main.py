@@ -119,4 +119,10 @@ def close_bus(bus: Any, timeout: float = 2.0) -> bool:
             done.set()
 
     threading.Thread(target=shutdown, name="bus-shutdown", daemon=True).start()
-    return done.wait(timeout) and not failed
+    ok = done.wait(timeout) and not failed
+    if not ok:  # mark it shut down all the same, or python-can tries again (and fails again) at exit
+        import can
+
+        if isinstance(bus, can.BusABC):
+            can.BusABC.shutdown(bus)
+    return ok
