@@ -15,9 +15,10 @@ On the same frames, side by side in each round (fastest round kept):
   with a real `RunLogWriter` (MCAP file: raw frame JSON, a second decode to the
   decoded channel's JSON) and a `RunRecord` (series, E2E receivers);
 - `compiled`: a prototype of a precompiled decoder (`CompiledDecoder` below: one
-  integer from the payload, then a shift, a mask and a scale per signal, the CRC
-  through the same table), checked value for value against cantools on every frame:
-  what a struct-based codec in hil/can/codec.py would gain.
+  integer from the payload, then a shift, a mask, a range check and a scale per signal,
+  the CRC through the same table from a per-message start value), checked field for
+  field against FrameCodec on every frame as sent, corrupted, out of range and too
+  short: what a precompiled codec in hil/can/codec.py would gain.
 """
 
 from __future__ import annotations
@@ -99,31 +100,25 @@ def run_frames(ticks: int, codec: FrameCodec | None = None, t0: float = T0) -> l
 # ---------------------------------------------------------------- a precompiled decoder (prototype)
 
 class _Compiled:
-    """One message: its signals as (field, shift, mask, sign bit, scale, offset) on a little-endian integer."""
+    """One message: each role field as (field, shift, mask, sign bit, DBC scale, offset, role scale, min, max)
+    on the payload read as one little-endian integer."""
 
-    __slots__ = ("role", "length", "fields", "counter", "e2e", "crc_byte", "crc_init")
+    __slots__ = ("role", "length", "fields", "e2e", "counter", "crc_byte", "crc_init")
 
     def __init__(self, rc) -> None:
         self.role = rc.role
         self.length = rc.length
-        fos = {sig: f for f, sig in rc.spec.signals.items()}
         fields = []
-        for sig in rc.dbc_message.signals:
+        # the role map's order: DecodedFrame.out_of_range lists fields in it
+        for f, sig_name in rc.spec.signals.items():
+            sig = rc.dbc_message.get_signal_by_name(sig_name)
             if sig.byte_order != "little_endian" or sig.multiplexer_ids or sig.is_float:
                 raise ValueError(f"{rc.name}.{sig.name}: only plain little-endian integer signals are compiled")
-            f = fos.get(sig.name)
-            if f is None or f in ("counter", "crc"):
-                continue
-            scale = float(sig.scale) * float(rc.spec.scale.get(f, 1.0))
-            offset = float(sig.offset) * float(rc.spec.scale.get(f, 1.0))
             sign = 1 << (sig.length - 1) if sig.is_signed else 0
-            fields.append((f, sig.start, (1 << sig.length) - 1, sign, scale, offset))
+            fields.append((f, sig.start, (1 << sig.length) - 1, sign, sig.scale, sig.offset,
+                           rc.spec.scale.get(f), sig.minimum, sig.maximum))
         self.fields = tuple(fields)
         self.e2e = rc.e2e
-        self.counter = None
-        if rc.e2e:
-            c = rc.dbc_message.get_signal_by_name(rc.spec.signals["counter"])
-            self.counter = (c.start, (1 << c.length) - 1)
         self.crc_byte = rc.crc_byte
         # the CRC over the data ID (low, high byte) is the same for every frame of the message
         self.crc_init = _TABLE[_TABLE[0xFF ^ (rc.data_id & 0xFF)] ^ ((rc.data_id >> 8) & 0xFF)]
@@ -131,14 +126,20 @@ class _Compiled:
     def decode(self, data: bytes | bytearray) -> DecodedFrame:
         raw = int.from_bytes(data, "little")
         values = {}
-        for f, shift, mask, sign, scale, offset in self.fields:
+        oor = []
+        for f, shift, mask, sign, scale, offset, k, lo, hi in self.fields:
             v = (raw >> shift) & mask
             if sign and v & sign:
                 v -= sign << 1
-            values[f] = v * scale + offset
+            if scale != 1 or offset != 0:
+                v = v * scale + offset
+            if (lo is not None and v < lo) or (hi is not None and v > hi):
+                oor.append(f)
+            values[f] = v if k is None else v * k
         if not self.e2e:
-            return DecodedFrame(self.role, values, None, True)
-        shift, mask = self.counter
+            return DecodedFrame(self.role, values, None, True, tuple(oor))
+        counter = int(values.pop("counter"))
+        values.pop("crc", None)
         table = _TABLE
         crc = self.crc_init
         cb = self.crc_byte
@@ -146,18 +147,19 @@ class _Compiled:
             crc = table[crc ^ b]
         for b in data[cb + 1:]:
             crc = table[crc ^ b]
-        return DecodedFrame(self.role, values, (raw >> shift) & mask, (crc ^ 0xFF) == data[cb])
+        return DecodedFrame(self.role, values, counter, (crc ^ 0xFF) == data[cb], tuple(oor))
 
 
 class CompiledDecoder:
-    """FrameCodec.decode's contract (DecodedFrame or None) with the signal layout compiled once."""
+    """FrameCodec.decode's contract (DecodedFrame, or None for an unknown ID or a frame that is not its
+    message) with the signal layout compiled once."""
 
     def __init__(self, codec: FrameCodec) -> None:
         self.by_id = {key: _Compiled(rc) for key, rc in codec.by_id.items()}
 
     def decode(self, msg: can.Message) -> DecodedFrame | None:
         c = self.by_id.get((msg.arbitration_id, msg.is_extended_id))
-        if c is None or len(msg.data) != c.length:
+        if c is None or len(msg.data) != c.length or msg.is_remote_frame or msg.is_error_frame:
             return None
         return c.decode(msg.data)
 
@@ -173,24 +175,32 @@ class _CompiledCodec:
         return getattr(self._codec, name)
 
 
-def _corrupted(m: can.Message) -> can.Message:
-    data = bytearray(m.data)
-    data[-1] ^= 0x41  # the CRC byte is byte 0 in this DBC: this breaks the CRC, not the layout
-    return can.Message(arbitration_id=m.arbitration_id, is_extended_id=m.is_extended_id, data=data,
-                       timestamp=m.timestamp)
+def _variants(m: can.Message) -> list[can.Message]:
+    """The frame as sent, with a corrupted CRC-covered byte, with a high byte flipped (values out of range,
+    most likely) and one byte short."""
+    out = [m]
+    for i, x in ((-1, 0x41), (len(m.data) - 2, 0x80)):
+        data = bytearray(m.data)
+        data[i] ^= x
+        out.append(can.Message(arbitration_id=m.arbitration_id, is_extended_id=m.is_extended_id, data=data,
+                               timestamp=m.timestamp))
+    out.append(can.Message(arbitration_id=m.arbitration_id, is_extended_id=m.is_extended_id, data=m.data[:-1],
+                           timestamp=m.timestamp))
+    return out
 
 
 def check_compiled(codec: FrameCodec, compiled: CompiledDecoder, frames: Sequence[can.Message]) -> int:
-    """Frames on which the compiled decoder and FrameCodec disagree (values within 1e-9, counter, CRC verdict);
-    every frame is checked as sent and with a corrupted last byte."""
+    """Frames (each in the `_variants`) on which the compiled decoder and FrameCodec disagree:
+    values within 1e-9, counter, CRC verdict, out-of-range fields, None."""
     bad = 0
-    for m in itertools.chain(frames, map(_corrupted, frames)):
+    for m in itertools.chain.from_iterable(map(_variants, frames)):
         a, b = codec.decode(m), compiled.decode(m)
         if a is None or b is None:
             bad += (a is None) != (b is None)
             continue
-        if (a.role, a.counter, a.crc_ok, sorted(a.values)) != (b.role, b.counter, b.crc_ok, sorted(b.values)) or \
-                any(not math.isclose(a.values[k], b.values[k], rel_tol=1e-12, abs_tol=1e-9) for k in a.values):
+        same = (a.role, a.counter, a.crc_ok, sorted(a.values)) == (b.role, b.counter, b.crc_ok, sorted(b.values))
+        same = same and tuple(getattr(a, "out_of_range", ())) == tuple(getattr(b, "out_of_range", ()))
+        if not same or any(not math.isclose(a.values[k], b.values[k], rel_tol=1e-12, abs_tol=1e-9) for k in a.values):
             bad += 1
     return bad
 
@@ -311,7 +321,8 @@ def run(size: str) -> Result:
     r.add("compiled_fps", rate["compiled"], "frames/s", "prototype precompiled decoder, same DecodedFrame")
     r.add("compiled_vs_codec", rate["compiled"] / rate["codec"], "x", "compiled / FrameCodec.decode")
     r.add("compiled_mismatches", mismatches, "frames",
-          "frames (as sent, and with a corrupted byte) where the prototype disagrees with FrameCodec")
+          f"of {4 * n} (each frame as sent, with a corrupted byte, out of range, one byte short) "
+          "where the prototype disagrees with FrameCodec")
     r.add("logger_compiled_fps", rate["logger_compiled"], "frames/s", "_Logger.handle with the prototype's decode")
     # the bench's bus carries 3,400 frames/s; a 1 Mbit/s bus full of 8-byte frames ~7,400
     r.add("logger_headroom_full_bus", rate["logger"] / 7400.0, "x", "logger frames/s over a full 1 Mbit/s bus")
