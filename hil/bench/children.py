@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -117,6 +118,22 @@ class ChildProcess:
         if self.exited_at is None:
             self.exited_at = time.time()
         return rc
+
+    #: the signals the bench may send a child on its own (fault injection): kill, stall, resume
+    INJECTABLE = (signal.SIGKILL, signal.SIGSTOP, signal.SIGCONT)
+
+    def send_signal(self, sig: int) -> float | None:
+        """Send SIGKILL, SIGSTOP or SIGCONT to this child by its PID; the time it was sent (None if it had exited)."""
+        if sig not in self.INJECTABLE:
+            raise ValueError(f"not an injectable signal: {sig!r}")
+        if self.proc is None or self.proc.poll() is not None:
+            return None
+        t = time.time()
+        try:
+            os.kill(self.proc.pid, sig)
+        except ProcessLookupError:
+            return None
+        return t
 
     def report(self) -> dict:
         reports = parse_report_lines("".join(self._stdout))

@@ -9,6 +9,7 @@ and only waits for its frames.
 
 from __future__ import annotations
 
+import signal
 from abc import ABC, abstractmethod
 from pathlib import Path
 
@@ -49,6 +50,19 @@ class Endpoint(ABC):
     def kind(self) -> str:
         return "external"
 
+    # process faults ([[faults]] kind kill / stall): only a process the bench started can take them
+    def kill(self) -> float | None:
+        """SIGKILL it (an injected fault: its death is not the bench's error); when it was sent."""
+        raise NotImplementedError(f"cannot kill an {self.kind} {self.role}")
+
+    def stall(self) -> float | None:
+        """SIGSTOP it; when it was sent."""
+        raise NotImplementedError(f"cannot stall an {self.kind} {self.role}")
+
+    def resume(self) -> float | None:
+        """SIGCONT it after a stall; when it was sent."""
+        raise NotImplementedError(f"cannot resume an {self.kind} {self.role}")
+
 
 class VirtualEndpoint(Endpoint):
     def __init__(self, role: str, module: str, alive_role: str, extra_args: list[str] | None = None):
@@ -57,6 +71,9 @@ class VirtualEndpoint(Endpoint):
         self.alive_role = alive_role
         self.extra_args = list(extra_args or [])
         self.child: ChildProcess | None = None
+        #: set by an injected kill: its exit is expected, not the bench's error
+        self.killed = False
+        self.stalled = False
 
     @property
     def kind(self) -> str:
@@ -79,13 +96,31 @@ class VirtualEndpoint(Endpoint):
         if self.child is None:
             return None
         rc = self.child.poll()
-        if rc is None or self.child.stopping:
+        if rc is None or self.child.stopping or self.killed:
             return None
         return f"{self.role} process (pid {self.child.pid}) exited with code {rc}: {self.child.stderr_tail(300)}"
+
+    def kill(self) -> float | None:
+        assert self.child is not None, "launch() first"
+        self.killed = True
+        return self.child.send_signal(signal.SIGKILL)
+
+    def stall(self) -> float | None:
+        assert self.child is not None, "launch() first"
+        t = self.child.send_signal(signal.SIGSTOP)
+        self.stalled = t is not None
+        return t
+
+    def resume(self) -> float | None:
+        assert self.child is not None, "launch() first"
+        self.stalled = False
+        return self.child.send_signal(signal.SIGCONT)
 
     def stop(self) -> dict:
         if self.child is None:
             return {}
+        if self.stalled:  # a stopped process cannot act on SIGTERM: let it run to end cleanly
+            self.resume()
         rc = self.child.stop()
         rep = self.child.report()
         rep["exit_code"] = rc

@@ -34,11 +34,17 @@ def _at(t: np.ndarray, v: np.ndarray, when: float) -> float:
 
 def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end: float,
                     bitrate: float, frame_period: float, demand: list[tuple[float, float]] | None = None,
-                    torque_per_newton: float | None = None) -> dict[str, float]:
+                    torque_per_newton: float | None = None,
+                    faults: list[tuple[float, float | None]] | None = None,
+                    timing_gaps: list[tuple[float, float]] | None = None,
+                    plant_cuts: list[tuple[float, float]] | None = None) -> dict[str, float]:
     """requests: (t, mode, target, target_type) as the bench sent them, mode in off/apply/hold/release.
 
     demand: (t, target) of every request frame sent; torque_per_newton: 2·mu·R_eff of a wedge
     brake, for the brake-torque figures (computed from the measured clamp force).
+    faults: (start, stop or None) of each fault injected (a process fault: when it was signalled);
+    timing_gaps: windows the faults cut into the plant's frames, left out of its period figures;
+    plant_cuts: (t, seconds since the last accepted command) of the plant's duty cuts.
 
     All times are the record's (seconds after its t0); [start, end] is the timed run, the
     part the timing and load figures are taken over.
@@ -121,13 +127,22 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
     tc, = window("command")
     out["command_frames"] = float(len(tc))
     out["bus_load"] = rec.bits_between(start, end) / (end - start) / bitrate if end > start else math.nan
+    if faults:
+        out.update(fault_metrics(rec, faults, plant_cuts or [], start, end, window))
+    elif plant_cuts is not None:
+        out["plant_duty_cuts"] = float(sum(1 for t, _ in plant_cuts if start <= t <= end))
     if ts.size > 2:
         d = np.diff(ts)
+        if timing_gaps:  # periods a fault broke (a stalled plant, dropped frames) are the fault's, not jitter
+            keep = np.ones(d.size, dtype=bool)
+            for a, b in timing_gaps:
+                keep &= ~((ts[1:] >= a) & (ts[:-1] <= b))
+            d = d[keep] if keep.any() else d[:0]
         j = np.abs(d - frame_period)
         out["plant_period_p50"] = _pct(d, 50)
         out["plant_jitter_p50"] = _pct(j, 50)
         out["plant_jitter_p99"] = _pct(j, 99)
-        out["plant_jitter_max"] = float(j.max())
+        out["plant_jitter_max"] = float(j.max()) if j.size else math.nan
     if tc.size > 2:
         out["ecu_jitter_p99"] = _pct(np.abs(np.diff(tc) - frame_period), 99)
     if ts.size and tc.size:
@@ -136,6 +151,38 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
         lat = tc[idx[ok]] - ts[ok]
         out["latency_p50"] = _pct(lat, 50)
         out["latency_p99"] = _pct(lat, 99)
+    return out
+
+
+def fault_metrics(rec: RunRecord, faults: list[tuple[float, float | None]], plant_cuts: list[tuple[float, float]],
+                  start: float, end: float, window) -> dict[str, float]:
+    """The reactions to injected faults, timed from the first fault's start (see hil.measures)."""
+    out: dict[str, float] = {}
+    t_f = min(s for s, _ in faults)
+    out["faults_injected"] = float(len(faults))
+    tst, state, code = window("status", "state", "fault_code")
+    fault = state == STATE_FAULT
+    out["ecu_fault_code"] = float(code[fault][0]) if fault.any() else math.nan
+    sel = fault & (tst >= t_f - 1e-9)
+    reaction = float(tst[sel][0] - t_f) if sel.any() else math.nan
+    out["fault_reaction_time"] = reaction
+    tc, duty, enable = window("command", "duty", "enable")
+    if enable.size != tc.size:  # a foreign command without an enable signal
+        enable = np.ones(tc.size)
+    after = np.nonzero(tc >= t_f - 1e-9)[0]
+    off = math.nan
+    if after.size:
+        unsafe = np.nonzero((np.abs(duty[after]) > 1e-6) & (enable[after] > 0.5))[0]
+        if unsafe.size == 0:
+            off = float(tc[after[0]] - t_f)
+        elif after[unsafe[-1]] + 1 < tc.size:
+            off = float(tc[after[unsafe[-1]] + 1] - t_f)
+    out["motor_off_time"] = off
+    out["safe_state_time"] = max(reaction, off) if math.isfinite(reaction) and math.isfinite(off) else math.nan
+    cuts = [(t, a) for t, a in plant_cuts if start <= t <= end]
+    out["plant_duty_cuts"] = float(len(cuts))
+    later = [a for t, a in cuts if t >= t_f - 1e-9]
+    out["plant_cut_time"] = float(later[0]) if later else math.nan
     return out
 
 

@@ -7,6 +7,12 @@ bus; the main thread sends the profile's brake requests (every 10 ms and on
 change), shows progress and a live line, and watches the children. At the end:
 children stopped by PID and reaped, metrics and verdicts computed, the verdict
 written to the log and the log finished, whatever happened before.
+
+Faults ([[faults]], hil/faults.py): the bench logs every fault as an event on
+`/bench/events` at its start (and its end), in run time; it applies the ones that are
+its own (kill and stall of a child by PID, the bus flood from a thread, frame faults on
+its requests); the plant applies the rest. An injected kill is expected: the run goes on
+to its end so that the other side's reaction shows (an unexpected death still ends it).
 """
 
 from __future__ import annotations
@@ -55,11 +61,21 @@ from hil.errors import (
     HilTimeout,
     InputError,
 )
-from hil.lockstep import RequestTick, request_ticks
+from hil.faults import (
+    FaultSpec,
+    Flood,
+    frame_gate,
+    lockstep_sync,
+    realtime_only,
+    sync_frame,
+    sync_id,
+    sync_party,
+)
+from hil.lockstep import OFF_STEP, RequestTick, request_ticks
 from hil.lockstep import ticks as lockstep_ticks
 from hil.log.writer import RunLogWriter
 from hil.measures import METRICS
-from hil.profile import CONTROLLER_LABELS, Profile, RequestStep
+from hil.profile import CONTROLLER_LABELS, Profile, RequestStep, value_labels
 
 MODE_LABEL = {"off": "OFF", "apply": "APPLY", "hold": "HOLD", "release": "RELEASE"}
 TTYPE_LABEL = {"motor_angle": "MOTOR_ANGLE", "shaft_angle": "SHAFT_ANGLE", "clamp_force": "CLAMP_FORCE",
@@ -145,6 +161,7 @@ class _Logger(threading.Thread):
         self._last_state: tuple[int, int] | None = None
         self.lockstep: _LockstepDriver | None = None
         self.nice = True  # lockstep: the logger is on the loop's path (it sends the requests), not niced
+        self.sync_id = sync_id(codec.db)  # lockstep sync frames (hil.faults.LockstepSync): who sent them
 
     def run(self) -> None:
         try:
@@ -170,6 +187,16 @@ class _Logger(threading.Thread):
             t = msg.timestamp
         rc = self.codec.lookup(msg)
         decoded = self.codec.decode(msg) if rc is not None else None
+        if rc is None and sender is None and ls is not None:
+            party = sync_party(msg, self.sync_id)
+            if party is not None:
+                sender = party
+                if party == "ecu":  # the ECU ended its turn without a command (no sensor frame to answer)
+                    with self.lock:
+                        self.writer.write_frame(msg, sender)
+                        self.record.add(t, msg.arbitration_id, bytes(msg.data), msg.is_extended_id, None, None)
+                    ls.command_seen()
+                    return
         with self.lock:
             self.writer.write_frame(msg, sender or self.senders.get(msg.arbitration_id))
             self.record.add(t, msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
@@ -198,6 +225,29 @@ class _Logger(threading.Thread):
             ls.command_seen()
 
 
+class _FloodThread(threading.Thread):
+    """The bus-load attack of a [[faults]] flood: its frames on their schedule (hil.faults.Flood), by the wall clock."""
+
+    def __init__(self, flood: Flood, t0: float, send: Callable[[can.Message], None]):
+        super().__init__(name="hil-flood", daemon=True)
+        self.flood, self.t0, self.send = flood, t0, send
+        self.running = True
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            while self.running:
+                t = time.time() - self.t0
+                for m in self.flood.due(t):
+                    self.send(m)
+                if self.flood.finished(t):
+                    return
+                wait = self.flood.spec.start - t if t < self.flood.spec.start else 1.0 / self.flood.rate
+                time.sleep(min(0.05, max(0.0005, wait)))
+        except Exception as exc:  # the bus went away: the logger reports that
+            self.error = exc
+
+
 class _LockstepDriver:
     """The bench's turn in a lockstep run (hil.lockstep): it counts the ECU's commands, one per tick,
     and sends the request of a tick once the command of the tick before has been seen.
@@ -205,19 +255,23 @@ class _LockstepDriver:
     Runs in the logger thread, so the bench's frames are logged in the order they went on the bus.
     """
 
-    def __init__(self, profile: Profile, send: Callable[[RequestTick], None]):
+    def __init__(self, profile: Profile, send: Callable[[RequestTick], None],
+                 turn: Callable[[float, bool], None] | None = None):
         self.dt = profile.plant.frame_period
         self.n = lockstep_ticks(profile)
         self.pending = list(request_ticks(profile))
         self.send = send
+        #: turn(t, before): the bench's own business of the tick (faults), before and after its requests
+        self.turn = turn
         self.tick = 0
         self.base = 0.0  # wall time of tick 0, for the log's timestamps only
         self.done = threading.Event()
         self.wall_start: float | None = None
         self.wall_end: float | None = None
 
-    def start(self) -> None:
-        self.base = self.wall_start = time.time()
+    def start(self, base: float | None = None) -> None:
+        """Tick 0: base is the wall time the log stamps it with (default: now)."""
+        self.base = self.wall_start = time.time() if base is None else base
         self._send_due()
 
     def command_seen(self) -> None:
@@ -231,8 +285,13 @@ class _LockstepDriver:
             self._send_due()
 
     def _send_due(self) -> None:
+        t = self.tick * self.dt
+        if self.turn is not None:
+            self.turn(t, True)
         while self.pending and self.pending[0].tick <= self.tick:
             self.send(self.pending.pop(0))
+        if self.turn is not None:
+            self.turn(t, False)
 
 
 class BenchRun:
@@ -253,6 +312,18 @@ class BenchRun:
                              "clock and cannot wait for the bench's frames; run it in real time (no --lockstep)")
         self.ecu: Endpoint = make_endpoint("ecu", opts.ecu, extra)
         self.plant: Endpoint = make_endpoint("plant", opts.plant, extra)
+        self._check_faults(profile, opts)
+        self.req_gate = frame_gate(profile.faults, "request", self.codec["request"], profile.seed)
+        self.sync = lockstep_sync(profile.faults)
+        self.sync_id = sync_id(self.db)
+        self._fault_state = {f.index: "pending" for f in profile.faults}
+        self.fault_starts: dict[int, float] = {}  # run time each fault started (a process fault: when signalled)
+        self._faulted: set[str] = set()  # endpoints killed or stalled on purpose: their silence is expected
+        self._floods: list[_FloodThread] = []
+        self._t0_wall = 0.0  # wall time of run time 0 (the log's time base for events)
+        self._send_lock = threading.Lock()
+        self._last_request_t: float | None = None
+        self.request_gap_max = 0.0  # the longest the bench went without sending its request (run time)
         self.lock = threading.Lock()
         self.record = RunRecord()
         self.embedded = None
@@ -264,6 +335,103 @@ class BenchRun:
         self._mode_num = {k: enum_value(self.db, rq.name, sig["mode"], v) for k, v in MODE_LABEL.items()}
         self._ttype_num = {k: enum_value(self.db, rq.name, sig["target_type"], v) for k, v in TTYPE_LABEL.items()}
         self._ctrl_num = {k: enum_value(self.db, rq.name, sig["controller"], v) for k, v in CTRL_LABEL.items()}
+
+    # ------------------------------------------------------------ faults
+    def _check_faults(self, p: Profile, o: RunOptions) -> None:
+        """Faults this bench cannot inject are bad input (exit 2), before anything starts."""
+        if o.lockstep:
+            rt = realtime_only(p.faults)
+            if rt:
+                f = rt[0]
+                raise InputError(f"fault '{f.kind}' (faults[{f.index}]) needs real time: a lockstep run has no wall "
+                                 "clock to kill, stall or flood against; run it without --lockstep", file=str(p.path))
+        for f in p.faults:
+            if f.klass == "process":
+                ep = self.ecu if f.target == "ecu" else self.plant
+                if ep.kind != "virtual":
+                    raise InputError(f"fault '{f.kind}' (faults[{f.index}]) of the {f.target}: the bench can only "
+                                     f"signal a process it started, and the {f.target} is external", file=str(p.path))
+            elif f.applied_by.startswith("plant") and self.plant.kind != "virtual":
+                raise InputError(f"fault '{f.kind}' (faults[{f.index}]) is applied by the plant emulator, and the "
+                                 "plant is external (a real rig does not read the profile)", file=str(p.path))
+
+    def _event_at(self, t_run: float, payload: dict) -> None:
+        """An event at run time t_run (its log time is the run's time base plus t_run)."""
+        with self.lock:
+            self.writer.write_json("/bench/events", int((self._t0_wall + t_run) * 1e9), payload)
+
+    def _poll_faults(self, t: float) -> None:
+        """Start and end the faults due at run time t: log them, and inject those that are the bench's."""
+        for f in self.p.faults:
+            st = self._fault_state[f.index]
+            if st == "pending" and t >= f.start - 1e-9:
+                self._start_fault(f, t)
+            elif st == "active" and f.stop is not None and t >= f.stop - 1e-9:
+                self._end_fault(f, t)
+
+    def _start_fault(self, f: FaultSpec, t: float) -> None:
+        extra: dict = {}
+        t_start = f.start
+        self._fault_state[f.index] = "active"
+        if f.klass == "process":
+            ep = self.ecu if f.target == "ecu" else self.plant
+            extra["pid"] = ep.pid
+            self._faulted.add(f.target)
+            if f.kind == "kill":
+                sent = ep.kill()
+                extra["signal"] = "SIGKILL"
+                self._fault_state[f.index] = "done"
+            else:
+                sent = ep.stall()
+                extra["signal"] = "SIGSTOP"
+            if sent is not None:
+                t_start = sent - self._t0_wall
+            else:
+                extra["note"] = "the process had already exited"
+        self.fault_starts[f.index] = t_start
+        self._event_at(t_start, {**f.event(t_start), **extra})
+
+    def _end_fault(self, f: FaultSpec, t: float) -> None:
+        self._fault_state[f.index] = "done"
+        extra: dict = {}
+        t_end = float(f.stop if f.stop is not None else t)
+        if f.kind == "stall":
+            ep = self.ecu if f.target == "ecu" else self.plant
+            sent = ep.resume()
+            extra = {"signal": "SIGCONT", "pid": ep.pid}
+            if sent is not None:
+                t_end = sent - self._t0_wall
+        self._event_at(t_end, {"kind": "fault_end", "t": t_end, "fault": f.kind, "target": f.target,
+                               "index": f.index, **extra})
+
+    def _send_frame(self, msg: can.Message, logger: _Logger) -> None:
+        """One frame of the bench onto the bus, and into the log (threads share the bus through this)."""
+        with self._send_lock:
+            self._bus.send(msg)
+            logger.handle(msg, "bench")
+
+    def _send_request(self, msg: can.Message, t: float, logger: _Logger) -> None:
+        if self._last_request_t is not None:  # the bench's own schedule (before any fault on it)
+            self.request_gap_max = max(self.request_gap_max, t - self._last_request_t)
+        self._last_request_t = t
+        for m in (self.req_gate.push(msg, t) if self.req_gate else (msg,)):
+            self._send_frame(m, logger)
+
+    def _fault_windows(self) -> tuple[list[tuple[float, float | None]], list[tuple[float, float]]]:
+        """(start, stop) of the faults injected, and the windows they cut into the plant's frames (run time)."""
+        p = self.p
+        dt = p.plant.frame_period
+        injected, gaps = [], []
+        for f in p.faults:
+            if f.index not in self.fault_starts:
+                continue
+            start = self.fault_starts[f.index]
+            injected.append((start, f.stop))
+            cuts = (f.klass == "process" and f.target == "plant") or (f.klass == "frames" and f.target == "sensors")
+            if cuts:
+                end = p.duration if f.stop is None else f.stop
+                gaps.append((start - dt, end + 2 * dt + float(f.params.get("delay", 0.0))))
+        return injected, gaps
 
     # ------------------------------------------------------------ pieces
     def _senders(self) -> dict[int, str]:
@@ -351,6 +519,7 @@ class BenchRun:
         aborted = False
         # record times are relative to this; the run's t0 comes later (lockstep: simulated time from 0)
         self.record.t0 = 0.0 if o.lockstep else time.time()
+        self._bus = bus
         try:
             with bus:
                 logger = self._logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
@@ -361,6 +530,9 @@ class BenchRun:
                 except KeyboardInterrupt:
                     aborted, error = True, "interrupted (Ctrl-C)"
                 finally:
+                    for fl in self._floods:
+                        fl.running = False
+                        fl.join(2.0)
                     reports = {}
                     for ep in (self.ecu, self.plant):
                         rep = ep.stop()
@@ -373,11 +545,21 @@ class BenchRun:
                 if logger.error is not None and error is None:
                     error = f"bus failed during the run: {logger.error}"
             off = getattr(self, "run_offset", 0.0)
+            injected, gaps = self._fault_windows()
+            cuts = [(float(t), float(a)) for t, a in result.reports.get("plant", {}).get("duty_cuts", [])
+                    if t is not None]
+            for t, a in cuts:
+                if 0.0 <= t <= p.duration:
+                    self._event_at(t, {"kind": "plant_cut", "t": t, "after_s": a,
+                                       "detail": "the plant cut the duty: no valid command for its command timeout"})
             result.metrics = compute_metrics(self.record, [(t + off, m, v, tt) for t, m, v, tt in self.sent_requests],
                                              start=off, end=off + p.duration, bitrate=p.station.bitrate,
                                              frame_period=p.plant.frame_period,
                                              demand=[(t + off, v) for t, v in self.demand],
-                                             torque_per_newton=_torque_per_newton(p))
+                                             torque_per_newton=_torque_per_newton(p),
+                                             faults=[(s + off, None if e is None else e + off) for s, e in injected],
+                                             timing_gaps=[(a + off, b + off) for a, b in gaps],
+                                             plant_cuts=[(t + off, a) for t, a in cuts])
             if o.lockstep:  # no timing in simulated time: every frame of a tick has the tick's time
                 for name in [m for m in result.metrics if m.startswith(("plant_jitter_", "latency_"))]:
                     del result.metrics[name]
@@ -388,7 +570,8 @@ class BenchRun:
                           "dropped_periods", "cpu_s"):
                     if k in rep:
                         result.metrics[f"{role}_loop_{k}"] = float(rep[k])
-            result.verdicts = evaluate(p.verdicts, result.metrics)
+            result.verdicts = evaluate(p.verdicts, result.metrics,
+                                       {"ecu_fault_code": value_labels(self.db, p.station, "status", "fault_code")})
             if error is None and not aborted and not o.lockstep:
                 error = self._lost_real_time(result.metrics)
             ls = logger.lockstep if logger is not None else None
@@ -420,6 +603,10 @@ class BenchRun:
         """
         if self.ecu.kind != "virtual" or self.plant.kind != "virtual":
             return None
+        if self.request_gap_max >= self.p.ecu.request_timeout:
+            return (f"the bench lost real time: it sent no request for {self.request_gap_max * 1e3:.0f} ms, past the "
+                    f"ECU's request timeout of {self.p.ecu.request_timeout * 1e3:.0f} ms (the machine stalled the "
+                    "bench); this run does not judge the ECU")
         gap = metrics.get("plant_jitter_max", 0.0) + self.p.plant.frame_period
         if math.isfinite(gap) and gap >= self.p.ecu.sensor_timeout:
             return (f"the bench lost real time: no sensor frame on the bus for {gap * 1e3:.0f} ms, past the ECU's "
@@ -453,10 +640,16 @@ class BenchRun:
             time.sleep(0.01)
         t0 = time.time()
         self.run_offset = t0 - self.record.t0
-        logger.t0 = t0
+        self._t0_wall = logger.t0 = t0
         self._event("run_start", t0=t0)
+        for f in p.faults:
+            if f.kind == "flood":
+                fl = _FloodThread(Flood(f), t0, lambda m: self._send_frame(m, logger))
+                self._floods.append(fl)
+                fl.start()
         steps = list(p.requests)
-        current: RequestStep | None = None
+        # OFF from t0 until the first request (as in lockstep): the plant takes the first request as t0
+        current: RequestStep = OFF_STEP
         next_send = 0.0
         period = 0.01
         live = o.live and self.console.is_terminal
@@ -472,11 +665,18 @@ class BenchRun:
                     break
                 if logger.error is not None:
                     return f"bus failed during the run: {logger.error}"
+                if p.faults:
+                    self._poll_faults(t)
+                    if self.req_gate:
+                        for m in self.req_gate.due(t):
+                            self._send_frame(m, logger)
                 for ep in (self.plant, self.ecu):
                     why = ep.dead()
                     if why:
                         self._event("process_died", process=ep.role, pid=ep.pid, t=t, detail=why)
                         return why
+                    if ep.role in self._faulted:  # killed or stalled on purpose: its silence is the fault's
+                        continue
                     quiet = logger.latest_bus_time - logger.last_seen.get(ep.alive_role, logger.latest_bus_time)
                     if now - logger.last_rx_wall > 5 * o.silence_timeout:  # nothing at all: the bus is gone
                         quiet = now - logger.last_rx_wall
@@ -489,11 +689,10 @@ class BenchRun:
                 while steps and steps[0].at <= t:
                     current = steps.pop(0)
                     changed = True
-                if current is not None and (changed or t >= next_send):
+                if changed or t >= next_send:
                     target = current.target_at(t)
                     msg = self._request_msg(current, target)
-                    bus.send(msg)
-                    logger.handle(msg, "bench")
+                    self._send_request(msg, t, logger)
                     next_send = t + period
                     self.demand.append((t, target))
                     if changed:
@@ -513,20 +712,32 @@ class BenchRun:
         def send(rt: RequestTick) -> None:
             t = rt.tick * dt
             msg = self._request_msg(rt.step, rt.target)
-            bus.send(msg)
-            logger.handle(msg, "bench")
+            self._send_request(msg, t, logger)
             self.demand.append((t, rt.target))
             if rt.changed:
                 self.sent_requests.append((t, rt.step.mode, rt.target, rt.step.target_type))
                 self._event("request", t=t, mode=rt.step.mode, target=rt.step.target,
                             target_type=rt.step.target_type, controller=rt.step.controller)
 
-        ls = logger.lockstep = _LockstepDriver(p, send)
+        def turn(t: float, before: bool) -> None:
+            """The bench's faults at tick t: before its requests, start/end them and release held requests;
+            after them, end its turn with a sync frame where the plant waits for one."""
+            if before:
+                if p.faults:
+                    self._poll_faults(t)
+                if self.req_gate:
+                    for m in self.req_gate.due(t):
+                        self._send_frame(m, logger)
+            elif self.sync.bench:
+                self._send_frame(sync_frame(self.sync_id, "bench"), logger)
+
+        ls = logger.lockstep = _LockstepDriver(p, send, turn if p.faults else None)
         self.run_offset = 0.0
         logger.t0 = 0.0
         self._event("run_start", t0=time.time(), mode="lockstep", ticks=ls.n)
+        self._t0_wall = time.time()  # ls.base once started; events before it have none
         logger.last_rx_wall = time.time()
-        ls.start()  # nothing is on the bus before this: the plant waits for the first request
+        ls.start(self._t0_wall)  # nothing is on the bus before this: the plant waits for the first request
         live = o.live and self.console.is_terminal
         progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                             TimeElapsedColumn(), TextColumn("{task.fields[live]}"), console=self.console,
@@ -596,9 +807,8 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
     table.add_column("limits")
     table.add_column("", justify="center")
     for v in res.verdicts:
-        lim = " ".join(x for x in (f">= {v.min:g}" if v.min is not None else "",
-                                   f"<= {v.max:g}" if v.max is not None else "") if x)
-        table.add_row(v.metric, f"{v.value:.4g} {v.unit}", lim, "[green]PASS[/]" if v.passed else "[red]FAIL[/]")
+        value = f"{v.value:.4g} {v.unit}" if v.value_label is None else f"{v.value:.0f} ({v.value_label})"
+        table.add_row(v.metric, value, v.limits_text(), "[green]PASS[/]" if v.passed else "[red]FAIL[/]")
     judged = {v.metric for v in res.verdicts}
     for name in ("final_angle_error", "overshoot", "settling_time", "time_to_contact", "power_cut_time",
                  "final_torque", "torque_overshoot", "torque_rise_time", "torque_time_to_target",
@@ -608,7 +818,8 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
                  "plant_jitter_p50", "plant_jitter_p99", "plant_jitter_max", "latency_p50", "latency_p99",
                  "plant_loop_late_p50_s", "plant_loop_late_p99_s", "plant_loop_late_max_s",
                  "plant_loop_missed_cycles", "plant_loop_worst_wake_s", "plant_loop_dropped_periods",
-                 "plant_loop_cpu_s", "ecu_loop_cpu_s"):
+                 "plant_loop_cpu_s", "ecu_loop_cpu_s", "faults_injected", "fault_reaction_time", "motor_off_time",
+                 "safe_state_time", "ecu_fault_code", "plant_cut_time", "plant_duty_cuts"):
         if name in judged or name not in res.metrics:
             continue
         v = res.metrics[name]

@@ -7,6 +7,7 @@ the bus went away) and ABORTED (Ctrl-C) are the bench's, as in OpenHTF.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
 from hil.measures import METRICS
@@ -24,6 +25,11 @@ class VerdictResult:
     max: float | None
     passed: bool
     description: str = ""
+    #: the value the metric had to equal (equals = ...), and its DBC label if it was given as one
+    equals: float | None = None
+    equals_label: str | None = None
+    #: the DBC label of the value the metric had (a labelled metric such as ecu_fault_code)
+    value_label: str | None = None
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -32,8 +38,16 @@ class VerdictResult:
             d["value"] = None
         return d
 
+    def limits_text(self) -> str:
+        if self.equals is not None:
+            return f"= {self.equals_label or f'{self.equals:g}'}"
+        return " ".join(x for x in (f">= {self.min:g}" if self.min is not None else "",
+                                    f"<= {self.max:g}" if self.max is not None else "") if x)
 
-def evaluate(specs: tuple[VerdictSpec, ...], metrics: dict[str, float]) -> list[VerdictResult]:
+
+def evaluate(specs: tuple[VerdictSpec, ...], metrics: dict[str, float],
+             labels: Mapping[str, Mapping[int, str]] | None = None) -> list[VerdictResult]:
+    """labels: metric -> {value: DBC label} for the labelled metrics (ecu_fault_code)."""
     out = []
     for v in specs:
         value = metrics.get(v.metric, math.nan)
@@ -42,11 +56,16 @@ def evaluate(specs: tuple[VerdictSpec, ...], metrics: dict[str, float]) -> list[
             ok = False
         if ok and v.max is not None and value > v.max:
             ok = False
+        if ok and v.equals is not None and value != v.equals:
+            ok = False
         unit = METRICS[v.metric].unit
         scale = 100.0 if unit == "%" else 1.0
+        table = (labels or {}).get(v.metric, {})
+        vlabel = table.get(int(value)) if math.isfinite(value) and value == int(value) else None
         out.append(VerdictResult(v.metric, value * scale, unit, None if v.min is None else v.min * scale,
                                  None if v.max is None else v.max * scale, ok,
-                                 v.description or METRICS[v.metric].description))
+                                 v.description or METRICS[v.metric].description, equals=v.equals,
+                                 equals_label=v.equals_label, value_label=vlabel))
     return out
 
 
