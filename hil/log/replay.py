@@ -10,8 +10,9 @@ Three pieces (STYLE 10), so each is testable alone:
   selected frame's log time / speed. Like python-can's `MessageSync`, but the schedule
   is absolute (a late frame does not push the later ones back) and in integer ns;
 - the sink: `Player` sends each frame at its deadline on a hybrid clock (sleep until
-  ~0.5 ms before, then spin on `perf_counter_ns`) and records the achieved send time
-  (taken when the frame is handed to `bus.send`), so the timing error is measured.
+  ~0.1 ms before, then spin on `perf_counter_ns`) and records the achieved send time
+  (taken when the frame is handed to `bus.send`), so the timing error is measured. It reads
+  ahead while it has time to spare, so frames due at one instant go out back to back.
 
 `replay_against_ecu()` runs `python -m ecu_sim.replay_check` as a program by module
 name (hil never imports ecu_sim): the re-run is bus-free and deterministic, see that
@@ -20,6 +21,7 @@ module. `--against-ecu external` (a real ECU on the bus) is not implemented.
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
@@ -36,7 +38,12 @@ import can
 from hil.errors import HilTimeout, InputError, LogError
 
 SENDERS = ("ecu", "plant", "bench")
-SPIN_NS = 500_000  # the hybrid clock spins the last 0.5 ms before a deadline
+#: the hybrid clock spins the last 0.1 ms before a deadline (a sleep wakes ~50-60 µs late on Linux).
+#: Spinning 0.5 ms, as first, burned half a core at 1 kHz and, on a 2-core machine shared with the
+#: bus server and a logger, doubled the captured p50 inter-frame error (docs/hil-and-replay.md)
+SPIN_NS = 100_000
+READ_AHEAD_NS = 2_000_000  # frames due this soon after the next one are read before it is sent
+READ_SLACK_NS = 300_000  # ... when there is more than this to spare before its deadline
 _MAX_SLEEP_S = 0.05  # sleep in slices this long at most, so a stop request is seen
 
 
@@ -130,6 +137,34 @@ class Player:
                     pass
                 return True
 
+    def _read_ahead(self, items: Iterable[tuple[int, can.Message]]) -> Iterator[tuple[int, can.Message]]:
+        """The items in order, each frame read (and decoded) before its deadline comes.
+
+        Reading a frame from the log takes tens of µs; frames due at one instant (a lockstep
+        tick's 3-5) must go out back to back, not with the reading of the next one between
+        them. So while there is time to spare before the next deadline (more than READ_SLACK_NS),
+        the frames due up to READ_AHEAD_NS after it are read into a buffer.
+        """
+        it = iter(items)
+        buf: collections.deque[tuple[int, can.Message]] = collections.deque()
+        done = False
+        clock = time.perf_counter_ns
+        while True:
+            if not buf:
+                nxt = next(it, None)
+                if nxt is None:
+                    return
+                buf.append(nxt)
+            if not done and buf[0][0] - clock() > READ_SLACK_NS:
+                horizon = buf[0][0] + READ_AHEAD_NS
+                while buf[-1][0] <= horizon:
+                    nxt = next(it, None)
+                    if nxt is None:
+                        done = True
+                        break
+                    buf.append(nxt)
+            yield buf.popleft()
+
     def play(self, source: Callable[[int], Iterable[tuple[int, can.Message]]]) -> ReplayStats:
         """`source(origin_ns)` yields (deadline_ns, frame) — e.g. a `replay_frames` over a reader."""
         stats = ReplayStats()
@@ -141,7 +176,7 @@ class Player:
             while not self._stop.is_set():
                 first = last = None
                 n = 0
-                for deadline, msg in source(origin):
+                for deadline, msg in self._read_ahead(source(origin)):
                     if not self._wait_until(deadline):
                         break
                     achieved = clock()
