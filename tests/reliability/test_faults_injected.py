@@ -1,0 +1,156 @@
+"""One real run per shipped fault profile: the fault in the log as an event at its time, the ECU's
+reaction (ECU_Status.State FAULT, its code, the motor off) read from the log and held to the
+profile's own deadlines, the bench surviving the fault (its verdicts, not an ERROR).
+
+Frames, sensor and plant faults run in lockstep (deterministic, exact times); killing and
+stalling a process and flooding the bus need the wall clock and run in real time, as does one
+frame fault, to show the plant's real-time t0 (the bench's first request).
+
+The run is the bench's own (`BenchRun`, in this process; the ECU and the plant are its child
+processes on the embedded bus). A real-time run the machine spoiled ("the bench lost real
+time": a stall of this shared machine, not the code under test) is run again, up to twice,
+saying so. The figures are read from the MCAP log with `RunLogReader`, independently of the
+bench's own metrics: the fault's event on /bench/events, the first ECU_Status with State
+FAULT after it, the ECU_MotorCommand frames from which the motor stays off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from reliability_summary import record
+from rich.console import Console
+
+from hil.bench.runner import BenchRun, RunOptions, RunResult
+from hil.bench.verdicts import PASS
+from hil.log.reader import RunLogReader
+from hil.profile import Profile, load_profile
+
+PROFILES = Path(__file__).resolve().parents[2] / "bench_profiles"
+STATE_FAULT = 4
+RETRIES = 2
+
+pytestmark = pytest.mark.slow
+
+
+@dataclass
+class FromLog:
+    """What the log shows of a fault run (times in seconds from the first fault's event)."""
+
+    faults: list[dict] = field(default_factory=list)  # the kind "fault" events
+    fault_time: float | None = None  # log time of the first fault [s]
+    reaction: float | None = None  # -> first ECU_Status with State FAULT
+    fault_code: int | None = None  # its FaultCode
+    motor_off: float | None = None  # -> the first command of those at duty 0 / disabled to the end
+    plant_cuts: list[dict] = field(default_factory=list)  # the plant_cut events
+    frames: int = 0
+
+
+def read_log(path: Path) -> FromLog:
+    out = FromLog()
+    with RunLogReader(path) as r:
+        events = [(t / 1e9, e) for t, e in r.iter_json("/bench/events")]
+        out.faults = [e for _t, e in events if e["kind"] == "fault"]
+        out.plant_cuts = [e for _t, e in events if e["kind"] == "plant_cut"]
+        times = [t for t, e in events if e["kind"] == "fault"]
+        if not times:
+            return out
+        t_f = out.fault_time = min(times)
+        for t, st in r.iter_json("/can/ECU_Status"):
+            if t / 1e9 >= t_f - 1e-9 and st["State"] == STATE_FAULT:
+                out.reaction, out.fault_code = t / 1e9 - t_f, int(st["FaultCode"])
+                break
+        cmds = [(t / 1e9, c) for t, c in r.iter_json("/can/ECU_MotorCommand")]
+        after = [(t, c) for t, c in cmds if t >= t_f - 1e-9]
+        unsafe = [i for i, (_t, c) in enumerate(after) if c["MotorDuty"] != 0.0 and c["MotorEnable"]]
+        if after:
+            first = 0 if not unsafe else unsafe[-1] + 1
+            if first < len(after):
+                out.motor_off = after[first][0] - t_f
+        out.frames = r.topics().get("/can/frames", 0)
+    return out
+
+
+def limit(p: Profile, metric: str) -> float | None:
+    """The profile's deadline (max) on a metric, if it states one."""
+    return next((v.max for v in p.verdicts if v.metric == metric and v.max is not None), None)
+
+
+def label(p: Profile, metric: str) -> str | None:
+    return next((v.equals_label for v in p.verdicts if v.metric == metric and v.equals_label), None)
+
+
+def run_profile(name: str, tmp: Path, *, lockstep: bool) -> tuple[Profile, RunResult, FromLog]:
+    p = load_profile(PROFILES / f"{name}.toml")
+    for attempt in range(RETRIES + 1):
+        log = tmp / f"{name}_{'lockstep' if lockstep else 'realtime'}_{attempt}.mcap"
+        opts = RunOptions(out_dir=tmp, live=False, lockstep=lockstep, log_path=log,
+                          console=Console(stderr=True, quiet=True))
+        res = BenchRun(p, opts).run()
+        if lockstep or not (res.error and "lost real time" in res.error) or attempt == RETRIES:
+            return p, res, read_log(log)
+        print(f"{name}: the bench lost real time on this machine ({res.error}); running once more")
+    raise AssertionError("unreachable")
+
+
+
+
+
+
+#: profile -> its class in the summary table
+LOCKSTEP = {
+    "fault_crc_corrupt": "frames", "fault_frames_stop_sensors": "frames", "fault_frames_freeze_counter": "frames",
+    "fault_frames_command_stop": "frames", "fault_frames_request_stop": "frames", "fault_frames_lossy": "frames",
+    "fault_sensor_stuck": "sensor", "fault_sensor_current_offset": "sensor", "fault_sensor_spikes": "sensor",
+    "fault_plant_friction_step": "plant", "fault_plant_supply_sag": "plant", "fault_plant_demagnetisation": "plant",
+}
+REALTIME = {
+    "fault_kill_plant": "process", "fault_kill_ecu": "process", "fault_stall_plant": "process",
+    "fault_stall_ecu": "process", "fault_bus_flood": "bus", "fault_crc_corrupt": "frames",
+}
+
+
+def check(name: str, fault_class: str, tmp_path, lockstep: bool) -> None:
+    p, res, log = run_profile(name, tmp_path, lockstep=lockstep)
+    mode = "lockstep" if lockstep else "real time"
+    survived = res.outcome == PASS
+    # the fault is on /bench/events at its time, with what it is
+    assert [e["fault"] for e in log.faults] == [f.kind for f in p.faults]
+    for ev, f in zip(log.faults, p.faults):
+        assert ev["target"] == f.target and ev["start"] == pytest.approx(f.start)
+        assert ev["t"] == pytest.approx(f.start, abs=1e-9 if lockstep else 0.02)  # process faults: when signalled
+    reaction = None
+    code = label(p, "ecu_fault_code")
+    if code is not None:  # the ECU must fault: FAULT on the bus within the profile's deadlines
+        assert log.reaction is not None, f"{name}: no ECU_Status FAULT after the fault"
+        assert res.metrics["ecu_fault_code"] == log.fault_code
+        assert res.verdicts[[v.metric for v in res.verdicts].index("ecu_fault_code")].value_label == code
+        assert log.reaction <= limit(p, "fault_reaction_time") + 1e-9
+        reaction = log.reaction
+        if limit(p, "motor_off_time") is not None:
+            assert log.motor_off is not None and log.motor_off <= limit(p, "motor_off_time") + 1e-9
+        if lockstep:  # exact: the log's figures are the bench's metrics
+            assert log.reaction == pytest.approx(res.metrics["fault_reaction_time"], abs=1e-6)
+    if limit(p, "plant_cut_time") is not None:  # the plant's own safe state, reported and logged
+        assert log.plant_cuts, f"{name}: no plant_cut event"
+        assert log.plant_cuts[0]["after_s"] <= limit(p, "plant_cut_time") + 1e-9
+        assert log.plant_cuts[0]["t"] >= log.faults[0]["t"]
+        reaction = log.plant_cuts[0]["after_s"] if reaction is None else reaction
+    assert survived, f"{name} ({mode}): {res.outcome} {res.error or ''} " + ", ".join(
+        f"{v.metric}={v.value:.4g}" for v in res.verdicts if not v.passed)
+    what = [f"ECU FAULT {code} after {log.reaction * 1e3:.1f} ms" if code else "",
+            f"plant cut after {log.plant_cuts[0]['after_s'] * 1e3:.1f} ms" if log.plant_cuts else ""]
+    record(fault_class, faults_injected=len(log.faults), reaction_s=reaction, survived=survived,
+           note=f"{name} ({mode}): " + (", ".join(w for w in what if w) or "ridden through, no fault"))
+
+
+@pytest.mark.parametrize("name", sorted(LOCKSTEP))
+def test_fault_profile_in_lockstep(name, tmp_path):
+    check(name, LOCKSTEP[name], tmp_path, lockstep=True)
+
+
+@pytest.mark.parametrize("name", sorted(REALTIME))
+def test_fault_profile_in_real_time(name, tmp_path):
+    check(name, REALTIME[name], tmp_path, lockstep=False)
