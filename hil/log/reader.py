@@ -285,6 +285,8 @@ class RunLogReader:
             elif kind == "chunk":
                 cs: ChunkScan = record
                 if cs.status == "ok":
+                    if cs.detail:
+                        self._problem(f"chunk at byte {cs.offset}: {cs.detail}; read (its CRC checks)")
                     self._define(cs.records, self._schemas, self._channels)
                     if cs.messages:
                         self._chunks.append(_ChunkRef(cs.offset, 0, cs.start, cs.end))

@@ -755,6 +755,8 @@ def _write(buf: Any, stream: Any, header: Header, schemas: dict[int, Schema], ch
             cs: ChunkScan = record
             if cs.status == "ok":
                 rec.chunks += 1
+                if cs.detail:  # read, but a field of it was damaged
+                    rec.problems.append(f"chunk at byte {cs.offset}: {cs.detail}; read (its CRC checks)")
             elif cs.status == "truncated":
                 rec.chunks_truncated += 1
                 rec.problems.append(f"chunk at byte {cs.offset} truncated ({cs.detail}): {cs.messages} messages "
