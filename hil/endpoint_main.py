@@ -81,9 +81,21 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
         print(f"{name}: error: the bus {spec} failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_BENCH
     finally:
+        _ignore_stop_signals()
         close_bus(bus)
     report(kind, scheduling=sched, **stats)
     return 0
+
+
+def _ignore_stop_signals() -> None:
+    """The loop is over and the process on its way out: a further SIGTERM/SIGINT (the bench stopping a
+    child that already stops, a Ctrl-C to the whole group) must not kill it mid-report or, once the
+    interpreter finalizes and drops Python-level handlers, turn a clean exit into "killed by SIGTERM".
+    The bench still ends a child that hangs from here: SIGKILL after its grace period."""
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def _bus_errors() -> tuple[type[BaseException], ...]:
