@@ -100,19 +100,24 @@ def _record(log: Path) -> tuple[dict, dict[str, int], dict[str, list[dict]]]:
 
 
 _virtual_names: dict[Path, set[str]] = {}
+#: metrics of real time only: a lockstep run has none of them (hil.bench.runner: in simulated time
+#: every frame of a tick has the tick's time), and the loop reports of the bench's own processes
+REAL_TIME_ONLY = ("plant_jitter_", "latency_", "plant_loop_", "ecu_loop_")
 
 
 def _virtual_metric_names(profile: Path, tmp_path: Path) -> set[str]:
-    """The metric names of a real-time run of the same profile with the virtual ECU (a run the machine
-    spoiled, exit 3 "lost real time", has its metrics computed all the same)."""
+    """The metric names of a virtual-ECU run of the same profile, but those of real time only.
+
+    The run is a lockstep one: deterministic, so it reaches HOLD and has every metric that
+    depends on what happens in a run, however loaded this shared machine is (a real-time run of
+    the virtual ECU here was spoiled three times in a row by "the bench lost real time")."""
     if profile not in _virtual_names:
-        log = tmp_path / "virtual.mcap"
-        res = hil("run", str(profile), "--log", str(log), "--no-live", cwd=tmp_path, timeout=120,
-                  retry_lost_real_time=False)
-        assert res.returncode in (0, 1, 3), res.stdout + res.stderr
+        log = tmp_path / "virtual-lockstep.mcap"
+        res = hil("run", str(profile), "--lockstep", "--log", str(log), "--no-live", cwd=tmp_path, timeout=120)
+        assert res.returncode == 0, res.stdout + res.stderr
         verdict, _, _ = _record(log)
         _virtual_names[profile] = {m["name"] for m in verdict["metrics"]}
-    return _virtual_names[profile]
+    return {n for n in _virtual_names[profile] if not n.startswith(REAL_TIME_ONLY)}
 
 
 @pytest.mark.slow
@@ -123,11 +128,15 @@ def test_a_foreign_ecu_closes_the_loop(tmp_path, case):
         res, log, out, err = _run_against_foreign_ecu(tmp_path, case, attempt)
         assert res.returncode in (0, 1), res.stdout + res.stderr + err[-2000:]
         verdict, topics, decoded = _record(log)
-        faulted = any(c["state"] == "FAULT" for c in verdict["ecu_state_changes"])
-        if not (res.returncode == 1 and faulted):
+        if res.returncode == 0:
             break
-        # the foreign ECU faults on a sensor gap past its timeout: a stall of this shared machine, not the loop
-        print(f"the foreign ECU faulted ({verdict['ecu_state_changes']}); running once more")
+        # a real-time loop through a Python ECU on this shared 2-core machine: a stall of the bus
+        # while the motor runs at full duty overshoots (the plant holds the last command), a longer
+        # one faults the ECU. Such a run is made once more, saying why; the loop must pass then.
+        m = {x["name"]: x["value"] for x in verdict["metrics"]}
+        print(f"run {attempt} failed: {[v['metric'] for v in verdict['verdicts'] if not v['passed']]}, "
+              f"ECU states {[c['state'] for c in verdict['ecu_state_changes']]}, "
+              f"largest sensor gap {m.get('plant_jitter_max')} s over the period; running once more")
     # exit code as the verdicts say, and they pass
     passed = all(v["passed"] for v in verdict["verdicts"])
     assert res.returncode == (0 if passed else 1) and verdict["outcome"] == ("PASS" if passed else "FAIL")
@@ -150,11 +159,14 @@ def test_a_foreign_ecu_closes_the_loop(tmp_path, case):
         assert "status" not in verdict["e2e_bench"]  # nothing checked
     assert re.search(r"foreign-ecu: frames_sent=[1-9]\d* frames_received=[1-9]\d* rejected=0 ", out), out
 
-    # as complete as with the virtual ECU: the same metrics (but the virtual ECU process's own loop
-    # report, ecu_loop_*, which an external ECU does not give) and the plant's truth
+    # as complete as with the virtual ECU: the same metrics, and the real-time ones (but the virtual
+    # ECU process's own loop report, ecu_loop_*, which an external ECU does not give); the plant's truth
     names = {m["name"] for m in verdict["metrics"]}
-    virtual = {n for n in _virtual_metric_names(profile, tmp_path) if not n.startswith("ecu_loop_")}
-    assert names == virtual, (sorted(names - virtual), sorted(virtual - names))
+    virtual = _virtual_metric_names(profile, tmp_path)
+    judged = {n for n in names if not n.startswith(REAL_TIME_ONLY)}
+    assert judged == virtual, (sorted(judged - virtual), sorted(virtual - judged))
+    assert {"plant_jitter_p99", "latency_p99", "plant_loop_cpu_s"} <= names
+    assert not any(n.startswith("ecu_loop_") for n in names)
     metrics = {m["name"]: m["value"] for m in verdict["metrics"]}
     assert abs(metrics["final_angle_error"]) < 0.5 and metrics["ecu_faults"] == 0
     final_angle = decoded["/plant/truth"][-1]["TrueAngle"]
