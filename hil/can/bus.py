@@ -20,6 +20,7 @@ import os
 import re
 import socket
 import sys
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -277,7 +278,32 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
                        f"{type(exc).__name__}: {exc}{hint}") from exc
     if spec.interface == "remote":
         _set_nodelay(getattr(bus, "socket", None))
+        _bound_remote_shutdown(bus)
     return bus
+
+
+def _bound_remote_shutdown(bus: can.BusABC, timeout: float = 2.0) -> None:
+    """python-can-remote's shutdown() raises OSError on a connection whose server is gone and
+    waits for the server without a deadline: bound it, and mark the bus shut down whatever the
+    server did (docs/robustness.md, "A bus that goes away")."""
+    original = bus.shutdown
+
+    def shutdown() -> None:
+        if bus._is_shutdown:
+            return
+
+        def close() -> None:
+            try:
+                original()
+            except Exception:  # the server is already gone: nothing left to close
+                pass
+
+        worker = threading.Thread(target=close, name="remote-bus-shutdown", daemon=True)
+        worker.start()
+        worker.join(timeout)
+        can.BusABC.shutdown(bus)
+
+    bus.shutdown = shutdown  # type: ignore[method-assign]
 
 
 def _set_nodelay(sock: socket.socket | None) -> None:
