@@ -308,10 +308,6 @@ def test_a_bus_server_that_dies_mid_run_ends_the_run_with_exit_3_and_leaves_noth
     record("process", faults_injected=1, survived=True,
            note=f"embedded bus SIGKILLed mid-run: exit {rc}, log finished; bench said: "
                 f"{(verdict.get('error') or output.strip().splitlines()[-1])[:90]}")
-    # and one clear line: python-can-remote's RemoteBus.shutdown() raises on a dead connection, which the
-    # runner's `with bus:` turns into "internal error: OSError" and a traceback at exit (hil/can/bus.py;
-    # the fix is in docs/robustness.md, "Changes needed elsewhere")
-    if "Traceback" in output or "internal error" in output:
-        pytest.xfail("hil/can/bus.py: RemoteBus.shutdown() raises on a dead connection: "
-                     + output.strip().splitlines()[-1][:120])
+    # and one clear line (hil/can/bus.py bounds python-can-remote's shutdown, which raised on a dead connection)
+    assert "Traceback" not in output and "internal error" not in output, output
     assert "bus failed during the run" in output, output
