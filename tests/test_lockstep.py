@@ -77,6 +77,10 @@ def _verdict(path: Path) -> dict:
         return [v for _t, v in r.iter_json("/bench/verdict")][-1]
 
 
+#: the sine's first 4 s (its demand changes every request) are enough, and 5x shorter
+SHORT = {"fixewb_sine_400": ("--set", "duration=4")}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("profile", ["iepb_smc_492", "fixewb_sine_400"])
 def test_two_lockstep_runs_give_identical_frames_and_metrics(tmp_path, profile):
@@ -84,12 +88,12 @@ def test_two_lockstep_runs_give_identical_frames_and_metrics(tmp_path, profile):
     for i in range(2):
         log = tmp_path / f"run{i}.mcap"
         res = hil("run", str(PROFILES / f"{profile}.toml"), "--lockstep", "--no-live", "--log", str(log),
-                  cwd=tmp_path, timeout=180)
+                  *SHORT.get(profile, ()), cwd=tmp_path, timeout=180)
         assert res.returncode in (0, 1), res.stdout[-2000:] + res.stderr[-2000:]
         assert "x real time" in res.stderr + res.stdout
         logs.append(log)
     a, b = (_payloads(log) for log in logs)
-    p = load_profile(PROFILES / f"{profile}.toml")
+    p = load_profile(PROFILES / f"{profile}.toml", SHORT.get(profile, ())[1::2])
     assert len(a) > 2 * ticks(p)  # sensors + force + command per tick at least, decoded and raw
     assert a == b
     va, vb = (_verdict(log) for log in logs)
@@ -99,7 +103,7 @@ def test_two_lockstep_runs_give_identical_frames_and_metrics(tmp_path, profile):
     with RunLogReader(logs[0]) as r:
         meta = r.metadata["hil"]
     assert meta["mode"] == "lockstep"
-    assert json.loads(meta["overrides"]) == []
+    assert json.loads(meta["overrides"]) == list(SHORT.get(profile, ())[1::2])
 
 
 @pytest.mark.slow
