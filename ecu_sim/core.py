@@ -125,6 +125,7 @@ class EcuCore:
         self.implausible: str | None = None
         self.implausible_samples = 0
         self._spike_run = 0
+        self._periods_since = 0  # plant periods since the last plausible angle
         self._last_plausible: tuple[float, float] | None = None  # (time, angle)
 
     # ------------------------------------------------------------ inputs
@@ -212,9 +213,10 @@ class EcuCore:
         prev = self.rx["sensors"].last_counter
         if not self._accept("sensors", counter, crc_ok, now):
             return False
-        if self.s.plausibility and not self._plausible_step(float(fields["angle"]), now):
+        periods = (counter - prev) % 15 if counter is not None and prev is not None else 1
+        if self.s.plausibility and not self._plausible_step(float(fields["angle"]), now, periods):
             return False
-        self._pending_periods += (counter - prev) % 15 if counter is not None and prev is not None else 1
+        self._pending_periods += periods
         self._pending = Measurement(shaft_angle=float(fields["angle"]), motor_current=float(fields["current"]),
                                     clamp_force=self.force)
         self._monitor_current(self._pending.motor_current, now)
@@ -257,11 +259,17 @@ class EcuCore:
         else:
             self._over_since = None
 
-    def _plausible_step(self, angle: float, now: float) -> bool:
-        """Rule 4: an angle step no motor can make is a spike: reject the frame; too many in a row: FAULT."""
+    def _plausible_step(self, angle: float, now: float, periods: int) -> bool:
+        """Rule 4: an angle step no motor can make is a spike: reject the frame; too many in a row: FAULT.
+
+        The time the step may take is the longer of the ECU's clock and the plant's periods since
+        the last plausible sample (its alive counter counts periods stepped: a plant catching up
+        after a stall moves several periods in one frame, and a backlog reaches the ECU at once).
+        """
+        self._periods_since += max(1, periods)
         last = self._last_plausible
         if last is not None:
-            dt = max(now - last[0], self.s.period)
+            dt = max(now - last[0], self._periods_since * self.s.period)
             if abs(angle - last[1]) > self.s.plausibility_speed * dt + self.s.plausibility_angle:
                 self.implausible_samples += 1
                 self._spike_run += 1
@@ -270,6 +278,7 @@ class EcuCore:
                     self._enter_fault("IMPLAUSIBLE_SENSORS", now)
                 return False
         self._spike_run = 0
+        self._periods_since = 0
         self._last_plausible = (now, angle)
         return True
 

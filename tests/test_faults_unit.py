@@ -762,3 +762,17 @@ def test_plausibility_rejects_angle_spikes_and_faults_on_a_run_of_them():
             break
     assert core.fault == "IMPLAUSIBLE_SENSORS" and core.implausible == "spikes"
     assert core.implausible_samples == 1 + 4  # FAULT at the 4th in a row (plausibility_samples = 3)
+
+
+def test_plausibility_allows_the_steps_of_a_plant_catching_up():
+    """After a stall the plant steps several periods per frame (its counter says how many) and a
+    backlog reaches the ECU at one instant: a large step that is motion, not a spike."""
+    core, f = ecu()
+    for k in range(10):
+        f.cycle(1.0 * k)
+    t = f.t
+    for step in range(3):  # three frames at the same ECU time, each 3 periods (5 rad/period: 5000 rad/s)
+        c = (f.c["sensors"] + 2) % 15
+        f.c["sensors"] = (c + 1) % 15
+        core.on_sensors({"angle": 9.0 + 14.0 * (step + 1), "current": 5.0}, c, True, t)
+    assert core.implausible_samples == 0 and core.state == "APPLY"

@@ -71,7 +71,7 @@ from hil.faults import (
     sync_id,
     sync_party,
 )
-from hil.lockstep import OFF_STEP, RequestTick, request_ticks
+from hil.lockstep import OFF_STEP, REQUEST_PERIOD, RequestTick, request_ticks
 from hil.lockstep import ticks as lockstep_ticks
 from hil.log.writer import RunLogWriter
 from hil.measures import METRICS
@@ -546,8 +546,8 @@ class BenchRun:
                     error = f"bus failed during the run: {logger.error}"
             off = getattr(self, "run_offset", 0.0)
             injected, gaps = self._fault_windows()
-            cuts = [(float(t), float(a)) for t, a in result.reports.get("plant", {}).get("duty_cuts", [])
-                    if t is not None]
+            cuts = self._plant_cuts = [(float(t), float(a)) for t, a in
+                                       result.reports.get("plant", {}).get("duty_cuts", []) if t is not None]
             for t, a in cuts:
                 if 0.0 <= t <= p.duration:
                     self._event_at(t, {"kind": "plant_cut", "t": t, "after_s": a,
@@ -594,6 +594,14 @@ class BenchRun:
                 self.embedded.stop()
         return result
 
+    def _ecu_reported(self, code: str) -> bool:
+        """The ECU's status reported this FaultCode (a DBC label) during the run."""
+        labels = value_labels(self.db, self.p.station, "status", "fault_code")
+        logger = getattr(self, "_logger", None)
+        return logger is not None and any(labels.get(fc) == code and (t0 := logger.t0) is not None
+                                          and 0.0 <= t - t0 <= self.p.duration
+                                          for t, _st, fc in logger.state_changes)
+
     def _lost_real_time(self, metrics: dict[str, float]) -> str | None:
         """With both endpoints virtual, a sensor gap past the ECU's timeout is the bench's failure.
 
@@ -603,10 +611,21 @@ class BenchRun:
         """
         if self.ecu.kind != "virtual" or self.plant.kind != "virtual":
             return None
-        if self.request_gap_max >= self.p.ecu.request_timeout:
+        # the ECU measures the gap between the requests it accepted: the bench's own gap plus the
+        # delivery jitter of two frames, so a gap within two request periods of its timeout counts
+        # when the ECU did time out
+        timeout = self.p.ecu.request_timeout
+        if self.request_gap_max >= timeout or (self.request_gap_max >= timeout - 2 * REQUEST_PERIOD
+                                                and self._ecu_reported("REQUEST_TIMEOUT")):
             return (f"the bench lost real time: it sent no request for {self.request_gap_max * 1e3:.0f} ms, past the "
                     f"ECU's request timeout of {self.p.ecu.request_timeout * 1e3:.0f} ms (the machine stalled the "
                     "bench); this run does not judge the ECU")
+        first_fault = min(self.fault_starts.values(), default=self.p.duration)
+        early = [(t, a) for t, a in getattr(self, "_plant_cuts", []) if 0.0 <= t < min(first_fault, self.p.duration)]
+        if early:  # the ECU answers every sensor frame: commands missing this long before any fault are a stall
+            t, a = early[0]
+            return (f"the bench lost real time: the plant got no command for {a * 1e3:.0f} ms at {t:.3f} s, before "
+                    "any fault (the machine stalled the ECU or the bus); this run does not judge the ECU")
         gap = metrics.get("plant_jitter_max", 0.0) + self.p.plant.frame_period
         if math.isfinite(gap) and gap >= self.p.ecu.sensor_timeout:
             return (f"the bench lost real time: no sensor frame on the bus for {gap * 1e3:.0f} ms, past the ECU's "

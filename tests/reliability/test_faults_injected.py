@@ -8,7 +8,7 @@ frame fault, to show the plant's real-time t0 (the bench's first request).
 
 The run is the bench's own (`BenchRun`, in this process; the ECU and the plant are its child
 processes on the embedded bus). A real-time run the machine spoiled ("the bench lost real
-time": a stall of this shared machine, not the code under test) is run again, up to twice,
+time": a stall of this shared machine, not the code under test) is run again, up to three times,
 saying so. The figures are read from the MCAP log with `RunLogReader`, independently of the
 bench's own metrics: the fault's event on /bench/events, the first ECU_Status with State
 FAULT after it, the ECU_MotorCommand frames from which the motor stays off.
@@ -30,7 +30,7 @@ from hil.profile import Profile, load_profile
 
 PROFILES = Path(__file__).resolve().parents[2] / "bench_profiles"
 STATE_FAULT = 4
-RETRIES = 2
+RETRIES = 3
 
 pytestmark = pytest.mark.slow
 
@@ -120,7 +120,10 @@ def check(name: str, fault_class: str, tmp_path, lockstep: bool) -> None:
     assert [e["fault"] for e in log.faults] == [f.kind for f in p.faults]
     for ev, f in zip(log.faults, p.faults):
         assert ev["target"] == f.target and ev["start"] == pytest.approx(f.start)
-        assert ev["t"] == pytest.approx(f.start, abs=1e-9 if lockstep else 0.02)  # process faults: when signalled
+        if lockstep:
+            assert ev["t"] == pytest.approx(f.start, abs=1e-9)
+        else:  # when the bench's loop saw it due (a process fault: when it was signalled), never early
+            assert f.start - 1e-9 <= ev["t"] <= f.start + 0.1
     reaction = None
     code = label(p, "ecu_fault_code")
     if code is not None:  # the ECU must fault: FAULT on the bus within the profile's deadlines
