@@ -37,7 +37,14 @@ Which inputs each logged command answered (the mailbox):
   choice for this command fits, other choices for the up to 8 commands before it (a mailbox
   that fitted one command can make a later one impossible: a stall the ECU detected shows
   only in its next command). The first assignment under which every command of that
-  stretch matches is taken; such commands are counted (`reordered_commands`, and
+  stretch matches is taken. A saturated output fits several assignments, and the one taken
+  can leave a controller's hidden state (an integrator, a speed estimate) off in a way that
+  shows only seconds later (seen with the cascade PID on fixewb_step_400): where the
+  re-run then does not reproduce every command, it is made once more trying the shorter
+  mailboxes the other way round (all but the newest sensor frame first, rather than the one
+  after the last answered), and the assignment that reproduces more commands is kept (on 4
+  real-time FIXEWB logs: 2 diverged with one order, 1 still does with both: a known limit,
+  beyond the search's reach back). Such commands are counted (`reordered_commands`, and
   `late_inputs`: inputs answered by a later command than the log order says; the ECU's
   first iterations, working off what queued before its loop began, are not counted). Where
   nothing fits, the command is compared with its full mailbox and counts as a difference;
@@ -47,12 +54,16 @@ Which inputs each logged command answered (the mailbox):
   input, the command's log time; never earlier than the iteration before. Stream timeouts
   are judged on that clock, as the ECU judges them on its own.
 
-A changed controller cannot hide behind the search: the search only moves inputs to later
+A changed controller does not hide behind the search: the search only moves inputs to later
 commands within what the log allows, never drops or invents them, every command outside
 FAULT must answer a sensor frame, and a lockstep log is not searched at all: a changed
-gain there shows as it is. (Measured on 8 real-time logs of iepb_smc_492 from a loaded
-2-core machine: the same ECU gives no difference on any; `--set ecu.smc.h1_clamp=5`
-diverges on the 7 whose runs reached the target, as it does on a lockstep log.)
+gain there shows as it is. What the search does give up on a real-time log: a change that
+shows in only a handful of commands, each of which the log's open timing can explain (seen:
+`ecu.cascade.position_kp` 60 -> 70 on a FIXEWB run whose ECU faulted 0.35 s into braking),
+is not reported; judge such a change on a lockstep log. (Measured on 8 real-time logs of
+iepb_smc_492 from a loaded 2-core machine: the same ECU gives no difference on any;
+`--set ecu.smc.h1_clamp=5` diverges on the 7 runs that reached the target, as it does on a
+lockstep log.)
 
 `hil` may not import `ecu_sim` (DESIGN); the bench runs this as a program by module
 name (`hil.log.replay.replay_against_ecu`), as it starts the ECU.
@@ -87,7 +98,7 @@ _ECU_ROLES = ("command", "status", "internals")
 _BENCH_ROLES = ("request",)
 _MAX_ENDS = 8  # earlier sensor frames a command may have answered instead of the newest
 _BACKTRACK = 8  # commands the search may reach back when no mailbox fits a command
-_BUDGET = 2000  # trial iterations per search (a search that does not fit in it gives up)
+_BUDGET = 2000  # trial iterations per reach back (a search that does not fit in it gives up)
 _MAILBOX = 64  # frames the ECU takes in one loop iteration at most (ecu_sim.ecu.EcuProcess.run)
 _REQUEST_LATE = 0.020  # s: how much later than the bench logged it a request may have reached the ECU
 
@@ -147,8 +158,12 @@ class _Rerun:
     """Aligns the logged commands with ECU iterations on the logged inputs (see the module doc)."""
 
     def __init__(self, ecu: Any, codec: Any, plant: list[_Input], bench: list[_Input], commands: list[_Logged],
-                 strict: bool):
+                 strict: bool, longest_first: bool = False):
         self.ecu, self.plant, self.bench, self.commands, self.strict = ecu, plant, bench, commands, strict
+        #: which shorter mailboxes to try first: the one sensor frame after the last answered (a burst of
+        #: late commands, a relayed backlog) or all but the newest (a command crossing the next frame)
+        self.longest_first = longest_first
+        self.start_core = copy.deepcopy(ecu.core)
         self.cmd = codec["command"]
         self.step = self.cmd.dbc_message.get_signal_by_name(self.cmd.spec.signals["duty"]).scale
         self.trials = 0
@@ -202,6 +217,7 @@ class _Rerun:
         for b in benches:
             top = min(full_p, s.plant + _MAILBOX - (b - s.bench))
             ends = [i + 1 for i in range(s.plant, top - 1) if self.plant[i].role == "sensors"]
+            ends = ends[::-1] if self.longest_first else ends
             rows.append([(p, b) for p in dict.fromkeys([top, *ends[:_MAX_ENDS], s.plant])])
         boxes = [(p, b, False) for k in range(max(map(len, rows))) for row in rows if k < len(row) for p, b in [row[k]]]
         timeout = s.core.rx["request"].timeout
@@ -236,7 +252,7 @@ class _Rerun:
         """The re-run's command for each logged one; the commands placed by the search, and the inputs
         they answered later than the full mailbox would."""
         n = len(self.commands)
-        states: list[_State] = [_State(self.ecu.core)]  # states[j]: before command j
+        states: list[_State] = [_State(copy.deepcopy(self.start_core))]  # states[j]: before command j
         outs: list[_Out] = []
         used: list[tuple[int, int]] = [(0, 0)] * n
         floor = 0  # the search never reaches back before this (a command that fitted no mailbox)
@@ -247,12 +263,12 @@ class _Rerun:
                 nxt, out = self._iterate(s, j, (max(c.n_plant, s.plant), max(c.n_bench, s.bench), False))
             else:
                 fit = self._fit(s, j)
-                if fit is None:
+                if fit is None and floor <= j - 1:  # in step until now: reach back (once diverged, not)
+                    self.trials = 0
                     for back in range(1, _BACKTRACK + 1):
                         k = j - back
                         if k < floor:
                             break
-                        self.trials, path = 0, None
                         path = self._search(states[k], k, j, _BUDGET)
                         if path is not None:
                             for i, (st, o) in enumerate(path[:-1]):
@@ -352,6 +368,16 @@ def check(log: Path, *, profile_path: Path | None = None, tolerance: float = 1.0
         mode = meta.get("mode", "realtime")
     rerun = _Rerun(ecu, codec, plant, bench, commands, strict=mode == "lockstep")
     outs, reordered, late = rerun.run()
+    if mode != "lockstep" and any(not rerun._matches(o, j) for j, o in enumerate(outs)):
+        # the search takes the first assignment that fits a stretch of commands; a saturated output
+        # fits several, and the one taken can leave a controller's hidden state (an integrator, a
+        # speed estimate) off in a way that shows only later: search once more in the other order
+        # and keep the assignment that reproduces more commands
+        other = _Rerun(ecu, codec, plant, bench, commands, strict=False, longest_first=True)
+        other.start_core = rerun.start_core
+        outs2, reordered2, late2 = other.run()
+        if sum(map(other._matches, outs2, range(len(outs2)))) > sum(map(rerun._matches, outs, range(len(outs)))):
+            outs, reordered, late = outs2, reordered2, late2
     step = rerun.step
     diffs: list[float] = []
     first_div = first_diff = None

@@ -168,3 +168,21 @@ def test_real_time_logs_of_the_same_ecu_give_no_false_divergence(tmp_path):
         if held:
             changed = replay_against_ecu(log, overrides=[GAIN])
             assert changed.diverged and changed.max_duty_diff_pct > 50.0, (log, changed)
+
+
+@pytest.mark.xfail(strict=False, reason=(
+    "known limitation: on real-time FIXEWB logs from a loaded machine the cascade PID's hidden state "
+    "(integrators, dt of each step) can follow a mailbox assignment that fitted every command while "
+    "the output was saturated and shows only seconds later, beyond the search's 8-command reach; "
+    "1 of 4 such logs still diverged (a beam of assignments kept alive would be the fix)"))
+def test_a_real_time_log_of_the_cascade_pid_gives_no_false_divergence(tmp_path):
+    """A continuous controller with integrators: a mailbox placed wrong while its output is
+    saturated leaves its state off, and that shows seconds later (measured on 4 logs: 2 diverged
+    with one search order, 1 with both)."""
+    log = tmp_path / "fixewb.mcap"
+    res = hil("run", str(ROOT / "bench_profiles" / "fixewb_step_400.toml"), "--log", str(log), "--no-live",
+              cwd=tmp_path, timeout=180, retry_lost_real_time=False)
+    assert res.returncode in (0, 1, 3), res.stdout + res.stderr
+    same = replay_against_ecu(log, timeout=300)
+    assert same.mode == "realtime" and same.commands > 5000
+    assert not same.diverged and same.max_duty_diff_pct == 0.0 and same.enable_mismatches == 0, same
