@@ -4,14 +4,14 @@ log, the CLI's errors, and the ECU re-run against a real run's log."""
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 import threading
 import time
 import uuid
+from pathlib import Path
 
 import can
 import pytest
+from hilrun import hil
 
 from hil.can.bus import open_bus
 from hil.can.codec import FrameCodec, load_dbc
@@ -24,6 +24,8 @@ from hil.log.writer import RunLogWriter
 
 T0 = 1_800_000_000.0
 N = 120  # periods of 1 ms: a 0.12 s replay
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -199,20 +201,18 @@ def test_cli_replays_and_prints_the_timing_table(run_log, capsys):
 @pytest.mark.slow
 def test_against_ecu_on_a_real_run(tmp_path):
     out = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-m", "hil.cli.main", "run", "bench_profiles/iepb_smc_300.toml",
-                           "--out", str(out), "--no-live"], check=False, capture_output=True, text=True, timeout=60,
-                          cwd=__file__.rsplit("/tests/", 1)[0])
-    assert done.returncode in (0, 1), done.stderr
+    out.mkdir()
+    done = hil("run", str(ROOT / "bench_profiles" / "iepb_smc_300.toml"), "--out", str(out), "--no-live",
+               cwd=ROOT, timeout=120, logs=out)
+    assert done.returncode in (0, 1), done.stdout[-1500:] + done.stderr[-1500:]
     (log,) = out.glob("*.mcap")
 
     same = replay_against_ecu(log)
-    # the re-run consumes the inputs logged before each logged command; most runs reproduce
-    # exactly (0.000 %). Known gap: after a stall of the real-time ECU (a burst of late commands)
-    # some runs diverge locally (measured: RMS ~2.5 %, vs ~11 % for the changed gains below)
-    assert same.commands > 1000 and same.enable_mismatches <= 2
-    assert same.rms_duty_diff_pct < 4.0
-    if not same.diverged:
-        assert same.first_divergence_s is None and same.max_duty_diff_pct <= 1.0
+    # one ECU iteration per logged command, with the mailboxes a real-time log allows searched:
+    # the same ECU reproduces its commands (docs/hil-and-replay.md)
+    assert same.commands > 1000
+    assert not same.diverged, (same.first_divergence_s, same.max_duty_diff_pct, same.rms_duty_diff_pct)
+    assert same.first_divergence_s is None and same.max_duty_diff_pct <= 1.0
 
     # the same log re-run with other SMC gains: detected
     with RunLogReader(log) as r:
