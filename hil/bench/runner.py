@@ -17,11 +17,9 @@ to its end so that the other side's reaction shows (an unexpected death still en
 
 from __future__ import annotations
 
-import contextlib
 import importlib.metadata
 import json
 import math
-import os
 import platform
 import threading
 import time
@@ -160,16 +158,13 @@ class _Logger(threading.Thread):
         self.t0: float | None = None  # the run's start (bus time), once it has started
         self._last_state: tuple[int, int] | None = None
         self.lockstep: _LockstepDriver | None = None
-        self.nice = True  # lockstep: the logger is on the loop's path (it sends the requests), not niced
         self.sync_id = sync_id(codec.db)  # lockstep sync frames (hil.faults.LockstepSync): who sent them
 
     def run(self) -> None:
+        # not niced: a niced thread holding the GIL while the kernel keeps it off a contended CPU
+        # stalls every thread of the bench (its requests for 100-340 ms here, frames lost on a
+        # SIGKILL of the bench: docs/robustness.md)
         try:
-            # the logger must keep up, not be on time: let the loop's processes have the CPU first
-            # (Linux: nice applies to this thread only)
-            if self.nice:
-                with contextlib.suppress(OSError):
-                    os.nice(10)
             while self.running:
                 msg = self.bus.recv(0.05)
                 if msg is not None:
@@ -523,7 +518,6 @@ class BenchRun:
         try:
             with bus:
                 logger = self._logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
-                logger.nice = not o.lockstep
                 logger.start()
                 try:
                     error = self._run_on_bus(bus, spec, logger)
@@ -693,7 +687,7 @@ class BenchRun:
                     why = ep.dead()
                     if why:
                         self._event("process_died", process=ep.role, pid=ep.pid, t=t, detail=why)
-                        return why
+                        return f"{why}; noticed {t:.3f} s into the run"
                     if ep.role in self._faulted:  # killed or stalled on purpose: its silence is the fault's
                         continue
                     quiet = logger.latest_bus_time - logger.last_seen.get(ep.alive_role, logger.latest_bus_time)
@@ -771,7 +765,7 @@ class BenchRun:
                     why = ep.dead()
                     if why:
                         self._event("process_died", process=ep.role, pid=ep.pid, t=ls.tick * dt, detail=why)
-                        return why
+                        return f"{why}; noticed {ls.tick * dt:.3f} s into the run (tick {ls.tick})"
                 quiet = time.time() - logger.last_rx_wall
                 if quiet > stall:
                     waiting = "command" if logger.latest_bus_time >= ls.tick * dt else "sensor"
