@@ -82,10 +82,10 @@ class VerdictSpec:
     min: float | None = None
     max: float | None = None
     description: str = ""
-    #: the value the metric must have (a DBC label's number for a labelled metric)
-    equals: float | None = None
-    #: the DBC label `equals` was given as (e.g. "SENSOR_TIMEOUT"), for messages
-    equals_label: str | None = None
+    #: the value(s) the metric must have, any one of them (a DBC label's number for a labelled metric)
+    equals: tuple[float, ...] | None = None
+    #: the DBC labels `equals` was given as (e.g. ("SENSOR_TIMEOUT",)), for messages
+    equals_labels: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -736,7 +736,7 @@ def _load(path: Path, text: str, overrides: Sequence[str] = (), allow_outside_pa
             lo, hi = vr.number("min"), vr.number("max")
         else:
             lo, hi = vr.qty("min", dim), vr.qty("max", dim)
-        equals, label = _equals(vr, ld, station, metric)
+        equals, labels = _equals(vr, ld, station, metric)
         if equals is not None and (lo is not None or hi is not None):
             raise vr.err("equals", "a verdict has either equals or limits, not both", "equals, or min and/or max")
         if lo is None and hi is None and equals is None:
@@ -744,7 +744,7 @@ def _load(path: Path, text: str, overrides: Sequence[str] = (), allow_outside_pa
         desc = vr.str_("description", "")
         vr.finish()
         verdicts.append(VerdictSpec(metric=metric, min=lo, max=hi, description=desc, equals=equals,
-                                    equals_label=label))
+                                    equals_labels=labels))
     faults = _faults(top, ld, duration, requests, actuator, station)
     top.finish()
     return Profile(name=name, path=path, description=description, duration=duration, seed=seed,
@@ -764,27 +764,37 @@ def value_labels(db: Any, station: StationConfig, role: str, field_: str) -> dic
     return {int(v): str(n) for v, n in (sig.choices or {}).items()}
 
 
-def _equals(vr: _Reader, ld: _Loader, station: StationConfig, metric: str) -> tuple[float | None, str | None]:
-    """`equals = "SENSOR_TIMEOUT"` (a label of the metric's DBC value table) or a plain number."""
+def _equals(vr: _Reader, ld: _Loader, station: StationConfig,
+            metric: str) -> tuple[tuple[float, ...] | None, tuple[str, ...]]:
+    """`equals = "SENSOR_TIMEOUT"` (a label of the metric's DBC value table), a plain number, or a list of
+    either (the metric must equal one of them: `equals = ["SENSOR_TIMEOUT", "FORCE_TIMEOUT"]`)."""
     from hil.measures import METRICS
 
     v = vr.raw("equals")
     if v is None:
-        return None, None
+        return None, ()
     m = METRICS[metric]
-    if isinstance(v, str):
-        if m.labels is None:
-            raise vr.err("equals", f"got {v!r}, but {metric} has no value table", "a plain number")
-        labels = value_labels(ld.db(), station, *m.labels)
-        by_label = {name: num for num, name in labels.items()}
-        if v not in by_label:
-            raise vr.err("equals", f"{v!r} is not a label of {metric}",
-                         "one of " + ", ".join(by_label) if by_label else "a number")
-        return float(by_label[v]), v
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or m.dimension is not None:
-        raise vr.err("equals", f"got {type(v).__name__} {v!r}",
-                     "a plain number or a DBC label" if m.dimension is None else "min and/or max with units")
-    return float(v), None
+    items = v if isinstance(v, list) else [v]
+    if not items:
+        raise vr.err("equals", "an empty list", "a value, a DBC label, or a list of them")
+    values, labels = [], []
+    for x in items:
+        if isinstance(x, str):
+            if m.labels is None:
+                raise vr.err("equals", f"got {x!r}, but {metric} has no value table", "a plain number")
+            table = value_labels(ld.db(), station, *m.labels)
+            by_label = {name: num for num, name in table.items()}
+            if x not in by_label:
+                raise vr.err("equals", f"{x!r} is not a label of {metric}",
+                             "one of " + ", ".join(by_label) if by_label else "a number")
+            values.append(float(by_label[x]))
+            labels.append(x)
+        elif isinstance(x, bool) or not isinstance(x, (int, float)) or m.dimension is not None:
+            raise vr.err("equals", f"got {type(x).__name__} {x!r}",
+                         "a plain number or a DBC label" if m.dimension is None else "min and/or max with units")
+        else:
+            values.append(float(x))
+    return tuple(values), tuple(labels)
 
 
 def _faults(top: _Reader, ld: _Loader, duration: float, requests: Sequence[RequestStep], actuator: str,

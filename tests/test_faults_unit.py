@@ -563,13 +563,19 @@ def test_a_verdict_requires_a_fault_code_by_its_dbc_label(tmp_path):
     p.write_text(GOOD + '\n[[verdicts]]\nmetric = "ecu_fault_code"\nequals = "SENSOR_TIMEOUT"\n')
     prof = load_profile(p)
     v = prof.verdicts[-1]
-    assert (v.equals, v.equals_label) == (1.0, "SENSOR_TIMEOUT")
+    assert (v.equals, v.equals_labels) == ((1.0,), ("SENSOR_TIMEOUT",))
     labels = {"ecu_fault_code": {1: "SENSOR_TIMEOUT", 4: "E2E_ERRORS"}}
     ok, = evaluate((v,), {"ecu_fault_code": 1.0}, labels)
     bad, = evaluate((v,), {"ecu_fault_code": 4.0}, labels)
     none, = evaluate((v,), {"ecu_fault_code": math.nan}, labels)
     assert ok.passed and not bad.passed and not none.passed
     assert bad.value_label == "E2E_ERRORS" and bad.limits_text() == "= SENSOR_TIMEOUT"
+    p.write_text(GOOD + '\n[[verdicts]]\nmetric = "ecu_fault_code"\nequals = ["SENSOR_TIMEOUT", "FORCE_TIMEOUT"]\n')
+    either = load_profile(p).verdicts[-1]
+    assert either.equals == (1.0, 2.0)
+    for code, passed in ((1.0, True), (2.0, True), (4.0, False)):
+        r, = evaluate((either,), {"ecu_fault_code": code}, labels)
+        assert r.passed == passed and r.limits_text() == "= SENSOR_TIMEOUT or FORCE_TIMEOUT"
 
 
 # ---------------------------------------------------------------- the profile's [[faults]]

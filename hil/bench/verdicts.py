@@ -25,9 +25,9 @@ class VerdictResult:
     max: float | None
     passed: bool
     description: str = ""
-    #: the value the metric had to equal (equals = ...), and its DBC label if it was given as one
-    equals: float | None = None
-    equals_label: str | None = None
+    #: the value(s) the metric had to equal, any one (equals = ...), and their DBC labels if given so
+    equals: tuple[float, ...] | None = None
+    equals_label: str | None = None  # "SENSOR_TIMEOUT" or "SENSOR_TIMEOUT or FORCE_TIMEOUT"
     #: the DBC label of the value the metric had (a labelled metric such as ecu_fault_code)
     value_label: str | None = None
 
@@ -40,7 +40,7 @@ class VerdictResult:
 
     def limits_text(self) -> str:
         if self.equals is not None:
-            return f"= {self.equals_label or f'{self.equals:g}'}"
+            return f"= {self.equals_label or ' or '.join(f'{x:g}' for x in self.equals)}"
         return " ".join(x for x in (f">= {self.min:g}" if self.min is not None else "",
                                     f"<= {self.max:g}" if self.max is not None else "") if x)
 
@@ -56,7 +56,7 @@ def evaluate(specs: tuple[VerdictSpec, ...], metrics: dict[str, float],
             ok = False
         if ok and v.max is not None and value > v.max:
             ok = False
-        if ok and v.equals is not None and value != v.equals:
+        if ok and v.equals is not None and value not in v.equals:
             ok = False
         unit = METRICS[v.metric].unit
         scale = 100.0 if unit == "%" else 1.0
@@ -65,7 +65,7 @@ def evaluate(specs: tuple[VerdictSpec, ...], metrics: dict[str, float],
         out.append(VerdictResult(v.metric, value * scale, unit, None if v.min is None else v.min * scale,
                                  None if v.max is None else v.max * scale, ok,
                                  v.description or METRICS[v.metric].description, equals=v.equals,
-                                 equals_label=v.equals_label, value_label=vlabel))
+                                 equals_label=" or ".join(v.equals_labels) or None, value_label=vlabel))
     return out
 
 

@@ -78,8 +78,9 @@ def limit(p: Profile, metric: str) -> float | None:
     return next((v.max for v in p.verdicts if v.metric == metric and v.max is not None), None)
 
 
-def label(p: Profile, metric: str) -> str | None:
-    return next((v.equals_label for v in p.verdicts if v.metric == metric and v.equals_label), None)
+def labels(p: Profile, metric: str) -> tuple[str, ...]:
+    """The DBC labels a verdict requires the metric to equal (any one of them)."""
+    return next((v.equals_labels for v in p.verdicts if v.metric == metric and v.equals_labels), ())
 
 
 def run_profile(name: str, tmp: Path, *, lockstep: bool) -> tuple[Profile, RunResult, FromLog]:
@@ -125,11 +126,13 @@ def check(name: str, fault_class: str, tmp_path, lockstep: bool) -> None:
         else:  # when the bench's loop saw it due (a process fault: when it was signalled), never early
             assert f.start - 1e-9 <= ev["t"] <= f.start + 0.1
     reaction = None
-    code = label(p, "ecu_fault_code")
-    if code is not None:  # the ECU must fault: FAULT on the bus within the profile's deadlines
+    codes = labels(p, "ecu_fault_code")
+    code = None
+    if codes:  # the ECU must fault: FAULT on the bus within the profile's deadlines
         assert log.reaction is not None, f"{name}: no ECU_Status FAULT after the fault"
         assert res.metrics["ecu_fault_code"] == log.fault_code
-        assert res.verdicts[[v.metric for v in res.verdicts].index("ecu_fault_code")].value_label == code
+        code = res.verdicts[[v.metric for v in res.verdicts].index("ecu_fault_code")].value_label
+        assert code in codes, f"{name}: FAULT {code}, expected {' or '.join(codes)}"
         assert log.reaction <= limit(p, "fault_reaction_time") + 1e-9
         reaction = log.reaction
         if limit(p, "motor_off_time") is not None:
