@@ -446,3 +446,16 @@ def test_bus_serve_prints_the_bus_flag_and_exits_0_on_ctrl_c():
         serve.send_signal(signal.SIGINT)
         assert serve.wait(10) == 0
         assert "stopped" in serve.stdout.read()
+
+
+def test_interface_up_flag_is_read_from_sysfs(tmp_path):
+    """A SocketCAN interface that exists but is down is refused at opening (flags' IFF_UP bit)."""
+    from hil.can.bus import interface_is_up
+
+    (tmp_path / "vcan0").mkdir()
+    (tmp_path / "vcan0" / "flags").write_text("0x80\n")  # NOARP, not up
+    (tmp_path / "vcan1").mkdir()
+    (tmp_path / "vcan1" / "flags").write_text("0xc1\n")  # UP, RUNNING, NOARP
+    assert interface_is_up("vcan0", sysfs=str(tmp_path)) is False
+    assert interface_is_up("vcan1", sysfs=str(tmp_path)) is True
+    assert interface_is_up("nothere", sysfs=str(tmp_path)) is None

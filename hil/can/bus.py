@@ -239,6 +239,15 @@ def vcan_exists(name: str = DEFAULT_VCAN) -> bool:
     return True
 
 
+def interface_is_up(name: str, sysfs: str = "/sys/class/net") -> bool | None:
+    """IFF_UP of network interface NAME from sysfs (Linux); None where it cannot be read."""
+    try:
+        with open(f"{sysfs}/{name}/flags") as f:
+            return bool(int(f.read().strip(), 16) & 0x1)
+    except (OSError, ValueError):
+        return None
+
+
 def default_bus_spec() -> BusSpec | None:
     """``socketcan:vcan0`` where vcan0 exists, else None: the bench starts its embedded bus."""
     return BusSpec("socketcan", DEFAULT_VCAN) if vcan_exists(DEFAULT_VCAN) else None
@@ -254,14 +263,23 @@ def _missing_socketcan(channel: str) -> BusNotFoundError:
         f"Or name no bus: the bench then uses its embedded bus, the default when {DEFAULT_VCAN} is absent.")
 
 
+def _down_socketcan(channel: str) -> BusNotFoundError:
+    return BusNotFoundError(
+        f"SocketCAN interface '{channel}' exists but is down: frames sent on it fail with 'Network is down'. "
+        f"Bring it up with:\n    sudo ip link set up {channel}")
+
+
 def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC:
     """Open the bus with ``can.Bus(...)``; close it with ``with`` (or ``.shutdown()``).
 
     Raises BusNotFoundError (exit 2) for a SocketCAN channel that does not exist
     here, BusError from the vendor's error for any other failure.
     """
-    if spec.interface == "socketcan" and not vcan_exists(spec.channel):
-        raise _missing_socketcan(spec.channel)
+    if spec.interface == "socketcan":
+        if not vcan_exists(spec.channel):
+            raise _missing_socketcan(spec.channel)
+        if interface_is_up(spec.channel) is False:
+            raise _down_socketcan(spec.channel)
     config: dict[str, Any] = dict(spec.kwargs)
     if spec.bitrate is not None:
         config["bitrate"] = spec.bitrate

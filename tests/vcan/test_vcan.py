@@ -7,8 +7,8 @@
 3. `hil replay` of the lockstep log onto vcan0, captured by python-can's own `can.logger` in
    another process, gives back the logged frame sequence (ids + data), kernel-stamped;
 4. with vcan0 deleted, `hil run --bus socketcan:vcan0` gives the clear error (exit 2, the two
-   `ip link` commands); with vcan0 down the bus is still taken for usable (a known gap, a
-   strict xfail); vcan0 is brought back up after each.
+   `ip link` commands); with vcan0 down opening it is the clear error (`ip link set up vcan0`);
+   vcan0 is brought back up after each.
 
 Python starts slowly in the guest (imports over 9p under TCG, 10-40 s a process), so `hil` runs
 through the CLI's own `main()` in this process (same parsing, run, messages and exit codes as
@@ -317,10 +317,6 @@ def test_vcan0_deleted_is_the_clear_error(vcan0_back_up, tmp_path, figures):
     assert not (tmp_path / "x.mcap").exists()  # refused before any file was written
 
 
-@pytest.mark.xfail(strict=True, reason="hil.can.bus takes a vcan0 that is down for a usable bus (default_bus_spec "
-                                       "picks it, open_bus opens it): `hil run --bus socketcan:vcan0` then starts "
-                                       "its children and fails at the first send, exit 3 'internal error: "
-                                       "CanOperationError: Failed to transmit: Network is down'")
 def test_vcan0_down_is_the_clear_error(vcan0_back_up, figures):
     ip_link("set", "vcan0", "down")
     figures.add("vcan0 down: default bus", str(default_bus_spec()))
