@@ -45,6 +45,8 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
                         help="alive counters and CRCs (default: as the profile's [station] e2e says)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a profile key (as `hil run --set`), repeatable")
+    parser.add_argument("--allow-outside-paths", action="store_true",
+                        help="file paths in the profile may point outside its folder")
     parser.add_argument("--lockstep", action="store_true",
                         help="advance one frame period per exchange of frames, not by the wall clock")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
@@ -55,7 +57,7 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
     stop = StopFlag()
     name = prog.split()[-1]
     try:
-        profile = load_profile(args.profile, args.set)
+        profile = load_profile(args.profile, args.set, allow_outside_paths=args.allow_outside_paths)
         spec = bus_spec_from_args(args) or default_bus_spec()
         if spec is None:
             parser.error("no bus given and no vcan0 here: pass --bus (e.g. remote:ws://127.0.0.1:54701/)")

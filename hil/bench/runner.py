@@ -100,6 +100,8 @@ class RunOptions:
     lockstep: bool = False
     #: the MCAP file to write (default: OUT_DIR/<profile>_<date>-<time>.mcap)
     log_path: Path | None = None
+    #: file paths in the profile may point outside its folder (the children load it the same way)
+    allow_outside_paths: bool = False
 
 
 @dataclass
@@ -301,6 +303,8 @@ class BenchRun:
             extra += ["--set", item]
         if opts.lockstep:
             extra.append("--lockstep")
+        if opts.allow_outside_paths:
+            extra.append("--allow-outside-paths")
         if opts.lockstep and (opts.ecu != "internal" or opts.plant != "internal"):
             which = "ECU" if opts.ecu != "internal" else "plant"
             raise InputError(f"--lockstep needs the virtual ECU and plant: an external {which} keeps its own "

@@ -93,7 +93,9 @@ def run_tuning(profile_path: Path, opts: RunOptions, *, level: float, relay: flo
     derived.write_text(dumps(relay_profile_data(p, level=level, relay=relay, hysteresis=hysteresis,
                                                 duration=duration),
                              comment=f"Derived by `hil tune` from {p.path} on {datetime.now():%Y-%m-%d %H:%M}."))
-    bench = BenchRun(load_profile(derived), opts)
+    # the derived profile lives in the output folder and names the original's DBC by its absolute path
+    opts.allow_outside_paths = True
+    bench = BenchRun(load_profile(derived, allow_outside_paths=True), opts)
     result = bench.run()
     if result.exit_code != EXIT_PASS:
         raise TuneError(f"the relay run did not complete cleanly ({result.outcome}: {result.error or 'a verdict failed'});"

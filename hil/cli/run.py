@@ -29,6 +29,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "(repeatable; checked like the file)")
     p.add_argument("--log", type=Path, default=None, metavar="FILE",
                    help="write the MCAP log to FILE (default: OUT/<profile>_<date>-<time>.mcap)")
+    p.add_argument("--allow-outside-paths", action="store_true",
+                   help="let file paths in the profile (its DBC) point outside the profile's folder")
     p.add_argument("--no-live", action="store_true", help="no progress bar or live line")
     add_bus_arguments(p)
     p.set_defaults(func=run)
@@ -39,12 +41,12 @@ def run(args: argparse.Namespace) -> int:
     from hil.can.bus import bus_spec_from_args
     from hil.profile import load_profile
 
-    profile = load_profile(args.profile, args.overrides)
+    profile = load_profile(args.profile, args.overrides, allow_outside_paths=args.allow_outside_paths)
     console = Console(stderr=True)
     opts = RunOptions(out_dir=args.out, bus=bus_spec_from_args(args), ecu=args.ecu, plant=args.plant,
                       live=not args.no_live, console=console,
                       e2e=None if args.e2e is None else args.e2e == "on", lockstep=args.lockstep,
-                      log_path=args.log)
+                      log_path=args.log, allow_outside_paths=args.allow_outside_paths)
     result = BenchRun(profile, opts).run()
     print_result(Console(), profile, result)
     return result.exit_code
