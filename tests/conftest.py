@@ -9,6 +9,12 @@ import signal
 import can
 import pytest
 
+# A session started where SIGINT is ignored (a background job of a non-interactive shell, as a
+# CI runner may start it) passes SIG_IGN on to every process the tests start, and the tests of
+# Ctrl-C would send a signal nobody hears: the session, and so its children, get the default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 def _child_pids() -> set[int]:
     """PIDs whose parent is this process (Linux /proc; empty elsewhere)."""
