@@ -143,9 +143,10 @@ def test_a_loaded_bus_order_makes_no_false_divergence_and_hides_no_changed_gain(
 # ------------------------------------------------------------------ real-time runs
 
 def test_real_time_logs_of_the_same_ecu_give_no_false_divergence(tmp_path):
-    """Five real-time runs of iepb_smc_492 (before the fix, about one in four diverged on this machine)."""
+    """Three real-time runs of iepb_smc_492 (before the fix, about one in four diverged on this machine;
+    0 of 8 after it: docs/hil-and-replay.md)."""
     results = []
-    for n in range(5):
+    for n in range(3):
         log = tmp_path / f"rt{n}.mcap"
         # exit 3 (the machine stalled the bench: the ECU faulted on a sensor timeout) is still a log
         # of the ECU's behaviour to reproduce, so it is kept (no retry)

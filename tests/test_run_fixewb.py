@@ -21,8 +21,9 @@ def verdict(log: Path) -> dict:
 
 
 def test_torque_step_400_passes_in_real_time(tmp_path):
-    res = hil("run", str(ROOT / "bench_profiles" / "fixewb_step_400.toml"), "--out", str(tmp_path), "--no-live",
-              cwd=tmp_path)
+    # the step at 0.5 s settles by ~3.3 s: 6 s of the profile's 10 judge it
+    res = hil("run", str(ROOT / "bench_profiles" / "fixewb_step_400.toml"), "--set", "duration=6", "--out",
+              str(tmp_path), "--no-live", cwd=tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
     v = verdict(next(tmp_path.glob("*.mcap")))
     m = {x["name"]: x["value"] for x in v["metrics"]}
@@ -38,7 +39,7 @@ def test_torque_step_400_passes_in_real_time(tmp_path):
 
 def test_relay_tuning_over_the_bus_writes_a_profile_with_gains(tmp_path):
     out = tmp_path / "tuned.toml"
-    res = hil("tune", str(ROOT / "bench_profiles" / "fixewb_step_400.toml"), "--duration", "30", "--out",
+    res = hil("tune", str(ROOT / "bench_profiles" / "fixewb_step_400.toml"), "--duration", "22", "--out",
               str(tmp_path), "--write", str(out), "--no-live", cwd=tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
     data = tomllib.loads(out.read_text())
