@@ -79,3 +79,17 @@ def test_cli_export(run_log, tmp_path, capsys):
     path, frames = run_log
     assert main(["export", str(path), "--format", "blf", "-o", str(tmp_path / "o.blf")]) == 0
     assert f"{len(frames)} frames" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("fmt", ["log", "asc"])
+def test_an_imported_candump_or_asc_log_is_read_by_info_and_report(run_log, tmp_path, fmt, capsys):
+    """A real bench's log (candump / Vector ASC) imported is a run log the other tools take."""
+    path, frames = run_log
+    dump, _ = export_log(path, fmt, tmp_path / f"bench.{fmt}")
+    assert main(["import", str(dump), "-o", str(tmp_path / "imported.mcap")]) == 0
+    assert main(["info", str(tmp_path / "imported.mcap")]) == 0
+    out = tmp_path / "report"
+    assert main(["report", str(tmp_path / "imported.mcap"), "--out", str(out)]) == 0
+    pngs = list(out.glob("*.png"))
+    assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert "PLANT_Sensors" in capsys.readouterr().out
