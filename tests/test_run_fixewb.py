@@ -39,8 +39,9 @@ def test_torque_step_400_passes_in_real_time(tmp_path):
 
 def test_relay_tuning_over_the_bus_writes_a_profile_with_gains(tmp_path):
     out = tmp_path / "tuned.toml"
+    # in lockstep: the relay experiment is the same, and a stalled shared machine cannot spoil it
     res = hil("tune", str(ROOT / "bench_profiles" / "fixewb_step_400.toml"), "--duration", "30", "--out",
-              str(tmp_path), "--write", str(out), "--no-live", cwd=tmp_path)
+              str(tmp_path), "--write", str(out), "--no-live", "--lockstep", cwd=tmp_path)
     assert res.returncode == 0, res.stdout + res.stderr
     data = tomllib.loads(out.read_text())
     gains = data["ecu"]["cascade"]

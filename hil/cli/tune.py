@@ -29,6 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="relay hysteresis [N m] (default: the ECU's relay default)")
     p.add_argument("--duration", type=float, default=30.0, metavar="S", help="length of the relay run [s] (default 30)")
     p.add_argument("--out", type=Path, default=Path("runs"), help="folder for the relay run's log and profile")
+    p.add_argument("--lockstep", action="store_true",
+                   help="run the relay experiment in lockstep (virtual ECU and plant only): deterministic, "
+                        "not bound to the wall clock")
     p.add_argument("--no-live", action="store_true", help="no progress bar or live line")
     add_bus_arguments(p)
     p.set_defaults(func=run)
@@ -40,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
     from hil.can.bus import bus_spec_from_args
 
     console = Console(stderr=True)
-    opts = RunOptions(out_dir=args.out, bus=bus_spec_from_args(args), live=not args.no_live, console=console)
+    opts = RunOptions(out_dir=args.out, bus=bus_spec_from_args(args), live=not args.no_live, console=console,
+                      lockstep=args.lockstep)
     res = run_tuning(args.profile, opts, level=args.level,
                      relay=args.relay if args.relay is not None else RELAY_DEFAULTS["amplitude"],
                      hysteresis=args.hysteresis if args.hysteresis is not None else RELAY_DEFAULTS["hysteresis"],
