@@ -406,8 +406,14 @@ class BenchRun:
     def _send_frame(self, msg: can.Message, logger: _Logger) -> None:
         """One frame of the bench onto the bus, and into the log (threads share the bus through this)."""
         with self._send_lock:
-            self._bus.send(msg)
-            logger.handle(msg, "bench")
+            if logger.lockstep is not None:
+                # logged before it is sent: the first request goes out from the main thread, and the
+                # plant's answer to it could otherwise reach the log (from the logger thread) first
+                logger.handle(msg, "bench")
+                self._bus.send(msg)
+            else:
+                self._bus.send(msg)
+                logger.handle(msg, "bench")
 
     def _send_request(self, msg: can.Message, t: float, logger: _Logger) -> None:
         if self._last_request_t is not None:  # the bench's own schedule (before any fault on it)
