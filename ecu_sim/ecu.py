@@ -197,11 +197,7 @@ class EcuProcess:
                 self.send_status()
                 next_status += status_period
             self.send_command(now)
-        return {"mode": "lockstep", "ticks": k, "frames_sent": self.sent, "frames_received": self.received,
-                "frames_unknown": self.unknown, "rejected": core.rejected, "cpu_s": time.process_time() - cpu0,
-                "wall_s": time.perf_counter() - wall0, "final_state": core.state, "fault": core.fault,
-                "implausible": core.implausible, "implausible_samples": core.implausible_samples,
-                "transitions": [[t, s, f] for t, s, f in core.transitions]}
+        return self._lockstep_report(k, cpu0, wall0)
 
 
     def _run_lockstep_synced(self, stop: StopFlag) -> dict[str, float]:
@@ -238,7 +234,12 @@ class EcuProcess:
             else:
                 bus.send(sync_frame(sid, "ecu"))
                 self.sent += 1
-        return {"mode": "lockstep", "ticks": k, "frames_sent": self.sent, "frames_received": self.received,
+        return self._lockstep_report(k, cpu0, wall0)
+
+    def _lockstep_report(self, ticks: int, cpu0: float, wall0: float) -> dict:
+        """The closing statistics of a lockstep run (either loop)."""
+        core = self.core
+        return {"mode": "lockstep", "ticks": ticks, "frames_sent": self.sent, "frames_received": self.received,
                 "frames_unknown": self.unknown, "rejected": core.rejected, "cpu_s": time.process_time() - cpu0,
                 "wall_s": time.perf_counter() - wall0, "final_state": core.state, "fault": core.fault,
                 "implausible": core.implausible, "implausible_samples": core.implausible_samples,
