@@ -50,6 +50,56 @@ class PlantState:
     extra: dict[str, float] = field(default_factory=dict)
 
 
+_new = object.__new__
+_set = object.__setattr__
+
+
+class LazyExtraState(PlantState):
+    """A PlantState whose `extra` dict is built on first read.
+
+    The plant process reads only the physical fields every frame; building `extra`
+    there cost a fifth of a frame. Made by `lazy_state`; compares equal to a
+    PlantState with the same fields, and is frozen like one.
+    """
+
+    def __init__(self, t: float, shaft_angle: float, speed: float, current: float, clamp_force: float,
+                 stage: int, voltage: float = 0.0, extra: dict[str, float] | None = None) -> None:
+        # PlantState's signature, so dataclasses.replace works on it too
+        _set(self, "__dict__", {"t": t, "shaft_angle": shaft_angle, "speed": speed, "current": current,
+                                "clamp_force": clamp_force, "stage": stage, "voltage": voltage,
+                                "_extra": {} if extra is None else extra})
+
+    @property
+    def extra(self) -> dict[str, float]:  # type: ignore[override]
+        d = self.__dict__
+        e = d["_extra"]
+        if type(e) is not dict:
+            fn, args = e
+            e = d["_extra"] = fn(*args)
+        return e
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, PlantState):
+            return NotImplemented
+        return _fields(self) == _fields(other)
+
+    __hash__ = None  # type: ignore[assignment]  # as PlantState's: extra is a dict
+
+
+def _fields(s: PlantState) -> tuple:
+    return (s.t, s.shaft_angle, s.speed, s.current, s.clamp_force, s.stage, s.voltage, s.extra)
+
+
+def lazy_state(t: float, shaft_angle: float, speed: float, current: float, clamp_force: float, stage: int,
+               voltage: float, make_extra: Any, args: tuple) -> PlantState:
+    """A PlantState whose extra is `make_extra(*args)`, called on first read (pass values, not the plant)."""
+    s = _new(LazyExtraState)
+    _set(s, "__dict__", {"t": t, "shaft_angle": shaft_angle, "speed": speed, "current": current,
+                         "clamp_force": clamp_force, "stage": stage, "voltage": voltage,
+                         "_extra": (make_extra, args)})
+    return s
+
+
 class Plant(ABC):
     """A brake actuator model advanced in explicit time steps."""
 
@@ -66,13 +116,13 @@ class Plant(ABC):
 
     def step(self, u: PlantInput, dt: float) -> PlantState:
         """Advance the model by dt seconds with input u held constant; return the new state."""
-        if not (dt > 0.0 and math.isfinite(dt)):
+        if not 0.0 < dt < math.inf:  # also rejects NaN
             raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
-        if not math.isfinite(u.duty):
-            raise ValueError(f"duty must be finite, got {u.duty!r}")
-        duty = min(1.0, max(-1.0, u.duty))
-        if duty != u.duty:
-            u = PlantInput(duty=duty, enable=u.enable)
+        duty = u.duty
+        if not -1.0 <= duty <= 1.0:  # the common case skips the clip
+            if not math.isfinite(duty):
+                raise ValueError(f"duty must be finite, got {duty!r}")
+            u = PlantInput(duty=min(1.0, max(-1.0, duty)), enable=u.enable)
         self._advance(u, dt)
         self._t += dt
         return self.state

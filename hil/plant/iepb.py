@@ -30,7 +30,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from hil.plant.base import Plant, PlantInput, PlantState
+from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import ScrewNut, Stage
 
@@ -145,6 +145,32 @@ class IepbParams:
             raise ValueError(f"end_stop_angle must be below gap_angle, got {self.end_stop_angle} >= {self.gap_angle}")
 
 
+def _flat_ratio(tc: float, ts: float, dl: float) -> float:
+    """|w| / w_s above which tc + (ts - tc) exp(-(|w| / w_s)^dl) rounds to tc exactly (math.inf: never).
+
+    Above it the fast path skips the exp: the Stribeck term is below ulp(tc) / (4 e),
+    2 e below the half ulp that would change the sum, which covers the rounding of
+    exp and of the power.
+    """
+    dts = ts - tc
+    if dts == 0.0:
+        return 0.0
+    if tc == 0.0:
+        return math.inf
+    x = (math.log(4.0 * dts / math.ulp(tc)) + 1.0) ** (1.0 / dl)
+    return x if tc + dts * math.exp(-(x ** dl)) == tc else math.inf
+
+
+_CLAMPING, _RELEASING, _GAP_TRAVEL, _RETURN = (int(Stage.CLAMPING), int(Stage.RELEASING), int(Stage.GAP_TRAVEL),
+                                               int(Stage.RETURN))
+
+
+def _extra(screw: ScrewNut, th: float, energy: float, stuck: bool) -> dict[str, float]:
+    """PlantState.extra of the IEPB, from the values of one instant (built when read)."""
+    return {"nut_travel": screw.nut_travel(th), "compression": screw.compression(th),
+            "electrical_energy": energy, "standstill": 1.0 if stuck else 0.0}
+
+
 class IepbPlant(Plant):
     """The IEPB actuator: PWM duty in, motor angle / current / clamp force / stage out."""
 
@@ -183,10 +209,12 @@ class IepbPlant(Plant):
         self._ws = p.stribeck_speed
         self._gauss = p.stribeck_exponent == 2.0
         self._dl = p.stribeck_exponent
+        self._x_flat = _flat_ratio(p.motor_coulomb, p.motor_static, p.stribeck_exponent)
         self._km = p.torque_constant
         self._ke = p.emf_constant
         self._stop = p.end_stop_angle
         self._vclamp = p.supply_voltage + 2.0 * p.diode_drop
+        self._frame: tuple | None = None  # (dt, params, n, h, zoh) of the last frame length
         self._state = None
 
     # -- Plant interface -----------------------------------------------------------------
@@ -207,22 +235,89 @@ class IepbPlant(Plant):
         s = self._state
         if s is None:
             th, w = self._th, self._w
-            force = self.screw.clamp_force(th, w)
-            s = PlantState(t=self._t, shaft_angle=th, speed=w, current=self._i, clamp_force=force,
-                           stage=self._stage, voltage=self._voltage,
-                           extra={"nut_travel": self.screw.nut_travel(th),
-                                  "compression": self.screw.compression(th),
-                                  "electrical_energy": self._energy,
-                                  "standstill": 1.0 if self._stuck else 0.0})
+            excess = th - self._gap  # ScrewNut.clamp_force, inlined
+            force = self._kf * excess + self._bf * w if excess > 0.0 else 0.0
+            s = lazy_state(self._t, th, w, self._i, force if force > 0.0 else 0.0, self._stage, self._voltage,
+                           _extra, (self.screw, th, self._energy, self._stuck))
             self._state = s
         return s
 
+    #: False runs every frame through the general segment loop (the fast path's reference in the tests)
+    fast_path = True
+
     def _advance(self, u: PlantInput, dt: float) -> None:
-        n = max(1, math.ceil(dt / self.params.max_substep - 1e-9))
-        h = dt / n
-        z = self.motor.zoh(h)
+        p = self.params
+        f = self._frame
+        if f is None or f[0] != dt or f[1] is not p:
+            n = max(1, math.ceil(dt / p.max_substep - 1e-9))
+            h = dt / n
+            f = self._frame = (dt, p, n, h, self.motor.zoh(h))
+        _dt, _p, n, h, z = f
         driven = bool(u.enable)
-        u_drive = u.duty * self.params.supply_voltage
+        u_drive = u.duty * p.supply_voltage
+        k = self._fast_substeps(n, z, u_drive) if driven and not self._stuck and self.fast_path else 0
+        if k == n:  # all substeps moving: the stage follows from contact and direction
+            self._voltage = u_drive
+            if self._th > self._gap:
+                self._stage = _CLAMPING if self._dir > 0 else _RELEASING
+            else:
+                self._stage = _GAP_TRAVEL if self._dir > 0 else _RETURN
+            self._state = None
+            return
+        self._substeps(n - k, h, z, driven, u_drive)
+        self._finish_step(driven, u_drive)
+
+    def _fast_substeps(self, n: int, z: Zoh, volts: float) -> int:
+        """The common case inlined: driven and moving, no stop or end stop in the substep.
+
+        The same arithmetic as `_move_segment` with `_ext_torque` and `_apply`, in the
+        same order (shared partial sums are computed once), so the results are
+        bit-identical. Returns how many substeps were done; at the first one with an
+        event it stops, and the general loop redoes that substep.
+        """
+        i, w, th, fwd, energy = self._i, self._w, self._th, self._dir > 0, self._energy
+        gap, kf, bf, cf, cb, stop = self._gap, self._kf, self._bf, self._cf, self._cb, self._stop
+        tc, dts, ws, gauss, dl, x_flat = self._tc, self._ts - self._tc, self._ws, self._gauss, self._dl, self._x_flat
+        ii, iw, it, wi, ww, wt = z.ii, z.iw, z.it, z.wi, z.ww, z.wt
+        ai, aw, at, qi, qw, qt = z.ai, z.aw, z.at, z.qi, z.qw, z.qt
+        iuv, wuv, auv, quv = z.iu * volts, z.wu * volts, z.au * volts, z.qu * volts
+        exp = math.exp
+        k = 0
+        while k < n:
+            bw = wi * i + ww * w + wuv  # the parts of w1 and dth the torque does not change
+            ba = ai * i + aw * w + auv
+            # predictor: the torque at the start
+            x = (w if w >= 0.0 else -w) / ws
+            fr = tc if x >= x_flat else tc + dts * (exp(-x * x) if gauss else exp(-(x ** dl)))
+            excess = th - gap
+            if excess > 0.0 and (force := kf * excess + bf * w) > 0.0:
+                tq = (fr + force * cf) if fwd else (force * cb - fr)
+            else:
+                tq = fr if fwd else -fr
+            w1 = bw + wt * tq
+            dth = ba + at * tq
+            # corrector: the torque at the midpoint
+            wm = 0.5 * (w + w1)
+            x = (wm if wm >= 0.0 else -wm) / ws
+            fr = tc if x >= x_flat else tc + dts * (exp(-x * x) if gauss else exp(-(x ** dl)))
+            excess = (th + 0.5 * dth) - gap
+            if excess > 0.0 and (force := kf * excess + bf * wm) > 0.0:
+                tq = (fr + force * cf) if fwd else (force * cb - fr)
+            else:
+                tq = fr if fwd else -fr
+            w1 = bw + wt * tq
+            th1 = th + (ba + at * tq)
+            if (w1 < 0.0) if fwd else (w1 > 0.0 or th1 < stop):  # stops here: the general loop does it
+                break
+            energy += volts * (qi * i + qw * w + quv + qt * tq)
+            i = ii * i + iw * w + iuv + it * tq
+            w, th = w1, th1
+            k += 1
+        self._i, self._w, self._th, self._energy = i, w, th, energy
+        return k
+
+    def _substeps(self, n: int, h: float, z: Zoh, driven: bool, u_drive: float) -> None:
+        """The general loop: each substep cut into segments at the events (stick, breakaway, end stop)."""
         for _ in range(n):
             rem = h
             for _guard in range(16):
@@ -243,7 +338,6 @@ class IepbPlant(Plant):
             else:  # pathological chatter at a band edge: hold the rest of the substep
                 if rem > 0.0 and self._stuck and volts is not None:
                     self._i = self.motor.current_at(self._i, volts, 0.0, rem)
-        self._finish_step(driven, u_drive)
 
     def _finish_step(self, driven: bool, u_drive: float) -> None:
         if driven:

@@ -1,0 +1,168 @@
+"""The plants' inlined fast paths give bit-identical results to their general segment loops.
+
+Two plants get the same commands, one with `fast_path = False`; after every step
+every state field, `extra` and the integrator's internals must be equal to the
+last bit (float.hex, so -0.0 and 0.0 differ too). The sequences cross every stage
+and every event: breakaway, contact, a stop inside a frame the fast path began,
+self-locking, release, the end stop, an open bridge, odd frame lengths and
+parameter changes mid-run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+
+import pytest
+from closed_loop import run_closed_loop
+
+from ecu_sim.controllers import make_controller
+from hil.plant.base import PlantInput, PlantState
+from hil.plant.iepb import IepbParams, IepbPlant, _flat_ratio
+from hil.plant.screw_nut import Stage
+
+FULL, SHORT, OPEN, BACK = PlantInput(1.0, True), PlantInput(0.0, True), PlantInput(0.0, False), PlantInput(-1.0, True)
+STATE_FIELDS = [f.name for f in dataclasses.fields(PlantState) if f.name != "extra"]
+IEPB_INTERNALS = ("_i", "_w", "_th", "_stuck", "_dir", "_stage", "_voltage", "_energy", "_t")
+
+
+def bits(x: object) -> object:
+    return x.hex() if isinstance(x, float) else x
+
+
+def snapshot(plant, internals) -> list:
+    s = plant.state
+    return ([bits(getattr(s, f)) for f in STATE_FIELDS] + sorted((k, bits(v)) for k, v in s.extra.items())
+            + [bits(getattr(plant, a)) for a in internals])
+
+
+class Pair:
+    """A fast-path plant and a general-path one stepped together, compared after every step."""
+
+    def __init__(self, make, internals) -> None:
+        self.fast, self.slow = make(), make()
+        self.slow.fast_path = False
+        self.internals = internals
+        self.frames = 0
+        self.stages: set[int] = set()
+        self.fast_runs: list[tuple[int, int]] = []  # (substeps done, substeps in the frame) per fast-path call
+        inner = self.fast._fast_substeps
+
+        def counted(n, *args):
+            k = inner(n, *args)
+            self.fast_runs.append((k, n))
+            return k
+
+        self.fast._fast_substeps = counted  # the instance attribute shadows the method
+
+    @property
+    def state(self):
+        return self.fast.state
+
+    @property
+    def params(self):
+        return self.fast.params
+
+    def step(self, u: PlantInput, dt: float):
+        s = self.fast.step(u, dt)
+        r = self.slow.step(u, dt)
+        a, b = snapshot(self.fast, self.internals), snapshot(self.slow, self.internals)
+        assert a == b, f"frame {self.frames}: " + ", ".join(
+            f"{x} != {y}" for x, y in zip(a, b) if x != y)
+        assert [bits(getattr(s, f)) for f in STATE_FIELDS] == [bits(getattr(r, f)) for f in STATE_FIELDS]
+        self.frames += 1
+        self.stages.add(s.stage)
+        return s
+
+    def set_params(self, **changes: float) -> None:
+        self.fast.set_params(**changes)
+        self.slow.set_params(**changes)
+
+    def run(self, u: PlantInput, frames: int, dt: float = 1e-3) -> None:
+        for _ in range(frames):
+            self.step(u, dt)
+
+
+def iepb_pair(**params: float) -> Pair:
+    return Pair(lambda: IepbPlant(IepbParams(**params)), IEPB_INTERNALS)
+
+
+def test_iepb_apply_hold_release_end_stop_and_open_bridge():
+    p = iepb_pair()
+    p.run(FULL, 600)                       # breakaway, gap travel, contact, clamping
+    p.run(SHORT, 50)                       # bridge braking: stops inside a frame, self-locks
+    assert p.fast.state.speed == 0.0 and p.fast.state.stage == Stage.CLAMPING
+    p.run(PlantInput(0.3, True), 100)      # too weak to move against the screw: stays locked
+    p.run(BACK, 700)                       # releasing, return, then the end stop
+    assert p.fast.state.shaft_angle == p.params.end_stop_angle
+    p.run(FULL, 40)
+    p.run(OPEN, 60)                        # freewheeling current, then coasting to a stop
+    p.run(FULL, 30)
+    p.run(BACK, 30)                        # reverses while moving fast: the stop falls inside a frame
+    p.run(PlantInput(-0.4, True), 20)
+    p.run(PlantInput(0.05, True), 20)      # below breakaway
+    assert p.stages == {int(s) for s in Stage}
+    runs = p.fast_runs
+    assert sum(k == n for k, n in runs) > 0.6 * p.frames            # the fast path carries most frames
+    assert any(0 < k < n for k, n in runs)                         # and hands over mid-frame at a stop
+
+
+@pytest.mark.parametrize("name, target, mu", [("smc", 492.0, 0.25), ("bangbang", 300.0, 0.4), ("np", 492.0, 0.25)])
+def test_iepb_closed_loop_with_the_ecu_controllers(name, target, mu):
+    p = iepb_pair(screw_friction=mu)
+    run_closed_loop(make_controller(name, None), target, plant=p, duration=1.2)
+    run_closed_loop(make_controller("release", None), 0.0, plant=p, duration=0.8)
+    assert p.stages == {int(s) for s in Stage}
+
+
+@pytest.mark.parametrize("params", [{}, {"stribeck_exponent": 1.5}, {"motor_coulomb": 0.0},
+                                    {"screw_friction": 0.05}, {"max_substep": 1e-4}, {"motor_coulomb": 1.5e-3}])
+def test_iepb_random_commands_frame_lengths_and_parameters(params):
+    stages: set[int] = set()
+    handovers = 0
+    for seed in range(3):
+        rng = random.Random(seed)
+        p = iepb_pair(**params)
+        for _ in range(40):
+            duty = rng.choice([1.0, -1.0, 0.0, 1.3, rng.uniform(-1.0, 1.0), rng.uniform(-0.1, 0.1)])
+            dt = 1e-3 if rng.random() < 0.8 else rng.choice([2e-3, 0.7e-3, 1e-4, rng.uniform(1e-4, 5e-3)])
+            if rng.random() < 0.1:
+                p.set_params(**rng.choice([{"screw_friction": 0.3}, {"supply_voltage": 10.5},
+                                           {"max_substep": 2e-4}]))
+            p.run(PlantInput(duty, rng.random() < 0.8), rng.randint(1, 120), dt)
+        stages |= p.stages
+        handovers += sum(0 < k < n for k, n in p.fast_runs)
+    assert stages == {int(s) for s in Stage} and handovers > 0
+
+
+@pytest.mark.parametrize("tc, ts, dl", [(1e-3, 1.5e-3, 2.0), (1e-3, 1.5e-3, 1.5), (2e-4, 9e-3, 3.0),
+                                        (1e-3, 1e-3, 2.0), (0.0, 1.5e-3, 2.0)])
+def test_the_friction_shortcut_is_exact_above_its_threshold(tc, ts, dl):
+    """Above _flat_ratio the Stribeck term no longer changes T_C by a bit, so skipping the exp is exact."""
+    x0 = _flat_ratio(tc, ts, dl)
+    if tc == 0.0:
+        assert x0 == math.inf
+        return
+    for k in range(2000):
+        x = x0 * (1.0 + k * 1e-3) if k else x0
+        decay = math.exp(-x * x) if dl == 2.0 else math.exp(-(x ** dl))
+        assert tc + (ts - tc) * decay == tc
+
+
+def test_the_lazy_state_is_a_frozen_plant_state_with_the_same_fields():
+    plant = IepbPlant()
+    for _ in range(100):
+        s = plant.step(FULL, 1e-3)
+    assert isinstance(s, PlantState)
+    eager = PlantState(**{f: getattr(s, f) for f in STATE_FIELDS}, extra=dict(s.extra))
+    assert s == eager and eager == s
+    assert s.extra is s.extra and set(s.extra) == {"nut_travel", "compression", "electrical_energy", "standstill"}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.shaft_angle = 0.0  # type: ignore[misc]
+    moved = dataclasses.replace(s, shaft_angle=1.0)
+    assert moved.shaft_angle == 1.0 and moved.extra == s.extra and moved.clamp_force == s.clamp_force
+    # a snapshot: later steps do not change it
+    before = s.extra["electrical_energy"]
+    plant.step(FULL, 1e-3)
+    assert s.extra["electrical_energy"] == before < plant.state.extra["electrical_energy"]
