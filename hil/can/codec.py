@@ -9,12 +9,24 @@ for the receiver's `E2EReceiver` and the fields outside their DBC range. A frame
 role's ID that is not the DBC's message (another length, a remote or error frame)
 is `BadFrame` from `RoleCodec.decode` and None from `FrameCodec.decode`: never
 anything else, whatever the bytes.
+
+Decoding is compiled: each role's message gets, once, a small Python function made from
+cantools' own signal objects (start, length, byte order, sign, float, the conversion's
+scale and offset, the DBC limits). It gives the very DecodedFrame the generic path
+(cantools' `Message.decode` and the checks after it) gives, about 4x faster: see
+"Compiled decoding" below. A message it does not handle (multiplexed, a container)
+takes the generic path: `RoleCodec.not_compiled` says why.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import math
 import os
-from collections.abc import Mapping
+import re
+import struct
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +34,16 @@ import can
 import cantools
 from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
+from cantools.database.can import Signal as DbcSignal
+from cantools.database.conversion import (
+    BaseConversion,
+    IdentityConversion,
+    LinearConversion,
+    LinearIntegerConversion,
+    NamedSignalConversion,
+)
 
+from hil.can.e2e import _TABLE as _CRC_TABLE
 from hil.can.e2e import e2e_crc
 from hil.can.roles import REQUIRED_ROLES, MessageRole, RoleMap
 from hil.errors import DbcError
@@ -57,6 +78,218 @@ class DecodedFrame:
     crc_ok: bool
     #: fields whose raw value lies outside the DBC signal's [min, max] (a receiver should not trust them)
     out_of_range: tuple[str, ...] = ()
+
+
+# ---------------------------------------------------------------- compiled decoding
+#
+# cantools decodes a frame generically: bitstruct formats, then one conversion object per
+# signal in a loop. The bench knows its messages when it starts, so each message is
+# compiled once into a small function. Its source is generated from cantools' own
+# objects and exec'd once, as dataclasses and namedtuple make their methods. For each
+# signal, it does one shift and one mask on the payload read as an integer
+# (int.from_bytes, little- or big-endian as the signal's byte order). Then comes sign
+# extension, or the IEEE bits through struct for a float signal. Last, the scale and
+# offset of the signal's conversion, as constants, in cantools' own arithmetic
+# (`raw * scale + offset`, ints kept ints), so the values are identical, not just close.
+# Multiplexed and container messages are not compiled: they keep cantools' decode
+# (`not_compiled_reason` says why).
+
+#: IEEE half, single and double from a float signal's bits (bitstruct's f16/f32/f64, MSB first)
+_FLOAT_UNPACK = {16: struct.Struct(">e").unpack, 32: struct.Struct(">f").unpack, 64: struct.Struct(">d").unpack}
+_new_object = object.__new__
+_set_attribute = object.__setattr__
+#: a compiled decode builds its DecodedFrame as the dataclass's __init__ does, by setting these fields in
+#: the instance's __dict__ in one go (its __init__ makes five frozen setattr calls, a third of the decode)
+_FRAME_FIELDS = ("role", "values", "counter", "crc_ok", "out_of_range")
+
+
+class _NotCompiled(Exception):
+    """A message (or role) the compiler does not handle; the message says why."""
+
+
+def _numeric_conversion(sig: DbcSignal) -> BaseConversion:
+    """The conversion cantools applies to the signal with decode_choices=False (choices only label values)."""
+    conv = sig.conversion
+    if isinstance(conv, NamedSignalConversion):  # it delegates to the conversion the factory makes without choices
+        conv = BaseConversion.factory(scale=conv.scale, offset=conv.offset, choices=None, is_float=conv.is_float)
+    if type(conv) not in (IdentityConversion, LinearIntegerConversion, LinearConversion):
+        raise _NotCompiled(f"signal {sig.name}: conversion {type(conv).__name__}")
+    return conv
+
+
+def not_compiled_reason(message: DbcMessage) -> str | None:
+    """Why a DBC message's decode is not compiled (it stays cantools'), or None: it is."""
+    if message.is_container:
+        return "a container message"
+    if message.is_multiplexed():
+        return "a multiplexed message"
+    try:
+        for sig in message.signals:
+            _Source().signal(sig, message.length, "v")
+    except _NotCompiled as exc:
+        return str(exc)
+    return None
+
+
+class _Signal:
+    """What the compiler knows of one decoded signal: its variable and the range of values it can take."""
+
+    __slots__ = ("var", "is_int", "low", "high")
+
+    def __init__(self, var: str, is_int: bool, low: float | None, high: float | None):
+        self.var = var
+        self.is_int = is_int  # the value is always a Python int
+        self.low = low  # the smallest and largest value it can take (None: a float signal, NaN and inf too)
+        self.high = high
+
+    @property
+    def finite(self) -> bool:
+        return self.low is not None and math.isfinite(self.low) and math.isfinite(self.high)
+
+    def within(self, lo: float | None, hi: float | None) -> bool:
+        """True when no value of the signal can fall outside [lo, hi] (None: no limit on that side),
+        so that side's check can go."""
+        if self.low is None:
+            return lo is None and hi is None
+        return (lo is None or self.low >= lo) and (hi is None or self.high <= hi)
+
+
+class _Source:
+    """The source of one compiled function, and the constants it refers to."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+        self.namespace: dict[str, object] = {"_from_bytes": int.from_bytes, "_T": _CRC_TABLE,
+                                             "_new": _new_object, "_set": _set_attribute}
+        self.words: set[str] = set()  # "le", "be": the payload as an integer, in each byte order used
+
+    def const(self, value: object) -> str:
+        """A constant in the source: a literal for ints and finite floats (repr round-trips), else a name."""
+        if type(value) is int or (type(value) is float and math.isfinite(value)):
+            return f"({value!r})"
+        name = f"_k{len(self.namespace)}"
+        self.namespace[name] = value
+        return name
+
+    def signal(self, sig: DbcSignal, length: int, var: str) -> _Signal:
+        """Emit `var = <the signal's value>`, exactly as cantools' decode(decode_choices=False, scaling=True)."""
+        if sig.is_multiplexer or sig.multiplexer_ids:
+            raise _NotCompiled(f"signal {sig.name}: multiplexed")
+        bits = 8 * length
+        n = sig.length
+        if sig.byte_order == "little_endian":
+            word, shift = "le", sig.start
+        elif sig.byte_order == "big_endian":  # start is the MSB, in sawtooth numbering; network bit order
+            word, shift = "be", bits - (8 * (sig.start // 8) + 7 - sig.start % 8) - n
+        else:
+            raise _NotCompiled(f"signal {sig.name}: byte order {sig.byte_order!r}")
+        if n < 1 or shift < 0 or shift + n > bits:
+            raise _NotCompiled(f"signal {sig.name}: {n} bits at {sig.start} do not fit {length} bytes")
+        conv = _numeric_conversion(sig)
+        if sig.is_float and n not in _FLOAT_UNPACK:
+            raise _NotCompiled(f"signal {sig.name}: a {n}-bit float")
+        self.words.add(word)
+        raw = f"({word} >> {shift})" if shift else word
+        if shift + n < bits:
+            raw = f"({raw} & {(1 << n) - 1:#x})"
+        if sig.is_float:
+            unpack = f"_f{n}"
+            self.namespace[unpack] = _FLOAT_UNPACK[n]
+            raw = f"{unpack}({raw}.to_bytes({n // 8}, 'big'))[0]"
+            raw_range = None
+        elif sig.is_signed:
+            sign = 1 << (n - 1)
+            raw = f"(({raw} ^ {sign:#x}) - {sign:#x})"
+            raw_range = (-sign, sign - 1)
+        else:
+            raw_range = (0, (1 << n) - 1)
+        if isinstance(conv, IdentityConversion):
+            expr = raw
+        elif isinstance(conv, LinearIntegerConversion):  # ints: `* 1` and `+ 0` change nothing
+            expr = raw if conv.scale == 1 else f"{raw} * {self.const(conv.scale)}"
+            if conv.offset != 0:
+                expr = f"{expr} + {self.const(conv.offset)}"
+        else:
+            expr = f"{raw} * {self.const(conv.scale)}"
+            # `x + 0` is x for any float but -0.0, which only a float signal or a negative scale gives
+            if not (conv.offset == 0 and not sig.is_float and conv.scale > 0):
+                expr = f"{expr} + {self.const(conv.offset)}"
+        self.lines.append(f"{var} = {expr}")
+        if raw_range is None:
+            return _Signal(var, False, None, None)
+        # the conversion is monotonic (and so is each rounding step), so its extremes are at the raw ends
+        ends = sorted(conv.raw_to_scaled(r, False) for r in raw_range)
+        return _Signal(var, isinstance(conv, (IdentityConversion, LinearIntegerConversion)), ends[0], ends[1])
+
+    def payload_words(self) -> list[str]:
+        return [f"{w} = _from_bytes(d, {'little' if w == 'le' else 'big'!r})" for w in sorted(self.words)]
+
+    def build(self, name: str, body: list[str]) -> Callable:
+        """The function `name(d)` of `body`; a signal's `v<i> = ...` (or the payload word) nothing reads is left out."""
+        while True:
+            names = [re.match(r"(v\d+|le|be) = ", line) for line in body]
+            read = set().union(*(set(re.findall(r"\w+", line.split(" = ", 1)[1] if m else line))
+                                 for m, line in zip(names, body)))
+            kept = [line for m, line in zip(names, body) if m is None or m.group(1) in read]
+            if len(kept) == len(body):
+                break
+            body = kept
+        source = f"def {name}(d):\n" + "".join(f"    {line}\n" for line in body)
+        code = compile(source, f"<compiled {name}>", "exec")
+        exec(code, self.namespace)  # noqa: S102 - source made above from the DBC's numbers only
+        fn = self.namespace[name]
+        fn.source = source  # type: ignore[attr-defined]  # for a reader, and the tests
+        return fn
+
+
+def _identifier(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name)
+
+
+def compile_signals(message: DbcMessage) -> Callable[[bytes | bytearray], dict[str, int | float]] | None:
+    """`message.decode(data, decode_choices=False, scaling=True)`, compiled, for a payload of exactly
+    `message.length` bytes (the caller checks the length: the function does not).
+
+    The same dict: the same keys in the same order, the same values of the same types.
+    None for a message `not_compiled_reason` names.
+    """
+    if not_compiled_reason(message) is not None:
+        return None
+    src = _Source()
+    decoded = [src.signal(sig, message.length, f"v{i}") for i, sig in enumerate(message.signals)]
+    items = ", ".join(f"{sig.name!r}: {d.var}" for sig, d in zip(message.signals, decoded))
+    return src.build(f"decode_{_identifier(message.name)}",
+                     [*src.payload_words(), *src.lines, f"return {{{items}}}"])
+
+
+def compile_signals_json(message: DbcMessage) -> Callable[[bytes | bytearray], bytes] | None:
+    """The compact JSON of `compile_signals(message)`'s dict, compiled: the bytes
+    `json.dumps(values, separators=(",", ":")).encode()` gives. For a payload of exactly
+    `message.length` bytes.
+
+    None when a value could be NaN or infinite (a float signal; or a scale that overflows), which JSON
+    has no number for, or for a message that is not compiled.
+    """
+    if not_compiled_reason(message) is not None:
+        return None
+    src = _Source()
+    decoded = [src.signal(sig, message.length, f"v{i}") for i, sig in enumerate(message.signals)]
+    if not all(d.finite for d in decoded):
+        return None
+    parts = []
+    for i, (sig, d) in enumerate(zip(message.signals, decoded)):
+        key = ("{" if i == 0 else ",") + json.dumps(sig.name) + ":"  # ensure_ascii: printable ASCII only
+        parts.append(key.replace("\\", "\\\\").replace('"', '\\"').replace("{", "{{").replace("}", "}}"))
+        parts.append(f"{{{d.var}!r}}")  # repr: what json uses for ints and finite floats
+    text = "".join(parts) + ("}}" if parts else "{{}}")
+    return src.build(f"json_{_identifier(message.name)}",
+                     [*src.payload_words(), *src.lines, f'return f"{text}".encode()'])
+
+
+def _plain_frame() -> bool:
+    """DecodedFrame is still a dataclass of _FRAME_FIELDS whose __init__ only sets them (in its __dict__)."""
+    return (tuple(f.name for f in dataclasses.fields(DecodedFrame)) == _FRAME_FIELDS
+            and not hasattr(DecodedFrame, "__post_init__") and "__slots__" not in vars(DecodedFrame))
 
 
 class RoleCodec:
@@ -94,6 +327,13 @@ class RoleCodec:
                     raise DbcError(f"message {msg.name} has E2E on but no E2EDataID attribute and no data_id "
                                    "in the role map")
                 self.data_id = int(attr.value)
+        #: why this role's decode is not compiled (it then goes through cantools), or None
+        self.not_compiled: str | None = None
+        try:
+            self._decode_data: Callable[[bytes | bytearray], DecodedFrame] = self._compile()
+        except _NotCompiled as exc:
+            self.not_compiled = str(exc)
+            self._decode_data = self._decode_generic
 
     def encode(self, values: Mapping[str, float], counter: int | None = None,
                timestamp: float = 0.0) -> can.Message:
@@ -129,6 +369,12 @@ class RoleCodec:
         if len(data) != self.length or msg.is_remote_frame or msg.is_error_frame:
             kind = "remote frame" if msg.is_remote_frame else "error frame" if msg.is_error_frame else "frame"
             raise BadFrame(f"{self.name}: {kind} with {len(data)} data bytes, the DBC says {self.length}")
+        return self._decode_data(data)
+
+    def _decode_generic(self, data: bytes | bytearray) -> DecodedFrame:
+        """The decode through cantools' Message.decode, for a payload of the DBC's length.
+
+        What `_compile` gives for the messages it handles, and the decode of the others."""
         try:
             raw = self.dbc_message.decode(data, decode_choices=False, scaling=True)
         except Exception as exc:  # cantools' DecodeError and kin: the bytes are not this message
@@ -147,6 +393,65 @@ class RoleCodec:
             values.pop("crc", None)
             crc_ok = e2e_crc(self.data_id, data, self.crc_byte) == data[self.crc_byte]
         return DecodedFrame(self.role, values, counter, crc_ok, out_of_range)
+
+    def _compile(self) -> Callable[[bytes | bytearray], DecodedFrame]:
+        """`_decode_generic`, compiled: the same DecodedFrame, for a payload of the DBC's length.
+
+        Each mapped signal as `compile_signals` decodes it, the range check on that value (left out
+        where the signal cannot leave its [min, max]), the role's scale, then the counter and the
+        CRC with the data ID's part of it worked out here. The frame is built the way its
+        dataclass __init__ builds it (the same fields in its __dict__) without five frozen setattrs.
+        """
+        msg = self.dbc_message
+        reason = not_compiled_reason(msg)
+        if reason is not None:
+            raise _NotCompiled(reason)
+        fos = self._field_of_signal
+        if self.e2e and "counter" not in fos.values():
+            raise _NotCompiled("E2E on, and no signal whose field is 'counter'")
+        src = _Source()
+        src.namespace["_DecodedFrame"] = DecodedFrame
+        decoded = {sig.name: src.signal(sig, self.length, f"v{i}")
+                   for i, sig in enumerate(msg.signals) if sig.name in fos}
+        body = src.lines
+        # out of range: the DBC value before the role's scale, in the order of the role map
+        body.append("oor = ()")
+        for sig_name, (lo, hi) in self._limits.items():
+            d = decoded[sig_name]
+            tests = []
+            if lo is not None and not d.within(lo, None):
+                tests.append(f"{d.var} < {src.const(lo)}")
+            if hi is not None and not d.within(None, hi):
+                tests.append(f"{d.var} > {src.const(hi)}")
+            if tests:
+                body.append(f"if {' or '.join(tests)}:")
+                body.append(f"    oor += ({fos[sig_name]!r},)")
+        items, counter, crc_ok = [], "None", "True"
+        scale = self.spec.scale
+        for sig in msg.signals:
+            if sig.name not in fos:
+                continue
+            field, d = fos[sig.name], decoded[sig.name]
+            value = d.var if field not in scale else f"{d.var} * {src.const(scale[field])}"
+            if self.e2e and field == "counter":
+                counter = value if d.is_int and field not in scale else f"int({value})"
+            elif not (self.e2e and field == "crc"):
+                items.append(f"{field!r}: {value}")
+        if self.e2e:
+            crc = _CRC_TABLE[_CRC_TABLE[0xFF ^ (self.data_id & 0xFF)] ^ ((self.data_id >> 8) & 0xFF)]
+            chain = str(crc)
+            for i in range(self.length):
+                if i != self.crc_byte:
+                    chain = f"_T[{chain} ^ d[{i}]]"
+            crc_ok = f"({chain} ^ 0xFF) == d[{self.crc_byte}]"
+        args = (repr(self.role), f"{{{', '.join(items)}}}", counter, crc_ok, "oor")
+        if _plain_frame():
+            body += ["f = _new(_DecodedFrame)",
+                     f"_set(f, '__dict__', {{{', '.join(f'{k!r}: {a}' for k, a in zip(_FRAME_FIELDS, args))}}})",
+                     "return f"]
+        else:  # DecodedFrame has changed (slots, __post_init__, other fields): its own __init__
+            body.append(f"return _DecodedFrame({', '.join(args)})")
+        return src.build(f"decode_{_identifier(self.role)}", [*src.payload_words(), *body])
 
 
 class FrameCodec:
@@ -184,6 +489,8 @@ class FrameCodec:
             rc = RoleCodec(role, spec, msg)
             self.by_role[role] = rc
             self.by_id[(rc.frame_id, rc.is_extended)] = rc
+        #: (frame ID, extended) -> (DBC length, the role's payload decode): RoleCodec.decode's checks inlined
+        self._decoders = {key: (rc.length, rc._decode_data) for key, rc in self.by_id.items()}
 
     @classmethod
     def from_file(cls, path: str | os.PathLike[str] = DEFAULT_DBC, roles: RoleMap | None = None) -> FrameCodec:
@@ -204,11 +511,15 @@ class FrameCodec:
 
     def decode(self, msg: can.Message) -> DecodedFrame | None:
         """Decode a frame of a known role; None for unknown ids or a frame that is not its message (BadFrame)."""
-        rc = self.by_id.get((msg.arbitration_id, msg.is_extended_id))
-        if rc is None:
+        entry = self._decoders.get((msg.arbitration_id, msg.is_extended_id))
+        if entry is None:
+            return None
+        length, decode = entry
+        data = msg.data
+        if len(data) != length or msg.is_remote_frame or msg.is_error_frame:
             return None
         try:
-            return rc.decode(msg)
+            return decode(data)
         except BadFrame:
             return None
 
