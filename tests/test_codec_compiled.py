@@ -366,3 +366,41 @@ def test_the_writers_decoded_channels_are_cantools_json(tmp_path):
     want = [(f"/can/{db.get_message_by_frame_id(f.arbitration_id).name}",
              _json(db.decode_message(f.arbitration_id, f.data, decode_choices=False))) for f in frames]
     assert got == want
+
+
+OTHER_DBC = MUX_DBC + '''BO_ 200 Floats: 8 A
+ SG_ F : 0|32@1- (1,0) [0|0] "" B
+ SG_ G : 32|16@0+ (0.5,-10) [0|0] "" B
+
+SIG_VALTYPE_ 200 F : 1;
+'''
+
+
+def test_the_writer_on_multiplexed_and_float_messages(tmp_path):
+    """What the writer does not compile to JSON: a multiplexed message (cantools' decode, a bad
+    multiplexer value logged raw) and a float signal (NaN and inf as null)."""
+    import struct
+
+    from mcap.reader import make_reader
+
+    from hil.log.writer import RunLogWriter
+
+    path = tmp_path / "other.dbc"
+    path.write_text(OTHER_DBC)
+    db = load_dbc(path)
+    floats = db.get_message_by_name("Floats")
+    assert not_compiled_reason(floats) is None and compile_signals_json(floats) is None
+    payloads = [(100, b"\x00\x07\x10\x00" + bytes(4)), (100, b"\x01\x00\xff\xff" + bytes(4)),
+                (100, b"\x09" + bytes(7))]
+    payloads += [(200, struct.pack("<f", x) + b"\x12\x34\0\0") for x in (1.5, float("nan"), float("-inf"), -0.0)]
+    with RunLogWriter(tmp_path / "log.mcap", db) as writer:
+        for k, (frame_id, data) in enumerate(payloads):
+            writer.write_frame(can.Message(arbitration_id=frame_id, is_extended_id=False, data=data,
+                                           timestamp=1.0 + k))
+    assert writer.undecodable == 1 and "Mux: DecodeError" in next(iter(writer.undecodable_reasons))
+    assert floats.decode(payloads[3][1])["G"] == 3318.0  # cantools: 6656 (big-endian, MSB at bit 32) * 0.5 - 10
+    with open(tmp_path / "log.mcap", "rb") as fh:
+        got = [msg.data for _, c, msg in make_reader(fh).iter_messages() if c.topic != "/can/frames"]
+    assert got == [b'{"Sel":0,"Crc":7,"ValA":1.6}', b'{"Sel":1,"ValB":65535}',
+                   b'{"F":1.5,"G":3318.0}', b'{"F":null,"G":3318.0}', b'{"F":null,"G":3318.0}',
+                   b'{"F":-0.0,"G":3318.0}']

@@ -5,7 +5,9 @@ Topics (all `json` messages with `jsonschema` schemas, so Foxglove plots them as
 - `/can/frames`: every frame on the bus, raw (`data` base64, `contentEncoding: base64`
   in the schema, the Foxglove convention), `log_time` = the frame's bus timestamp in ns.
 - `/can/<MessageName>`: one channel per DBC message, its signals in physical units
-  (enums as numbers; the labels are in each signal's schema `description`).
+  (enums as numbers; the labels are in each signal's schema `description`): the JSON
+  of cantools' `decode(data, decode_choices=False)`, byte for byte, made by a function
+  compiled per message (`hil.can.codec.compile_signals_json`).
 - alias topics (e.g. `PLANT_Truth` -> `/plant/truth`): the same decoded payload again.
 - `/bench/events`, `/bench/verdict`, `/ecu/internals`, `/plant/truth` from other
   sources: `write_json()`, channels created on first use.
@@ -29,6 +31,7 @@ may be called from other threads too.
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import math
 import os
@@ -47,6 +50,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, IndexType, Writer
 
 from hil import __version__ as HIL_VERSION
+from hil.can.codec import compile_signals, compile_signals_json
 
 if not callable(getattr(Writer, "flush", None)):  # pragma: no cover - depends on the installed mcap
     raise ImportError("hil.log.writer needs an mcap package whose Writer has flush() (mcap 1.6.0 has it)")
@@ -186,16 +190,31 @@ def _end_chunk_and_flush(writer: Writer) -> None:
 
 
 class _Decoded:
-    """Per DBC message: its channel ids and the bound decode function (made once at open)."""
+    """Per DBC message: its channel ids and the function from a payload to its decoded JSON (made once at open).
 
-    __slots__ = ("name", "length", "decode", "channel_ids", "has_float")
+    Compiled (`hil.can.codec.compile_signals_json`: the bytes `json.dumps` gives for cantools'
+    decode) where every value is a finite number. Otherwise the values (compiled, or cantools'
+    decode for a multiplexed or container message) go through the JSON encoder. A float signal's
+    NaN or inf becomes null there. Any other value JSON cannot hold raises, and the frame is logged
+    raw.
+    """
+
+    __slots__ = ("name", "length", "to_json", "channel_ids")
 
     def __init__(self, message: Any, channel_ids: tuple[int, ...]):
         self.name = message.name
         self.length = message.length
-        self.decode = message.decode
         self.channel_ids = channel_ids
-        self.has_float = any(s.is_float for s in message.signals)
+        to_json = compile_signals_json(message)
+        if to_json is None:
+            decode = compile_signals(message) or functools.partial(message.decode, decode_choices=False)
+            if any(s.is_float for s in message.signals):
+                def to_json(data: bytes) -> bytes:
+                    return _dumps(decode(data))
+            else:
+                def to_json(data: bytes) -> bytes:
+                    return _compact(decode(data)).encode()
+        self.to_json = to_json
 
 
 class RunLogWriter:
@@ -345,8 +364,7 @@ class RunLogWriter:
                 reason = f"{entry.name}: {len(data)} data bytes, the DBC says {entry.length}"
             else:
                 try:
-                    values = entry.decode(data, decode_choices=False)
-                    decoded_json = _dumps(values) if entry.has_float else _compact(values).encode()
+                    decoded_json = entry.to_json(data)
                 except Exception as exc:  # cantools raises several kinds; any of them means "log it raw"
                     reason = f"{entry.name}: {type(exc).__name__}: {exc}"
         with self._lock:
