@@ -7,18 +7,21 @@ encoded with `FrameCodec` (alive counters and CRCs included) in the bus's mix pe
 BENCH_BrakeRequest, ECU_Status, ECU_Internals, PLANT_Truth (3,400 frames/s, as
 `hil run bench_profiles/iepb_smc_492.toml` logs them).
 
-On the same frames, side by side in each round (fastest round kept):
+On the same frames, side by side in each round (CPU time, fastest round kept):
 - `cantools`: `Database.decode_message(frame_id, data)`, the generic decode;
-- `codec`: `FrameCodec.decode(msg)`, the bench's decode (lookup by ID, cantools'
-  `Message.decode`, field names of the role map, E2E counter and CRC check);
+- `codec`: `FrameCodec.decode(msg)`, the bench's decode: lookup by ID, then the
+  function compiled for the role's message (hil/can/codec.py, "compiled decoding"):
+  the role map's fields, range check, E2E counter and CRC check;
+- `generic`: the same checks and cantools' `Message.decode` (`GenericDecoder` below:
+  `RoleCodec._decode_generic`, the decode before it was compiled and the path of what
+  is not compiled). Checked against `codec` on every frame as sent, corrupted, out of
+  range and too short: the same DecodedFrame, each value's type and repr included
+  (`codec_mismatches`);
 - `logger`: the bench logger's whole per-frame path, `hil.bench.runner._Logger.handle`
-  with a real `RunLogWriter` (MCAP file: raw frame JSON, a second decode to the
-  decoded channel's JSON) and a `RunRecord` (series, E2E receivers);
-- `compiled`: a prototype of a precompiled decoder (`CompiledDecoder` below: one
-  integer from the payload, then a shift, a mask, a range check and a scale per signal,
-  the CRC through the same table from a per-message start value), checked field for
-  field against FrameCodec on every frame as sent, corrupted, out of range and too
-  short: what a precompiled codec in hil/can/codec.py would gain.
+  with a real `RunLogWriter` (MCAP file: raw frame JSON, the decoded channel's JSON
+  from its own compiled function) and a `RunRecord` (series, E2E receivers);
+  `logger_generic`: the same with the generic decode in the codec;
+- `writer`: `RunLogWriter.write_frame` alone.
 """
 
 from __future__ import annotations
@@ -34,8 +37,8 @@ from pathlib import Path
 import can
 
 from benchmarks.core import Result
-from hil.can.codec import DecodedFrame, FrameCodec, enum_value, load_dbc
-from hil.can.e2e import _TABLE, AliveCounter
+from hil.can.codec import BadFrame, DecodedFrame, FrameCodec, enum_value, load_dbc
+from hil.can.e2e import AliveCounter
 
 NAME = "decode"
 TITLE = "decode path: frames/s of the bench's decode and logger path vs cantools decode_message"
@@ -97,79 +100,36 @@ def run_frames(ticks: int, codec: FrameCodec | None = None, t0: float = T0) -> l
     return frames
 
 
-# ---------------------------------------------------------------- a precompiled decoder (prototype)
+# ---------------------------------------------------------------- the generic path, and the check
 
-class _Compiled:
-    """One message: each role field as (field, shift, mask, sign bit, DBC scale, offset, role scale, min, max)
-    on the payload read as one little-endian integer."""
-
-    __slots__ = ("role", "length", "fields", "e2e", "counter", "crc_byte", "crc_init")
-
-    def __init__(self, rc) -> None:
-        self.role = rc.role
-        self.length = rc.length
-        fields = []
-        # the role map's order: DecodedFrame.out_of_range lists fields in it
-        for f, sig_name in rc.spec.signals.items():
-            sig = rc.dbc_message.get_signal_by_name(sig_name)
-            if sig.byte_order != "little_endian" or sig.multiplexer_ids or sig.is_float:
-                raise ValueError(f"{rc.name}.{sig.name}: only plain little-endian integer signals are compiled")
-            sign = 1 << (sig.length - 1) if sig.is_signed else 0
-            fields.append((f, sig.start, (1 << sig.length) - 1, sign, sig.scale, sig.offset,
-                           rc.spec.scale.get(f), sig.minimum, sig.maximum))
-        self.fields = tuple(fields)
-        self.e2e = rc.e2e
-        self.crc_byte = rc.crc_byte
-        # the CRC over the data ID (low, high byte) is the same for every frame of the message
-        self.crc_init = _TABLE[_TABLE[0xFF ^ (rc.data_id & 0xFF)] ^ ((rc.data_id >> 8) & 0xFF)]
-
-    def decode(self, data: bytes | bytearray) -> DecodedFrame:
-        raw = int.from_bytes(data, "little")
-        values = {}
-        oor = []
-        for f, shift, mask, sign, scale, offset, k, lo, hi in self.fields:
-            v = (raw >> shift) & mask
-            if sign and v & sign:
-                v -= sign << 1
-            if scale != 1 or offset != 0:
-                v = v * scale + offset
-            if (lo is not None and v < lo) or (hi is not None and v > hi):
-                oor.append(f)
-            values[f] = v if k is None else v * k
-        if not self.e2e:
-            return DecodedFrame(self.role, values, None, True, tuple(oor))
-        counter = int(values.pop("counter"))
-        values.pop("crc", None)
-        table = _TABLE
-        crc = self.crc_init
-        cb = self.crc_byte
-        for b in data[:cb]:
-            crc = table[crc ^ b]
-        for b in data[cb + 1:]:
-            crc = table[crc ^ b]
-        return DecodedFrame(self.role, values, counter, (crc ^ 0xFF) == data[cb], tuple(oor))
-
-
-class CompiledDecoder:
-    """FrameCodec.decode's contract (DecodedFrame, or None for an unknown ID or a frame that is not its
-    message) with the signal layout compiled once."""
+class GenericDecoder:
+    """FrameCodec.decode as it was before it was compiled: the same checks, then cantools' Message.decode
+    and the role map's fields, range, scale and E2E (`RoleCodec._decode_generic`, which the codec keeps
+    for what it does not compile)."""
 
     def __init__(self, codec: FrameCodec) -> None:
-        self.by_id = {key: _Compiled(rc) for key, rc in codec.by_id.items()}
+        self.by_id = {key: (rc.length, rc._decode_generic) for key, rc in codec.by_id.items()}
 
     def decode(self, msg: can.Message) -> DecodedFrame | None:
-        c = self.by_id.get((msg.arbitration_id, msg.is_extended_id))
-        if c is None or len(msg.data) != c.length or msg.is_remote_frame or msg.is_error_frame:
+        entry = self.by_id.get((msg.arbitration_id, msg.is_extended_id))
+        if entry is None:
             return None
-        return c.decode(msg.data)
+        length, decode = entry
+        if len(msg.data) != length or msg.is_remote_frame or msg.is_error_frame:
+            return None
+        try:
+            return decode(msg.data)
+        except BadFrame:
+            return None
 
 
-class _CompiledCodec:
-    """The FrameCodec with its decode replaced by the compiled one (everything else delegated): the logger what-if."""
+class _GenericCodec:
+    """The FrameCodec with its decode replaced by the generic one (everything else delegated): the logger
+    as it decoded before."""
 
-    def __init__(self, codec: FrameCodec, compiled: CompiledDecoder) -> None:
+    def __init__(self, codec: FrameCodec) -> None:
         self._codec = codec
-        self.decode = compiled.decode
+        self.decode = GenericDecoder(codec).decode
 
     def __getattr__(self, name: str):
         return getattr(self._codec, name)
@@ -189,19 +149,24 @@ def _variants(m: can.Message) -> list[can.Message]:
     return out
 
 
-def check_compiled(codec: FrameCodec, compiled: CompiledDecoder, frames: Sequence[can.Message]) -> int:
-    """Frames (each in the `_variants`) on which the compiled decoder and FrameCodec disagree:
-    values within 1e-9, counter, CRC verdict, out-of-range fields, None."""
+def _same(a, b) -> bool:
+    """The same value of the same type (1 is not 1.0, -0.0 is not 0.0)."""
+    return type(a) is type(b) and repr(a) == repr(b)
+
+
+def check_codec(codec: FrameCodec, frames: Sequence[can.Message]) -> int:
+    """Frames (each in the `_variants`) on which FrameCodec.decode and the generic path disagree: role,
+    values (keys in order, types, repr), counter, CRC verdict, out-of-range fields, None."""
+    generic = GenericDecoder(codec)
     bad = 0
     for m in itertools.chain.from_iterable(map(_variants, frames)):
-        a, b = codec.decode(m), compiled.decode(m)
+        a, b = codec.decode(m), generic.decode(m)
         if a is None or b is None:
             bad += (a is None) != (b is None)
             continue
-        same = (a.role, a.counter, a.crc_ok, sorted(a.values)) == (b.role, b.counter, b.crc_ok, sorted(b.values))
-        same = same and tuple(getattr(a, "out_of_range", ())) == tuple(getattr(b, "out_of_range", ()))
-        if not same or any(not math.isclose(a.values[k], b.values[k], rel_tol=1e-12, abs_tol=1e-9) for k in a.values):
-            bad += 1
+        same = (a.role, a.out_of_range, list(a.values)) == (b.role, b.out_of_range, list(b.values))
+        same = same and _same(a.counter, b.counter) and _same(a.crc_ok, b.crc_ok)
+        bad += not (same and all(_same(a.values[k], b.values[k]) for k in a.values))
     return bad
 
 
@@ -230,18 +195,18 @@ def make_logger(codec: FrameCodec, path: Path, decoder=None):
 
 def time_cantools(db, frames: Sequence[can.Message]) -> float:
     decode = db.decode_message
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for m in frames:
         decode(m.arbitration_id, m.data)
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
-def time_codec(codec: FrameCodec, frames: Sequence[can.Message]) -> float:
+def time_codec(codec: FrameCodec | GenericDecoder, frames: Sequence[can.Message]) -> float:
     decode = codec.decode
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for m in frames:
         decode(m)
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 def time_logger(codec: FrameCodec, frames: Sequence[can.Message], tmp: Path, decoder=None) -> float:
@@ -249,11 +214,11 @@ def time_logger(codec: FrameCodec, frames: Sequence[can.Message], tmp: Path, dec
     logger, writer = make_logger(codec, tmp / "decode.mcap", decoder)
     handle = logger.handle
     try:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for m in frames:
             handle(m)
         writer.close()
-        return time.perf_counter() - t0
+        return time.process_time() - t0
     finally:
         writer.close()
 
@@ -264,21 +229,13 @@ def time_writer(codec: FrameCodec, frames: Sequence[can.Message], tmp: Path) -> 
     senders = logger.senders
     write = writer.write_frame
     try:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for m in frames:
             write(m, senders.get(m.arbitration_id))
         writer.close()
-        return time.perf_counter() - t0
+        return time.process_time() - t0
     finally:
         writer.close()
-
-
-def time_compiled(compiled: CompiledDecoder, frames: Sequence[can.Message]) -> float:
-    decode = compiled.decode
-    t0 = time.perf_counter()
-    for m in frames:
-        decode(m)
-    return time.perf_counter() - t0
 
 
 def best_of(rounds: int, fns: dict[str, Callable[[], float]]) -> dict[str, float]:
@@ -298,37 +255,42 @@ def run(size: str) -> Result:
     codec = FrameCodec(load_dbc())
     frames = run_frames(cfg["ticks"], codec)
     n = len(frames)
-    compiled = CompiledDecoder(codec)
-    mismatches = check_compiled(codec, compiled, frames)
+    generic = GenericDecoder(codec)
+    mismatches = check_codec(codec, frames)
     with tempfile.TemporaryDirectory(prefix="bench-decode-") as tmp:
         best = best_of(cfg["rounds"], {
             "cantools": lambda: time_cantools(codec.db, frames),
             "codec": lambda: time_codec(codec, frames),
-            "compiled": lambda: time_compiled(compiled, frames),
+            "generic": lambda: time_codec(generic, frames),
             "writer": lambda: time_writer(codec, frames, Path(tmp)),
             "logger": lambda: time_logger(codec, frames, Path(tmp)),
-            "logger_compiled": lambda: time_logger(codec, frames, Path(tmp), _CompiledCodec(codec, compiled)),
+            "logger_generic": lambda: time_logger(codec, frames, Path(tmp), _GenericCodec(codec)),
         })
     rate = {k: n / v for k, v in best.items()}
+    not_compiled = {role: rc.not_compiled for role, rc in codec.by_role.items() if rc.not_compiled}
     r.add("cantools_fps", rate["cantools"], "frames/s", "Database.decode_message(frame_id, data)")
-    r.add("codec_fps", rate["codec"], "frames/s", "FrameCodec.decode(msg): the bench's decode")
+    r.add("codec_fps", rate["codec"], "frames/s", "FrameCodec.decode(msg): the bench's decode, compiled")
     r.add("codec_vs_cantools", rate["codec"] / rate["cantools"], "x", "codec / cantools frames per second")
+    r.add("generic_fps", rate["generic"], "frames/s",
+          "FrameCodec.decode's generic path (cantools Message.decode + the checks): the decode before it was compiled")
+    r.add("codec_vs_generic", rate["codec"] / rate["generic"], "x", "compiled / generic FrameCodec decode")
+    r.add("codec_mismatches", mismatches, "frames",
+          f"of {4 * n} (each frame as sent, with a corrupted byte, out of range, one byte short) "
+          "where the compiled decode and the generic path disagree (types and repr of every value)")
+    r.add("codec_not_compiled", len(not_compiled), "roles",
+          "roles whose message takes the generic path" + (f": {not_compiled}" if not_compiled else ""))
     r.add("logger_fps", rate["logger"], "frames/s",
           "_Logger.handle: decode + RunLogWriter.write_frame (MCAP) + RunRecord.add, file finished")
     r.add("logger_vs_cantools", rate["logger"] / rate["cantools"], "x", "logger path / cantools frames per second")
     r.add("logger_us_per_frame", 1e6 / rate["logger"], "us", "the logger's CPU per frame")
+    r.add("logger_generic_fps", rate["logger_generic"], "frames/s",
+          "_Logger.handle with FrameCodec's generic decode (the writer's compiled JSON kept)")
     r.add("writer_fps", rate["writer"], "frames/s", "RunLogWriter.write_frame alone (its own decode), finished")
-    r.add("compiled_fps", rate["compiled"], "frames/s", "prototype precompiled decoder, same DecodedFrame")
-    r.add("compiled_vs_codec", rate["compiled"] / rate["codec"], "x", "compiled / FrameCodec.decode")
-    r.add("compiled_mismatches", mismatches, "frames",
-          f"of {4 * n} (each frame as sent, with a corrupted byte, out of range, one byte short) "
-          "where the prototype disagrees with FrameCodec")
-    r.add("logger_compiled_fps", rate["logger_compiled"], "frames/s", "_Logger.handle with the prototype's decode")
     # the bench's bus carries 3,400 frames/s; a 1 Mbit/s bus full of 8-byte frames ~7,400
     r.add("logger_headroom_full_bus", rate["logger"] / 7400.0, "x", "logger frames/s over a full 1 Mbit/s bus")
     r.target("codec_vs_cantools", ">=", 1.0, "x")
     r.target("logger_headroom_full_bus", ">=", 1.0, "x")
-    r.target("compiled_mismatches", "==", 0.0, "frames")
+    r.target("codec_mismatches", "==", 0.0, "frames")
     r.notes.append(f"{n} frames ({cfg['ticks']} ms of an IEPB apply/hold/release run, 7 messages); "
-                   f"best of {cfg['rounds']} rounds, side by side")
+                   f"CPU time (process_time), best of {cfg['rounds']} rounds, side by side")
     return r

@@ -2,10 +2,11 @@
 bytes per frame, and no frame lost at a full 1 Mbit/s bus load on the embedded bus.
 
 1. Writers on the same frames (the frames of a run, `benchmarks.decode.run_frames`),
-   side by side each round, the fastest round kept, the file finished (close) timed too:
+   side by side each round in CPU time, the fastest round kept, the file finished (close) timed too:
    - `mcap`: `RunLogWriter.write_frame(msg, sender)` as the bench calls it: raw frame
      JSON on /can/frames, decoded signals on /can/<Message> (+ the /plant/truth and
-     /ecu/internals aliases), time-bounded chunks, CRCs;
+     /ecu/internals aliases; the JSON from a function compiled per message), time-bounded
+     chunks, CRCs;
    - `blf`: `can.BLFWriter` (zlib-compressed containers, python-can's default level);
    - `asc`: `can.ASCWriter` (text).
 2. Full bus: an embedded bus server process (`start_embedded_bus_process`, as `hil run`
@@ -56,11 +57,11 @@ def _time_mcap(frames: Sequence[can.Message], path: Path, db, senders: dict[int,
     w = RunLogWriter(path, db, topic_aliases=aliases, profile_name="bench-logging")
     try:
         write = w.write_frame
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for m in frames:
             write(m, senders.get(m.arbitration_id))
         w.close()
-        return time.perf_counter() - t0
+        return time.process_time() - t0
     finally:
         w.close()
 
@@ -70,12 +71,12 @@ def _time_can_writer(cls, frames: Sequence[can.Message], path: Path) -> float:
     stopped = False
     try:
         on = w.on_message_received
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for m in frames:
             on(m)
         w.stop()
         stopped = True
-        return time.perf_counter() - t0
+        return time.process_time() - t0
     finally:
         if not stopped:  # python-can's writers do not take a second stop()
             w.stop()
@@ -90,22 +91,22 @@ def _time_mcap_record(n: int, payload: bytes) -> tuple[float, float]:
     w.start()
     channel = w.register_channel("/x", "json", w.register_schema("x", "jsonschema", b"{}"))
     add = w.add_message
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for k in range(n):
         add(channel_id=channel, log_time=k * 1000, data=payload, publish_time=k * 1000, sequence=k)
-    t_mcap = time.perf_counter() - t0
+    t_mcap = time.process_time() - t0
     w.finish()
     # the same message record (opcode, length, channel, sequence, log/publish time, data) by one struct
     head = struct.Struct("<BQHIQQ")
     buf = bytearray()
     index: list[tuple[int, int]] = []
     length = 2 + 4 + 8 + 8 + len(payload)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for k in range(n):
         index.append((k * 1000, len(buf)))
         buf += head.pack(0x05, length, channel, k, k * 1000, k * 1000)
         buf += payload
-    return t_mcap, time.perf_counter() - t0
+    return t_mcap, time.process_time() - t0
 
 
 def writers(frames: Sequence[can.Message], rounds: int) -> dict[str, dict[str, float]]:
