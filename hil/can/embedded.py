@@ -39,14 +39,23 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 
 import can
 from can_remote.protocol import BINARY_MESSAGE_TYPE, BINARY_MSG_STRUCT
 from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerProtocol
-from can_remote.websocket import BINARY, WebSocket, WebsocketClosed, get_accept_key
+from can_remote.websocket import (
+    BINARY,
+    CLOSE,
+    PING,
+    PONG,
+    TEXT,
+    WebSocket,
+    WebsocketClosed,
+    get_accept_key,
+)
 
 import hil
 from hil.can.bus import BusSpec
@@ -139,12 +148,8 @@ class _Protocol(RemoteServerProtocol):
         self.running = True  # before the client hears it is connected, so it misses nothing
         super().send_bus_response(channel_info)
 
-    def deliver(self, payload: bytes | bytearray) -> None:
-        """Send one binary websocket message to this client without ever blocking the caller."""
-        frame = bytes((0x80 | BINARY, len(payload))) + payload if len(payload) <= 125 else None
-        if frame is None:  # not a CAN frame python-can-remote would send; take the library's path
-            self._ws.send_frame(BINARY, payload)
-            return
+    def deliver(self, frame: bytes) -> None:
+        """Send websocket bytes (whole messages) to this client without ever blocking the caller."""
         with self._backlog_cv:
             if self._ws.closed:
                 return
@@ -177,53 +182,92 @@ class _Protocol(RemoteServerProtocol):
                     self.running = False
 
     def _receive_from_client(self) -> None:
-        ws = self._ws
-        while self.running:
-            try:
-                data = ws.read()
-            except WebsocketClosed as exc:
-                logger.info("embedded bus: websocket closed: %s", exc)
-                break
-            if isinstance(data, bytearray) and len(data) >= _BINARY_HEADER and data[0] == BINARY_MESSAGE_TYPE:
-                # one frame at a time onto every client, as a CAN bus does: all nodes see the same order
-                # (a frame sent in reply to another reaches everyone after it) and timestamps that rise
-                with self._order:
-                    _TIMESTAMP.pack_into(data, 1, time.time())
-                    self._fan_out(data)
-                continue
-            event = self._decode_event(data)
-            if event is None:
-                continue
-            if isinstance(event, can.Message):
-                self.bus.send(event)
-            elif event.get("type") == "periodic_start":
-                msg = can.Message(**event["payload"]["msg"])
-                task = self._send_tasks.get(msg.arbitration_id)
-                if task is not None:
-                    task.modify_data(msg)
-                else:
-                    self._send_tasks[msg.arbitration_id] = self.bus.send_periodic(
-                        msg, event["payload"]["period"], event["payload"].get("duration"))
-            elif event.get("type") == "periodic_stop":
-                task = self._send_tasks.pop(event["payload"], None)
-                if task is not None:
-                    task.stop()
+        """Read the client's websocket messages in as large pieces as the socket has.
 
-    def _fan_out(self, frame: bytearray) -> None:
-        msg = None
-        for peer in tuple(self.peers):
-            if peer is self or not peer.running:
-                continue
-            try:
-                if peer._use_binary:
-                    peer.deliver(frame)
-                else:  # a JSON-protocol client gets the frame as python-can-remote would send it
-                    if msg is None:
-                        msg = _message_from_binary(frame)
-                    peer.send_msg(msg)
-            except (OSError, WebsocketClosed) as exc:
-                logger.info("embedded bus: client gone while sending: %s", exc)
-                peer.running = False
+        python-can-remote's reader makes three recv() calls per message (header, mask,
+        payload) and unmasks byte by byte. Here one recv() takes whatever the client has
+        sent, and the CAN frames in it go on to every peer in one write per peer: a node
+        that sends its frames of a cycle at once (the plant's truth, force and sensors)
+        costs one wake-up of each peer, not three.
+        """
+        reader = _FrameReader()
+        sock = self._ws.socket
+        try:
+            while self.running:
+                batch: list[bytearray] = []
+                for opcode, payload in reader.frames():
+                    if (opcode == BINARY and _BINARY_HEADER <= len(payload) <= 125
+                            and payload[0] == BINARY_MESSAGE_TYPE):
+                        batch.append(payload)
+                        continue
+                    if batch:  # what came before this message goes first
+                        self._forward(batch)
+                        batch = []
+                    self._handle_message(opcode, payload)
+                if batch:
+                    self._forward(batch)
+                chunk = sock.recv(65536)
+                if not chunk:
+                    raise WebsocketClosed(1006, "Socket closed unexpectedly")
+                reader.feed(chunk)
+        except (WebsocketClosed, OSError) as exc:
+            logger.info("embedded bus: websocket closed: %s", exc)
+
+    def _handle_message(self, opcode: int, payload: bytearray) -> None:
+        """A websocket message other than a CAN frame in the binary protocol."""
+        if opcode == PING:
+            self._ws.send_frame(PONG, payload)
+            return
+        if opcode == CLOSE:
+            status = struct.unpack_from(">H", payload)[0] if len(payload) >= 2 else 1000
+            reason = payload[2:].decode("utf-8", "replace")
+            self._ws.close(status, reason)
+            raise WebsocketClosed(status, reason)
+        if opcode != TEXT:
+            return
+        event = self._decode_event(payload.decode("utf-8", "replace"))
+        if event is None:
+            return
+        if isinstance(event, can.Message):
+            self.bus.send(event)
+        elif event.get("type") == "periodic_start":
+            msg = can.Message(**event["payload"]["msg"])
+            task = self._send_tasks.get(msg.arbitration_id)
+            if task is not None:
+                task.modify_data(msg)
+            else:
+                self._send_tasks[msg.arbitration_id] = self.bus.send_periodic(
+                    msg, event["payload"]["period"], event["payload"].get("duration"))
+        elif event.get("type") == "periodic_stop":
+            task = self._send_tasks.pop(event["payload"], None)
+            if task is not None:
+                task.stop()
+
+    def _forward(self, frames: list[bytearray]) -> None:
+        """Frames onto every other client, one frame after another, as a CAN bus does.
+
+        Under the server's order lock all nodes see the same order (a frame sent in reply
+        to another reaches everyone after it) and timestamps that rise.
+        """
+        with self._order:
+            wire = bytearray()
+            for frame in frames:
+                _TIMESTAMP.pack_into(frame, 1, time.time())
+                wire += bytes((0x80 | BINARY, len(frame)))
+                wire += frame
+            wire = bytes(wire)
+            for peer in tuple(self.peers):
+                if peer is self or not peer.running:
+                    continue
+                try:
+                    if peer._use_binary:
+                        peer.deliver(wire)
+                    else:  # a JSON-protocol client gets each frame as python-can-remote would send it
+                        for frame in frames:
+                            peer.send_msg(_message_from_binary(frame))
+                except (OSError, WebsocketClosed) as exc:
+                    logger.info("embedded bus: client gone while sending: %s", exc)
+                    peer.running = False
 
     def _decode_event(self, data: str | bytearray) -> can.Message | dict | None:
         """A text (JSON) event as RemoteProtocolBase.recv() reads it; None for what it ignores."""
@@ -256,6 +300,64 @@ class _Protocol(RemoteServerProtocol):
         finally:
             self.running = False
             self.bus.shutdown()  # idempotent
+
+
+class _FrameReader:
+    """Incremental parser of client-to-server websocket frames (RFC 6455: masked), fragments joined."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._fragments: bytearray | None = None
+        self._fragment_opcode = 0
+
+    def feed(self, data: bytes) -> None:
+        self._buf += data
+
+    def frames(self) -> Iterator[tuple[int, bytearray]]:
+        buf = self._buf
+        pos = 0
+        n = len(buf)
+        while n - pos >= 2:
+            b0, b1 = buf[pos], buf[pos + 1]
+            length = b1 & 0x7F
+            head = 2
+            if length == 126:
+                if n - pos < 4:
+                    break
+                length = int.from_bytes(buf[pos + 2:pos + 4], "big")
+                head = 4
+            elif length == 127:
+                if n - pos < 10:
+                    break
+                length = int.from_bytes(buf[pos + 2:pos + 10], "big")
+                head = 10
+            masked = b1 & 0x80
+            start = pos + head + (4 if masked else 0)
+            end = start + length
+            if end > n:
+                break
+            payload = buf[start:end]
+            if masked and length:
+                mask = buf[start - 4:start]
+                key = (bytes(mask) * (length // 4 + 1))[:length]
+                payload = bytearray((int.from_bytes(payload, "little") ^ int.from_bytes(key, "little"))
+                                    .to_bytes(length, "little"))
+            pos = end
+            opcode, fin = b0 & 0x0F, b0 & 0x80
+            if opcode >= 0x8:  # control frames are never fragmented and may come between fragments
+                yield opcode, payload
+                continue
+            if opcode != 0:  # a new message
+                if fin:
+                    yield opcode, payload
+                    continue
+                self._fragments, self._fragment_opcode = payload, opcode
+            elif self._fragments is not None:
+                self._fragments += payload
+                if fin:
+                    done, self._fragments = self._fragments, None
+                    yield self._fragment_opcode, done
+        del buf[:pos]
 
 
 class _Handler(ClientRequestHandler):
