@@ -17,6 +17,7 @@ from ecu_sim.controllers import make_controller
 from ecu_sim.core import FAULTS, MODES, STATES, EcuCore, EcuSettings
 from hil.can.codec import FrameCodec, enum_value
 from hil.can.e2e import AliveCounter
+from hil.can.remote import batch
 from hil.errors import ProfileError
 from hil.faults import lockstep_sync, sync_frame, sync_id, sync_party
 from hil.proc import StopFlag
@@ -193,10 +194,11 @@ class EcuProcess:
             k += 1
             core.control(now)  # None if the frame was rejected: the command of the last period stands
             core.tick(now)
-            if now >= next_status - 1e-9:
-                self.send_status()
-                next_status += status_period
-            self.send_command(now)
+            with batch(bus):  # the tick's frames in one write where the bus can
+                if now >= next_status - 1e-9:
+                    self.send_status()
+                    next_status += status_period
+                self.send_command(now)
         return self._lockstep_report(k, cpu0, wall0)
 
 
@@ -226,14 +228,15 @@ class EcuProcess:
             k += 1
             cmd = core.control(now)
             core.tick(now)
-            if now >= next_status - 1e-9:
-                self.send_status()
-                next_status += status_period
-            if cmd is not None or core.state == "FAULT":
-                self.send_command(now)
-            else:
-                bus.send(sync_frame(sid, "ecu"))
-                self.sent += 1
+            with batch(bus):
+                if now >= next_status - 1e-9:
+                    self.send_status()
+                    next_status += status_period
+                if cmd is not None or core.state == "FAULT":
+                    self.send_command(now)
+                else:
+                    bus.send(sync_frame(sid, "ecu"))
+                    self.sent += 1
         return self._lockstep_report(k, cpu0, wall0)
 
     def _lockstep_report(self, ticks: int, cpu0: float, wall0: float) -> dict:

@@ -286,8 +286,13 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
     # python-can casts channel strings from flags and files ("0" -> 0); do the same
     channel = can.util.cast_from_string(spec.channel)
     try:
-        bus = can.Bus(interface=spec.interface, channel=channel, ignore_config=True,
-                      receive_own_messages=receive_own_messages, **config)
+        if spec.interface == "remote":  # python-can-remote's protocol, buffered (hil.can.remote)
+            from hil.can.remote import BufferedRemoteBus
+
+            bus = BufferedRemoteBus(str(spec.channel), receive_own_messages=receive_own_messages, **config)
+        else:
+            bus = can.Bus(interface=spec.interface, channel=channel, ignore_config=True,
+                          receive_own_messages=receive_own_messages, **config)
     except Exception as exc:  # vendor errors are of every kind; re-raised as BusError from the original
         if spec.interface == "socketcan" and isinstance(exc, OSError) and exc.errno == errno.ENODEV:
             raise _missing_socketcan(spec.channel) from exc

@@ -26,6 +26,7 @@ import numpy as np
 
 from hil.can.codec import FrameCodec
 from hil.can.e2e import AliveCounter, E2EReceiver
+from hil.can.remote import batch
 from hil.clock import PeriodicClock
 from hil.faults import PlantFaults, sync_frame, sync_id, sync_party
 from hil.plant.base import Plant, PlantInput
@@ -169,8 +170,10 @@ class PlantProcess:
         skipped = min(periods - 1, 2)
         self._force_counter.skip(skipped)
         self._sensor_counter.skip(skipped)
-        self._send("force", self._force.encode({"force": force}, self._force_counter.next()), t)
-        self._send("sensors", self._sens.encode({"angle": angle, "current": current}, self._sensor_counter.next()), t)
+        with batch(self.bus):  # force and sensors of one period reach every node in one write
+            self._send("force", self._force.encode({"force": force}, self._force_counter.next()), t)
+            self._send("sensors", self._sens.encode({"angle": angle, "current": current},
+                                                    self._sensor_counter.next()), t)
 
     def send_truth(self) -> None:
         if self._truth is None:
@@ -312,11 +315,12 @@ class PlantProcess:
                 need += 1
             if self.bench_turns < need and not self._wait_frame(stop, False, need, t):
                 break
-            if k % truth_every == 0:
-                self.send_truth()
-            self._send_measurements(state, 1, t)
-            if sync.plant:
-                self.bus.send(sync_frame(self._sync_id, "plant"))
+            with batch(self.bus):  # the tick's frames in one write where the bus can
+                if k % truth_every == 0:
+                    self.send_truth()
+                self._send_measurements(state, 1, t)
+                if sync.plant:
+                    self.bus.send(sync_frame(self._sync_id, "plant"))
             if not self._wait_frame(stop, True, 0, t):
                 break
             k += 1

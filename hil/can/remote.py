@@ -1,0 +1,222 @@
+"""The client side of the embedded bus: python-can-remote's ``RemoteBus``, with buffered I/O.
+
+The wire protocol is python-can-remote's (``can.binary+json.v1`` over a websocket), so
+any python-can-remote server or client still talks to ours. What changes is the cost
+per frame, which in lockstep is most of a tick (docs/design-notes.md, "Lockstep speed"):
+
+- receiving: one ``recv()`` takes everything the socket holds and every frame in it is
+  parsed from that buffer; python-can-remote makes a ``select()`` and three ``recv()``
+  calls per frame;
+- sending: the mask (RFC 6455: a client masks what it sends) is applied as one integer
+  XOR instead of byte by byte;
+- :meth:`BufferedRemoteBus.batch` holds frames and writes them in one ``sendall()``, so
+  the plant's truth, force and sensor frames of one period reach the server, and every
+  peer, in one wake-up instead of three (:func:`batch` does nothing on other buses).
+
+``fileno()`` is not offered: frames may wait in the buffer while the socket is empty,
+so a caller that select()s on the socket could miss them (python-can's Notifier then
+uses its thread, which calls ``recv()``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import select
+import struct
+import time
+from collections.abc import Iterator
+
+import can
+from can_remote.client import RemoteBus
+from can_remote.protocol import BINARY_MESSAGE_TYPE, BINARY_MSG_STRUCT, RemoteError
+from can_remote.websocket import BINARY, CLOSE, PING, PONG, TEXT, WebsocketClosed
+
+_HEADER = 1 + BINARY_MSG_STRUCT.size  # type byte, then >dIBB (timestamp, id, dlc, flags), then data
+_FLAG_EXTENDED, _FLAG_REMOTE, _FLAG_ERROR, _FLAG_FD, _FLAG_BRS, _FLAG_ESI = 0x1, 0x2, 0x4, 0x8, 0x10, 0x20
+
+
+class BufferedRemoteBus(RemoteBus):
+    """``can.Bus(interface="remote")`` with one read per burst and batched writes."""
+
+    def __init__(self, channel: str, **config: object) -> None:
+        super().__init__(channel, **config)  # the handshake, read with python-can-remote's own reader
+        self.set_filters(config.get("can_filters"))  # RemoteBus only hands them to the server's virtual bus
+        self._inbox = bytearray()
+        self._held: list[bytes] | None = None
+        self._send_lock = self.remote_protocol._ws._send_lock
+
+    def fileno(self) -> int:
+        raise NotImplementedError("frames can wait in this bus's buffer: use recv(), not select() on its socket")
+
+    # ---------------------------------------------------------------- sending
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        flags = ((_FLAG_EXTENDED if msg.is_extended_id else 0) | (_FLAG_REMOTE if msg.is_remote_frame else 0)
+                 | (_FLAG_ERROR if msg.is_error_frame else 0) | (_FLAG_FD if msg.is_fd else 0)
+                 | (_FLAG_BRS if msg.bitrate_switch else 0) | (_FLAG_ESI if msg.error_state_indicator else 0))
+        payload = (bytes((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(msg.timestamp, msg.arbitration_id,
+                                                                          msg.dlc, flags) + bytes(msg.data))
+        wire = _masked_frame(BINARY, payload)
+        if self._held is not None:
+            self._held.append(wire)
+            return
+        self._write(wire)
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """Frames sent inside the block go out together, in order, when it ends."""
+        if self._held is not None:  # nested: the outer block writes them
+            yield
+            return
+        self._held = []
+        try:
+            yield
+        finally:
+            held, self._held = self._held, None
+            if held:
+                self._write(b"".join(held))
+
+    def _write(self, data: bytes) -> None:
+        ws = self.remote_protocol._ws
+        with self._send_lock:
+            if ws.closed:
+                raise can.CanOperationError("the embedded bus connection is closed")
+            try:
+                ws.socket.sendall(data)
+            except OSError as exc:
+                raise can.CanOperationError(f"cannot send on the embedded bus: {exc}") from exc
+
+    # ---------------------------------------------------------------- receiving
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        return can.BusABC.recv(self, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            msg = self._next_message()
+            if msg is not None:
+                return msg, False
+            if deadline is not None:  # (timeout 0 still looks once)
+                left = max(0.0, deadline - time.monotonic())
+                if not select.select([self.socket], [], [], left)[0]:
+                    return None, False
+            try:
+                chunk = self.socket.recv(65536)
+            except OSError as exc:
+                raise can.CanOperationError(f"the embedded bus connection failed: {exc}") from exc
+            if not chunk:
+                raise WebsocketClosed(1006, "Socket closed unexpectedly")
+            self._inbox += chunk
+
+    def _next_message(self) -> can.Message | None:
+        """The next CAN frame in the buffer (handling what else the server sends); None: need more bytes."""
+        buf = self._inbox
+        while len(buf) >= 2:
+            b0, b1 = buf[0], buf[1]
+            length, head = b1 & 0x7F, 2
+            if length == 126:
+                if len(buf) < 4:
+                    return None
+                length, head = struct.unpack_from(">H", buf, 2)[0], 4
+            elif length == 127:
+                if len(buf) < 10:
+                    return None
+                length, head = struct.unpack_from(">Q", buf, 2)[0], 10
+            if b1 & 0x80:  # a server does not mask (RFC 6455 5.1)
+                raise RemoteError("the server sent a masked websocket frame")
+            end = head + length
+            if len(buf) < end:
+                return None
+            opcode = b0 & 0x0F
+            payload = buf[head:end]
+            del buf[:end]
+            if opcode == BINARY:
+                if len(payload) >= _HEADER and payload[0] == BINARY_MESSAGE_TYPE:
+                    return _message(payload)
+            elif opcode == TEXT:
+                msg = self._event(payload.decode("utf-8", "replace"))
+                if msg is not None:
+                    return msg
+            elif opcode == PING:
+                self._write(_masked_frame(PONG, bytes(payload)))
+            elif opcode == CLOSE:
+                status = struct.unpack_from(">H", payload)[0] if len(payload) >= 2 else 1000
+                reason = payload[2:].decode("utf-8", "replace")
+                self.remote_protocol._ws.close(status, reason)
+                raise WebsocketClosed(status, reason)
+            # continuation frames: the server never fragments (python-can-remote's neither)
+        return None
+
+    @staticmethod
+    def _event(text: str) -> can.Message | None:
+        event = json.loads(text)
+        if not isinstance(event, dict):
+            return None
+        if event.get("type") == "error":
+            raise RemoteError(event.get("payload"))
+        if event.get("type") == "message":
+            return can.Message(**event["payload"])
+        return None
+
+    # ---------------------------------------------------------------- closing
+
+    def shutdown(self) -> None:
+        """Close the websocket and read until the server has closed it too (as RemoteBus does)."""
+        if self._is_shutdown:
+            return
+        ws = self.remote_protocol._ws
+        try:
+            ws.close()
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                try:
+                    self._recv_internal(deadline - time.monotonic())
+                except (WebsocketClosed, RemoteError, can.CanOperationError, OSError):
+                    break
+        finally:
+            try:
+                ws.socket.close()
+            except OSError:
+                pass
+            can.BusABC.shutdown(self)
+
+
+def _masked_frame(opcode: int, payload: bytes) -> bytes:
+    """One final websocket frame from a client: masked with a fresh random key."""
+    n = len(payload)
+    if n <= 125:
+        head = bytes((0x80 | opcode, 0x80 | n))
+    elif n <= 0xFFFF:
+        head = bytes((0x80 | opcode, 0x80 | 126)) + struct.pack(">H", n)
+    else:
+        head = bytes((0x80 | opcode, 0x80 | 127)) + struct.pack(">Q", n)
+    key = os.urandom(4)
+    stream = (key * (n // 4 + 1))[:n]
+    masked = (int.from_bytes(payload, "little") ^ int.from_bytes(stream, "little")).to_bytes(n, "little")
+    return head + key + masked
+
+
+def _message(payload: bytearray) -> can.Message:
+    timestamp, arbitration_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(payload, 1)
+    return can.Message(timestamp=timestamp, arbitration_id=arbitration_id, dlc=dlc,
+                       is_extended_id=bool(flags & _FLAG_EXTENDED), is_remote_frame=bool(flags & _FLAG_REMOTE),
+                       is_error_frame=bool(flags & _FLAG_ERROR), is_fd=bool(flags & _FLAG_FD),
+                       bitrate_switch=bool(flags & _FLAG_BRS), error_state_indicator=bool(flags & _FLAG_ESI),
+                       data=payload[_HEADER:], check=False)
+
+
+@contextlib.contextmanager
+def batch(bus: can.BusABC) -> Iterator[None]:
+    """Hold the frames sent in the block and write them at once where the bus can (the embedded bus)."""
+    hold = getattr(bus, "batch", None)
+    if hold is None:
+        yield
+        return
+    with hold():
+        yield
+
+
+__all__ = ["BufferedRemoteBus", "batch"]
