@@ -20,6 +20,7 @@ from __future__ import annotations
 import importlib.metadata
 import json
 import math
+import os
 import platform
 import threading
 import time
@@ -34,6 +35,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from hil import __version__
+from hil.affinity import Placement, place_process, place_this_thread, plan
 from hil.bench.endpoints import Endpoint, make_endpoint
 from hil.bench.metrics import compute_metrics
 from hil.bench.record import RunRecord
@@ -102,6 +104,10 @@ class RunOptions:
     log_path: Path | None = None
     #: file paths in the profile may point outside its folder (the children load it the same way)
     allow_outside_paths: bool = False
+    #: lockstep: the CPU the plant, ECU and embedded bus share (hil.affinity); None: picked by cpu_slot; -1: off
+    chain_cpu: int | None = None
+    #: a suite's job number, so that jobs side by side get different CPUs
+    cpu_slot: int = 0
 
 
 @dataclass
@@ -141,6 +147,10 @@ def _torque_per_newton(p: Profile) -> float | None:
     return 2.0 * mu * r if mu is not None and r is not None else None
 
 
+#: lockstep: the logger drains the bus this often instead of being woken by every frame (hil.affinity)
+LOCKSTEP_POLL = 0.0003  # s
+
+
 class _Logger(threading.Thread):
     """Receives every frame on the bench's bus connection: to the MCAP log and the run record."""
 
@@ -161,16 +171,33 @@ class _Logger(threading.Thread):
         self._last_state: tuple[int, int] | None = None
         self.lockstep: _LockstepDriver | None = None
         self.sync_id = sync_id(codec.db)  # lockstep sync frames (hil.faults.LockstepSync): who sent them
+        #: lockstep: drain the bus every `poll` s instead of a wake-up per frame, on these CPUs (hil.affinity)
+        self.poll: float | None = None
+        self.cpus: frozenset[int] | None = None
 
     def run(self) -> None:
         # not niced: a niced thread holding the GIL while the kernel keeps it off a contended CPU
         # stalls every thread of the bench (its requests for 100-340 ms here, frames lost on a
         # SIGKILL of the bench: docs/robustness.md)
+        if self.cpus is not None:
+            place_this_thread(self.cpus)
         try:
+            poll = self.poll
             while self.running:
-                msg = self.bus.recv(0.05)
-                if msg is not None:
-                    self.handle(msg)
+                if poll is None:
+                    msg = self.bus.recv(0.05)
+                    if msg is not None:
+                        self.handle(msg)
+                    continue
+                msg = self.bus.recv(0)
+                if msg is None:  # drained: the others go on without waking this thread for every frame
+                    ls = self.lockstep
+                    if ls is not None and ls.turn_next():  # they will wait for the bench: it spins, yielding
+                        os.sched_yield()  # its CPU to anything else that wants it (a suite's other job)
+                    else:
+                        time.sleep(poll)
+                    continue
+                self.handle(msg)
         except Exception as exc:  # the bus went away under us (python-can-remote raises its own WebsocketClosed)
             if self.running:
                 self.error = exc
@@ -280,6 +307,10 @@ class _LockstepDriver:
             self.done.set()
         else:
             self._send_due()
+
+    def turn_next(self) -> bool:
+        """True when the bench has a turn once the awaited command is in: the others wait for it then."""
+        return self.turn is not None or bool(self.pending and self.pending[0].tick <= self.tick + 1)
 
     def _send_due(self) -> None:
         t = self.tick * self.dt
@@ -485,11 +516,14 @@ class BenchRun:
             self.console.print(f"[yellow]warning:[/] the DBC's periodic frames need {load:.0%} of "
                                f"{p.station.bitrate / 1e6:g} Mbit/s (worst case), above the 50 % budget")
         spec = o.bus or default_bus_spec()
+        self.placement: Placement | None = plan(o.chain_cpu, o.cpu_slot) if o.lockstep else None
         if spec is None:
             from hil.can.embedded import start_embedded_bus_process
 
             self.embedded = start_embedded_bus_process()
             spec = self.embedded.spec
+            if self.placement is not None:
+                place_process(self.embedded.pid, self.placement.chain)
         try:
             bus = open_bus(spec)  # before any file is written: a bus that is not there is bad input
         except BaseException:
@@ -502,6 +536,8 @@ class BenchRun:
                     "actuator": p.actuator, "ecu": o.ecu, "plant": o.plant, "bitrate": f"{p.station.bitrate:g}",
                     "frame_period_s": f"{p.plant.frame_period:g}", "started": datetime.now(timezone.utc).isoformat(),
                     "host": platform.node()}
+        if self.placement is not None:
+            metadata["cpu_placement"] = self.placement.describe()
         tpn = _torque_per_newton(p)
         if tpn is not None:  # brake torque = clamp force x this (2 mu R_eff), for tools that read the log alone
             metadata["torque_per_newton_m"] = f"{tpn:.9g}"
@@ -528,6 +564,8 @@ class BenchRun:
         try:
             with bus:
                 logger = self._logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
+                if self.placement is not None:  # the logger has a CPU of its own: it polls there
+                    logger.poll, logger.cpus = LOCKSTEP_POLL, self.placement.bench
                 logger.start()
                 try:
                     error = self._run_on_bus(bus, spec, logger)
@@ -642,6 +680,8 @@ class BenchRun:
         p, o = self.p, self.o
         for ep in (self.plant, self.ecu):  # side by side: each child's start-up is mostly its imports
             ep.launch(p.path, spec)
+            if self.placement is not None and ep.pid is not None:
+                place_process(ep.pid, self.placement.chain)
         for ep in (self.plant, self.ecu):
             ep.wait_ready(o.ready_timeout)
             if ep.kind == "virtual":

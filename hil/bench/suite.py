@@ -83,6 +83,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from hil.affinity import plan
 from hil.errors import (
     EXIT_BENCH,
     EXIT_FAIL,
@@ -514,6 +515,7 @@ class _Running:
         self.timed_out = False
         self.stage = 0  # signals sent so far at the deadline: 1 SIGINT, 2 SIGTERM, 3 SIGKILL
         self.interrupted = False
+        self.slot = 0  # its job number (hil.affinity: which CPU its lockstep chain gets)
 
     def exited(self) -> bool:
         """Has the leader exited? Not reaped yet, so the pgid stays ours while we clean up the group."""
@@ -571,17 +573,20 @@ class SuiteRun:
     def timeout_for(self, case: Case) -> float:
         return self.o.case_timeout if self.o.case_timeout is not None else 60.0 + 5.0 * case.duration
 
-    def argv(self, case: Case, log: Path, bus_argv: Sequence[str]) -> list[str]:
+    def argv(self, case: Case, log: Path, bus_argv: Sequence[str], slot: int = 0) -> list[str]:
         argv = [sys.executable, "-m", "hil.cli.main", "run", str(case.profile), "--no-live",
                 "--log", str(log), "--out", str(self.cases_dir)]
         if self.o.lockstep:
             argv.append("--lockstep")
+            placement = plan(slot=slot)  # jobs side by side: their chains on different CPUs (hil.affinity)
+            if placement is not None:
+                argv += ["--chain-cpu", str(min(placement.chain))]
         for item in case.overrides:
             argv += ["--set", item]
         return argv + list(bus_argv)  # last: --bus-kwargs takes several values
 
     # ------------------------------------------------------------ one case
-    def _start(self, case: Case) -> _Running:
+    def _start(self, case: Case, slot: int = 0) -> _Running:
         log = self.cases_dir / f"{case.name}.mcap"
         stderr = self.cases_dir / f"{case.name}.stderr.txt"
         for stale in (log, stderr, self.cases_dir / f"{case.name}.stdout.txt"):
@@ -595,11 +600,13 @@ class SuiteRun:
             bus_argv = bus.spec.to_argv()
         env = dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="120")
         with open(self.cases_dir / f"{case.name}.stdout.txt", "wb") as out, open(stderr, "wb") as err:
-            proc = subprocess.Popen(self.argv(case, log, bus_argv), stdin=subprocess.DEVNULL, stdout=out,
+            proc = subprocess.Popen(self.argv(case, log, bus_argv, slot), stdin=subprocess.DEVNULL, stdout=out,
                                     stderr=err, env=env, start_new_session=True,
                                     preexec_fn=_interrupt_when_parent_dies if sys.platform.startswith("linux")
                                     else None)
-        return _Running(case, proc, log, stderr, self.timeout_for(case), bus)
+        running = _Running(case, proc, log, stderr, self.timeout_for(case), bus)
+        running.slot = slot
+        return running
 
     def _finish(self, r: _Running) -> CaseResult:
         rc = r.reap()
@@ -706,8 +713,9 @@ class SuiteRun:
                         pending.clear()
                     while pending and len(running) < o.jobs:
                         case = pending.popleft()
+                        slot = min(set(range(o.jobs)) - {r.slot for r in running})
                         try:
-                            running.append(self._start(case))
+                            running.append(self._start(case, slot))
                         except Exception as exc:  # noqa: BLE001  (one case that cannot start does not stop the rest)
                             res = self.results[case.name]
                             res.outcome, res.error = ERROR, f"could not start: {type(exc).__name__}: {exc}"

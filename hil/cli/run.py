@@ -27,6 +27,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="override a profile key, e.g. --set request.target=450rad --set plant.screw_friction=0.4 "
                         "(repeatable; checked like the file)")
+    p.add_argument("--chain-cpu", default="auto", metavar="auto|off|N",
+                   help="lockstep: the CPU the plant, the ECU and the embedded bus share, the bench's logger "
+                        "on the others (a wake-up across CPUs costs more than a tick's work); "
+                        "default auto: the last CPU this process may use; off: leave it to the OS")
     p.add_argument("--log", type=Path, default=None, metavar="FILE",
                    help="write the MCAP log to FILE (default: OUT/<profile>_<date>-<time>.mcap)")
     p.add_argument("--allow-outside-paths", action="store_true",
@@ -37,16 +41,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hil.affinity import parse_chain_cpu
     from hil.bench.runner import BenchRun, RunOptions, print_result
     from hil.can.bus import bus_spec_from_args
     from hil.profile import load_profile
 
+    chain_cpu = parse_chain_cpu(args.chain_cpu)
     profile = load_profile(args.profile, args.overrides, allow_outside_paths=args.allow_outside_paths)
     console = Console(stderr=True)
     opts = RunOptions(out_dir=args.out, bus=bus_spec_from_args(args), ecu=args.ecu, plant=args.plant,
                       live=not args.no_live, console=console,
                       e2e=None if args.e2e is None else args.e2e == "on", lockstep=args.lockstep,
-                      log_path=args.log, allow_outside_paths=args.allow_outside_paths)
+                      log_path=args.log, allow_outside_paths=args.allow_outside_paths, chain_cpu=chain_cpu)
     result = BenchRun(profile, opts).run()
     print_result(Console(), profile, result)
     return result.exit_code
