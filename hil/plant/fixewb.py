@@ -56,8 +56,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.plant import wedge
-from hil.plant.base import Plant, PlantInput, PlantState
-from hil.plant.iepb import check_params, param
+from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
+from hil.plant.iepb import _flat_ratio, check_params, param
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import Stage
 
@@ -245,6 +245,20 @@ class ClampForceModel:
                                                                    + z / math.sqrt(1.0 - z * z) * math.sin(wd * t)))
 
 
+def _extra(consts: tuple[float, ...], force: float, w: float, th: float, rate: float,
+           stuck: bool) -> dict[str, float]:
+    """PlantState.extra of the FIXEWB, from the values of one instant (built when read)."""
+    tb_per_newton, travel_per_rad, gap, tan_wedge, load_per_newton, c = consts
+    return {"brake_torque": force * tb_per_newton,
+            "motor_speed": w,
+            "slider_travel": th * travel_per_rad,
+            "pad_gap": max(0.0, gap - th) * travel_per_rad * tan_wedge,
+            "slider_force": force * load_per_newton / c,
+            "load_torque": force * load_per_newton,
+            "force_rate": rate,
+            "standstill": 1.0 if stuck else 0.0}
+
+
 class FixewbPlant(Plant):
     """The FIXEWB actuator: PWM duty in; drive-shaft angle, current, clamp force, stage out."""
 
@@ -295,6 +309,10 @@ class FixewbPlant(Plant):
         self._vclamp = p.supply_voltage + 2.0 * p.diode_drop
         self._ts = p.motor_static
         self._tan_wedge = math.tan(p.wedge_angle)
+        self._x_flat = _flat_ratio(p.motor_coulomb, p.motor_static, p.stribeck_exponent)
+        self._extra_consts = (self._tb_per_newton, p.slider_travel_per_rad, self._gap, self._tan_wedge,
+                              self._load_per_newton, self._c)
+        self._frame: tuple | None = None  # (dt, params, n, h, zoh, G(s) coefficients) of the last frame length
         self._state = None
 
     # -- Plant interface -----------------------------------------------------------------
@@ -320,29 +338,89 @@ class FixewbPlant(Plant):
     def state(self) -> PlantState:
         s = self._state
         if s is None:
-            force = self.clamp_force
-            p = self.params
-            s = PlantState(t=self._t, shaft_angle=self._th, speed=self._w / self._n, current=self._i,
-                           clamp_force=force, stage=self._stage, voltage=self._voltage,
-                           extra={"brake_torque": force * self._tb_per_newton,
-                                  "motor_speed": self._w,
-                                  "slider_travel": self._th * p.slider_travel_per_rad,
-                                  "pad_gap": max(0.0, self._gap - self._th) * p.slider_travel_per_rad * self._tan_wedge,
-                                  "slider_force": force * self._load_per_newton / self._c,
-                                  "load_torque": force * self._load_per_newton,
-                                  "force_rate": self.force_model.rate,
-                                  "standstill": 1.0 if self._stuck else 0.0})
+            f = self.force_model.force
+            force = f if f > 0.0 else 0.0
+            s = lazy_state(self._t, self._th, self._w / self._n, self._i, force, self._stage, self._voltage,
+                           _extra, (self._extra_consts, force, self._w, self._th, self.force_model.rate, self._stuck))
             self._state = s
         return s
 
+    #: False runs every frame through the general segment loop (the fast path's reference in the tests)
+    fast_path = True
+
     def _advance(self, u: PlantInput, dt: float) -> None:
-        n = max(1, math.ceil(dt / self.params.max_substep - 1e-9))
-        h = dt / n
-        z = self.motor.zoh(h)
-        fm = self.force_model
-        gap = self._gap
+        p = self.params
+        fr = self._frame
+        if fr is None or fr[0] != dt or fr[1] is not p:
+            n = max(1, math.ceil(dt / p.max_substep - 1e-9))
+            h = dt / n
+            fr = self._frame = (dt, p, n, h, self.motor.zoh(h), self.force_model.coefficients(h))
+        _dt, _p, n, h, z, g = fr
         enabled = bool(u.enable)
         u_drive = u.duty * self._vs
+        k = self._fast_substeps(n, z, g, u_drive) if enabled and not self._stuck and self.fast_path else 0
+        if k < n:
+            self._substeps(n - k, h, z, enabled, u_drive)
+        self._stage = self._stage_now()
+        self._state = None
+
+    def _fast_substeps(self, n: int, z: Zoh, g: tuple[float, ...], volts: float) -> int:
+        """The common case inlined: driven and moving, no stop or end stop in the substep.
+
+        The same arithmetic as `_move_segment` (with `DcMotor.friction`, `_load`,
+        `_apply`) and `ClampForceModel.step`, in the same order, so the results are
+        bit-identical. Returns how many substeps were done; at the first one with an
+        event it stops, and the general loop redoes that substep.
+        """
+        fm = self.force_model
+        i, w, th, d, f, r = self._i, self._w, self._th, self._dir, fm.force, fm.rate
+        m = self.motor
+        tc, dts, ws, gauss, dl, x_flat = m.coulomb, m.static - m.coulomb, m.stribeck_speed, \
+            m.stribeck_exponent == 2.0, m.stribeck_exponent, self._x_flat
+        lpn, eta, nr, gap, lo_stop, hi_stop = self._load_per_newton, self._eta, self._n, self._gap, \
+            self._lo_stop, self._hi_stop
+        ii, iw, it, wi, ww, wt, ai, aw, at = z.ii, z.iw, z.it, z.wi, z.ww, z.wt, z.ai, z.aw, z.at
+        iuv, wuv, auv = z.iu * volts, z.wu * volts, z.au * volts
+        p11, p12, p21, p22, ga1, ga2, gb1, gb2 = g
+        k_deg = 1.0 / DEG
+        exp = math.exp
+        k = 0
+        while k < n:
+            force = f if f > 0.0 else 0.0
+            x = (w if w >= 0.0 else -w) / ws
+            fric = tc if x >= x_flat else tc + dts * (exp(-x * x) if gauss else exp(-(x ** dl)))
+            tl = force * lpn
+            tq = d * fric + ((tl / eta) if tl * d > 0.0 else (tl * eta))
+            w1 = wi * i + ww * w + wuv + wt * tq
+            if w1 * d <= 0.0:
+                break
+            th1 = th + (ai * i + aw * w + auv + at * tq) / nr
+            if th1 < lo_stop or th1 > hi_stop:
+                break
+            i = ii * i + iw * w + iuv + it * tq
+            # the clamp-force model over the substep, the angle past contact linear within it
+            ex0 = th - gap
+            ex1 = th1 - gap
+            if ex0 <= 0.0 and ex1 <= 0.0:
+                u0 = u1 = 0.0
+            else:
+                u0 = ex0 * k_deg if ex0 > 0.0 else 0.0
+                u1 = ex1 * k_deg if ex1 > 0.0 else 0.0
+            du = u1 - u0
+            f, r = p11 * f + p12 * r + ga1 * u0 + gb1 * du, p21 * f + p22 * r + ga2 * u0 + gb2 * du
+            if ex0 <= 0.0 and ex1 <= 0.0 and f <= 0.0:  # pads off the disc: nothing left to relax
+                f = r = 0.0
+            w, th = w1, th1
+            k += 1
+        self._i, self._w, self._th, fm.force, fm.rate = i, w, th, f, r
+        if k:
+            self._voltage = volts
+        return k
+
+    def _substeps(self, n: int, h: float, z: Zoh, enabled: bool, u_drive: float) -> None:
+        """The general loop: each substep cut into segments at the events (stick, breakaway, end stops)."""
+        fm = self.force_model
+        gap = self._gap
         k_deg = 1.0 / DEG
         for _ in range(n):
             th0 = self._th
@@ -374,8 +452,6 @@ class FixewbPlant(Plant):
                     fm.rate = 0.0
             else:
                 fm.step(ex0 * k_deg if ex0 > 0.0 else 0.0, ex1 * k_deg if ex1 > 0.0 else 0.0, h)
-        self._stage = self._stage_now()
-        self._state = None
 
     # -- mechanics -------------------------------------------------------------------------
     def _load(self, force: float, direction: int) -> float:
