@@ -1,4 +1,4 @@
-"""Plant model speed: simulated seconds per wall second of the IEPB and FIXEWB plants, against scipy.
+"""Plant model speed: simulated seconds per CPU second of the IEPB and FIXEWB plants, against scipy.
 
 The plants are stepped as the plant process steps them: `make_plant(name)` with the
 default parameters (so the production `max_substep`, 4 substeps per frame), one
@@ -26,6 +26,8 @@ by solving it twice (Radau and DOP853, rtol 1e-10) and reported.
 
 Speed: each side is timed several times in this process, side by side, and the fastest
 round kept; the ratio of the real-time factors is what to trust on a loaded machine.
+Times are the process's CPU time (time.process_time): every side is one thread, and
+on a shared machine wall time would count other jobs' turns too.
 Figures beside the brief's ratio (plant / the tight reference):
 - `*_ivp_per_frame_ratio`: plant / solve_ivp LSODA at rtol 1e-6 restarted every 1 ms
   frame, which is how a plant built on solve_ivp would have to run in the closed loop
@@ -54,7 +56,7 @@ from hil.plant.registry import make_plant
 from hil.plant.screw_nut import ScrewNut
 
 NAME = "plant_speed"
-TITLE = "plant model speed: IEPB / FIXEWB simulated s per wall s, vs scipy solve_ivp on the same equations"
+TITLE = "plant model speed: IEPB / FIXEWB simulated s per CPU s, vs scipy solve_ivp on the same equations"
 
 FRAME = 1e-3  # the bench's frame period [s]
 ANGLE_RESOLUTION = 0.001  # ShaftAngle, rad (DBC scaling)
@@ -292,27 +294,27 @@ def _inputs(schedule, frames: int) -> list[PlantInput]:
 
 def step_plant(name: str, inputs: list[PlantInput], overrides: dict | None = None
                ) -> tuple[float, np.ndarray, np.ndarray]:
-    """(wall s, angle per frame, force per frame): one step(u, 1 ms) per frame, its state read."""
+    """(CPU s, angle per frame, force per frame): one step(u, 1 ms) per frame, its state read."""
     plant = make_plant(name, overrides)
     angle = [0.0] * len(inputs)
     force = [0.0] * len(inputs)
     step = plant.step
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for k, u in enumerate(inputs):
         s = step(u, FRAME)
         angle[k] = s.shaft_angle
         force[k] = s.clamp_force
-    wall = time.perf_counter() - t0
-    return wall, np.asarray(angle), np.asarray(force)
+    cpu = time.process_time() - t0
+    return cpu, np.asarray(angle), np.asarray(force)
 
 
 def best_of(rounds: int, fn: Callable[[], tuple]) -> tuple:
-    """Run fn `rounds` times; the result of the fastest round (its first element is its wall time)."""
+    """Run fn `rounds` times; the result of the fastest round (its first element is its CPU time)."""
     return best_interleaved(rounds, {0: fn})[0]
 
 
 def best_interleaved(rounds: int, fns: dict) -> dict:
-    """Each fn once per round, side by side; per key the result of its fastest round (element 0: wall s)."""
+    """Each fn once per round, side by side; per key the result of its fastest round (element 0: CPU s)."""
     best: dict = {}
     for _ in range(max(1, rounds)):
         for key, fn in fns.items():
@@ -323,10 +325,10 @@ def best_interleaved(rounds: int, fns: dict) -> dict:
 
 
 def _timed_reference(model, schedule, t_end, times, **kw) -> tuple[float, np.ndarray, Solution]:
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     sol = solve_reference(model, schedule, t_end, **kw)
     y = sol(times)
-    return time.perf_counter() - t0, y, sol
+    return time.process_time() - t0, y, sol
 
 
 def compare(name: str, model, schedule, t_sim: float, rounds: int, ref_rounds: int) -> dict[str, float]:
@@ -340,15 +342,15 @@ def compare(name: str, model, schedule, t_sim: float, rounds: int, ref_rounds: i
     half = {"max_substep": 2.0 * _substep(name)}
     b = best_interleaved(rounds, {"plant": lambda: step_plant(name, inputs),
                                   "half": lambda: step_plant(name, inputs, half)})
-    (wall_plant, angle, force), (wall_half, angle_h, force_h) = b["plant"], b["half"]
-    wall_ref, y, sol = best_of(ref_rounds, lambda: _timed_reference(model, schedule, t_sim, times))
+    (cpu_plant, angle, force), (cpu_half, angle_h, force_h) = b["plant"], b["half"]
+    cpu_ref, y, sol = best_of(ref_rounds, lambda: _timed_reference(model, schedule, t_sim, times))
     # the reference's own error: the same equations by another method
     y_check = solve_reference(model, schedule, t_sim, method="DOP853")(times)
     # a plant built on solve_ivp: restarted every frame, as a closed loop whose command changes each frame needs
-    wall_pf, y_pf, _ = best_of(1, lambda: _timed_reference(model, per_frame, t_sim, times, method="LSODA",
+    cpu_pf, y_pf, _ = best_of(1, lambda: _timed_reference(model, per_frame, t_sim, times, method="LSODA",
                                                            rtol=1e-6, atol_scale=1e3))
     # and free-running over the whole scenario at that tolerance (only possible open loop)
-    wall_free, y_free, _ = best_of(ref_rounds, lambda: _timed_reference(model, schedule, t_sim, times,
+    cpu_free, y_free, _ = best_of(ref_rounds, lambda: _timed_reference(model, schedule, t_sim, times,
                                                                        method="LSODA", rtol=1e-6, atol_scale=1e3))
     a_ref, f_ref = model.angle(y), model.force(y)
 
@@ -356,9 +358,9 @@ def compare(name: str, model, schedule, t_sim: float, rounds: int, ref_rounds: i
         return float(np.max(np.abs(a - a_ref))), float(np.max(np.abs(f - f_ref)))
 
     out = {"sim_s": t_sim, "frames": frames,
-           "plant_rtf": t_sim / wall_plant, "plant_us": wall_plant / frames * 1e6,
-           "half_rtf": t_sim / wall_half, "half_us": wall_half / frames * 1e6,
-           "ref_rtf": t_sim / wall_ref, "pf_rtf": t_sim / wall_pf, "free_rtf": t_sim / wall_free,
+           "plant_rtf": t_sim / cpu_plant, "plant_us": cpu_plant / frames * 1e6,
+           "half_rtf": t_sim / cpu_half, "half_us": cpu_half / frames * 1e6,
+           "ref_rtf": t_sim / cpu_ref, "pf_rtf": t_sim / cpu_pf, "free_rtf": t_sim / cpu_free,
            "events": float(len(sol.events)), "nfev": float(sol.nfev),
            "final_angle": float(a_ref[-1]), "final_force": float(f_ref[-1])}
     out["angle_err"], out["force_err"] = err(angle, force)
@@ -386,15 +388,15 @@ def run(size: str) -> Result:
         r.notes.append("scipy is not installed (pip install scipy): no reference, the plants' speed only")
         for name, schedule in (("iepb", IEPB_SCHEDULE), ("fixewb", FIXEWB_SCHEDULE)):
             inputs = _inputs(schedule, max(1, round(cfg[name] / FRAME)))
-            wall = best_of(cfg["rounds"], lambda: step_plant(name, inputs))[0]
-            r.add(f"{name}_rtf", len(inputs) * FRAME / wall, "x", "simulated s per wall s")
+            cpu = best_of(cfg["rounds"], lambda: step_plant(name, inputs))[0]
+            r.add(f"{name}_rtf", len(inputs) * FRAME / cpu, "x", "simulated s per CPU s")
         return r
     for name, model, schedule, what in (
             ("iepb", IepbReference(IepbParams()), IEPB_SCHEDULE, "full-duty apply from rest"),
             ("fixewb", FixewbReference(FixewbParams()), FIXEWB_SCHEDULE, "duty steps +100/+30/0/-60/+50 %")):
         c = compare(name, model, schedule, cfg[name], cfg["rounds"], cfg["ref_rounds"])
         span = f"{c['sim_s']:g} s, {c['frames']} frames"
-        r.add(f"{name}_rtf", c["plant_rtf"], "x", f"simulated s per wall s ({c['plant_us']:.1f} us per 1 ms frame)")
+        r.add(f"{name}_rtf", c["plant_rtf"], "x", f"simulated s per CPU s ({c['plant_us']:.2f} us per 1 ms frame)")
         r.add(f"{name}_angle_err", c["angle_err"], "rad", f"max |plant - reference| over {span}")
         r.add(f"{name}_force_err", c["force_err"], "N", f"max |plant - reference| over {span}")
         r.add(f"{name}_ref_rtf", c["ref_rtf"], "x", "solve_ivp Radau rtol 1e-10 with events, whole scenario")
