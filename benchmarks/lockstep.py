@@ -13,6 +13,7 @@ Three ways, side by side on the same profile (iepb_smc_492, 1.6 s, SMC to 492 ra
 from __future__ import annotations
 
 import itertools
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -43,15 +44,18 @@ class _Stop:
         return self.set
 
 
-def embedded_run(overrides: tuple[str, ...]) -> tuple[float, float, float]:
-    """(simulated s, loop wall s, whole run wall s) of one lockstep `hil run` in-process (BenchRun)."""
+def embedded_run(overrides: tuple[str, ...], chain_cpu: int | None = None) -> tuple[float, float, float]:
+    """(simulated s, loop wall s, whole run wall s) of one lockstep `hil run` in-process (BenchRun).
+
+    chain_cpu as `hil run --chain-cpu`: None (auto) places the plant, ECU and bus on one CPU, -1 does not.
+    """
     from hil.bench.runner import BenchRun, RunOptions
     from hil.profile import load_profile
 
     p = load_profile(PROFILE, overrides)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        res = BenchRun(p, RunOptions(out_dir=Path(tmp), live=False, lockstep=True)).run()
+        res = BenchRun(p, RunOptions(out_dir=Path(tmp), live=False, lockstep=True, chain_cpu=chain_cpu)).run()
         whole = time.perf_counter() - t0
     if res.error:
         raise RuntimeError(f"lockstep run failed: {res.error}")
@@ -59,7 +63,21 @@ def embedded_run(overrides: tuple[str, ...]) -> tuple[float, float, float]:
 
 
 def in_process_run(overrides: tuple[str, ...]) -> tuple[float, float]:
-    """(simulated s, wall s) of the plant and ECU loops on python-can's virtual bus, in threads."""
+    """(simulated s, wall s) of the plant and ECU loops on python-can's virtual bus, in threads on one CPU
+    (as `hil run --lockstep` places its chain: GIL hand-offs across CPUs cost as much as process wake-ups)."""
+    import os
+
+    before = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if before and len(before) > 1:
+        os.sched_setaffinity(0, {max(before)})  # the threads started below inherit it
+    try:
+        return _in_process_run(overrides)
+    finally:
+        if before and len(before) > 1:
+            os.sched_setaffinity(0, before)
+
+
+def _in_process_run(overrides: tuple[str, ...]) -> tuple[float, float]:
     from ecu_sim.ecu import EcuProcess
     from hil.bench.runner import CTRL_LABEL, MODE_LABEL, TTYPE_LABEL
     from hil.can.codec import FrameCodec, enum_value, load_dbc
@@ -146,15 +164,23 @@ def run(size: str) -> Result:
     r = Result(NAME, TITLE, size)
     smoke = size == "smoke"
     over = ("duration=0.3",) if smoke else ()
-    rounds = 1 if smoke else 3
-    emb = [embedded_run(over) for _ in range(rounds)]
+    rounds = 1 if smoke else 5
+    emb, off = [], []
+    for _ in range(rounds):  # interleaved, so that both see the same machine
+        emb.append(embedded_run(over))
+        off.append(embedded_run(over, chain_cpu=-1))
     sim, loop, whole = max(emb, key=lambda e: e[0] / e[1])  # the best of the rounds: the machine is shared
     r.add("embedded_sim_s", sim, "s")
-    r.add("embedded_speedup", sim / loop, "x", "simulated / wall time of the loop, best of rounds")
+    r.add("embedded_speedup", sim / loop, "x", "simulated / wall time of the loop, best of rounds "
+          "(plant, ECU and bus on one CPU: --chain-cpu auto)")
+    r.add("embedded_speedup_median", statistics.median(e[0] / e[1] for e in emb), "x", "median of the rounds")
     r.add("embedded_whole_run_s", whole, "s", "the whole run incl. starting 3 processes and the bus")
+    r.add("unplaced_speedup", max(e[0] / e[1] for e in off), "x", "the same with --chain-cpu off, best of rounds")
+    r.add("unplaced_speedup_median", statistics.median(e[0] / e[1] for e in off), "x")
     inp = [in_process_run(over) for _ in range(rounds)]
     sim_i, wall_i = max(inp, key=lambda e: e[0] / e[1])
-    r.add("in_process_speedup", sim_i / wall_i, "x", "plant + ECU loops in threads on python-can's virtual bus")
+    r.add("in_process_speedup", sim_i / wall_i, "x", "plant + ECU loops in threads on python-can's virtual bus, "
+          "one CPU")
     r.add("embedded_vs_in_process", (sim / loop) / (sim_i / wall_i), "x")
     r.target("embedded_speedup", ">=", 3.0, "x")
     with tempfile.TemporaryDirectory() as tmp:
@@ -164,6 +190,7 @@ def run(size: str) -> Result:
             r.add(f"suite_jobs{jobs}_wall_s", wall, "s", f"{cases} cases end to end")
             r.add(f"suite_jobs{jobs}_s_per_case", wall / cases, "s")
     r.add("suite_jobs2_gain", r.figure("suite_jobs1_wall_s").value / r.figure("suite_jobs2_wall_s").value, "x")
-    r.notes.append("the embedded-bus loop is bound by the round trip plant -> server -> ECU -> server -> plant; "
+    r.notes.append("the embedded-bus loop is a relay plant -> server -> ECU -> server -> plant; a wake-up across "
+                   "CPUs costs 55-70 us here, so the chain shares one CPU (hil.affinity); "
                    "a suite case is bound by starting 4 Python processes (bench, bus, plant, ECU)")
     return r

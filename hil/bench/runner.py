@@ -516,7 +516,9 @@ class BenchRun:
             self.console.print(f"[yellow]warning:[/] the DBC's periodic frames need {load:.0%} of "
                                f"{p.station.bitrate / 1e6:g} Mbit/s (worst case), above the 50 % budget")
         spec = o.bus or default_bus_spec()
-        self.placement: Placement | None = plan(o.chain_cpu, o.cpu_slot) if o.lockstep else None
+        # lockstep: placed unless told not to; real time: only on a CPU the user named
+        placed = o.lockstep or (o.chain_cpu is not None and o.chain_cpu >= 0)
+        self.placement: Placement | None = plan(o.chain_cpu, o.cpu_slot) if placed else None
         if spec is None:
             from hil.can.embedded import start_embedded_bus_process
 

@@ -28,9 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="override a profile key, e.g. --set request.target=450rad --set plant.screw_friction=0.4 "
                         "(repeatable; checked like the file)")
     p.add_argument("--chain-cpu", default="auto", metavar="auto|off|N",
-                   help="lockstep: the CPU the plant, the ECU and the embedded bus share, the bench's logger "
-                        "on the others (a wake-up across CPUs costs more than a tick's work); "
-                        "default auto: the last CPU this process may use; off: leave it to the OS")
+                   help="the CPU the plant, the ECU and the embedded bus share, the bench's logger on the "
+                        "others (a wake-up across CPUs costs more than a lockstep tick's work); default auto: "
+                        "in lockstep the last CPU this process may use, in real time none; off: leave it to the OS")
     p.add_argument("--log", type=Path, default=None, metavar="FILE",
                    help="write the MCAP log to FILE (default: OUT/<profile>_<date>-<time>.mcap)")
     p.add_argument("--allow-outside-paths", action="store_true",
