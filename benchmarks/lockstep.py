@@ -138,6 +138,42 @@ def _in_process_run(overrides: tuple[str, ...]) -> tuple[float, float]:
             b.shutdown()
 
 
+_ROUND_TRIP = """
+import os, select, socket, sys, time
+a_cpu, b_cpu, n = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+ls = socket.socket(); ls.bind(("127.0.0.1", 0)); ls.listen()
+a = socket.create_connection(ls.getsockname()); b, _ = ls.accept(); ls.close()
+for s in (a, b): s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+msg = bytes(25)  # a websocket frame of one CAN frame
+pid = os.fork()
+if pid == 0:
+    os.sched_setaffinity(0, {b_cpu})
+    for _ in range(n):
+        select.select([b], [], [], 5); b.recv(64); b.send(msg)
+    os._exit(0)
+os.sched_setaffinity(0, {a_cpu})
+t0, c0 = time.perf_counter(), time.process_time()
+for _ in range(n):
+    a.send(msg); select.select([a], [], [], 5); a.recv(64)
+print((time.perf_counter() - t0) / n * 1e6, (time.process_time() - c0) / n * 1e6)
+os.waitpid(pid, 0)
+"""
+
+
+def round_trip_us(same_cpu: bool, n: int = 5000) -> tuple[float, float] | None:
+    """(wall, sender's CPU) us of a TCP loopback round trip between two processes, on one CPU or across
+    two: what a lockstep tick pays per hop (None where this process may use fewer than 2 CPUs)."""
+    import os
+
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if len(cpus) < 2:
+        return None
+    a, b = cpus[-1], cpus[-1] if same_cpu else cpus[0]
+    out = subprocess.run([sys.executable, "-c", _ROUND_TRIP, str(a), str(b), str(n)], capture_output=True,
+                         text=True, timeout=120, check=True).stdout.split()
+    return float(out[0]), float(out[1])
+
+
 def suite_run(suite: Path, jobs: int) -> tuple[int, float]:
     """(cases, wall s) of `hil suite SUITE --jobs N` as a user runs it."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -165,6 +201,13 @@ def run(size: str) -> Result:
     smoke = size == "smoke"
     over = ("duration=0.3",) if smoke else ()
     rounds = 1 if smoke else 5
+    for same, label in ((True, "same_cpu"), (False, "cross_cpu")):
+        rt = [round_trip_us(same, 500 if smoke else 5000) for _ in range(1 if smoke else 3)]
+        if rt[0] is not None:
+            wall, cpu = min(rt)
+            r.add(f"round_trip_{label}_us", wall, "us", "TCP loopback round trip between two processes "
+                  f"({'one CPU' if same else 'across CPUs'}), best of rounds")
+            r.add(f"round_trip_{label}_cpu_us", cpu, "us", "the sender's CPU time per round trip")
     emb, off = [], []
     for _ in range(rounds):  # interleaved, so that both see the same machine
         emb.append(embedded_run(over))
