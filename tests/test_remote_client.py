@@ -87,6 +87,24 @@ def test_a_batch_goes_out_in_order_and_only_when_the_block_ends(server):
     assert [int.from_bytes(m.data, "little") for m in got] == list(range(50))
 
 
+def test_another_threads_frames_do_not_wait_for_a_batch(server):
+    a, b = open_bus(server.spec), open_bus(server.spec)
+    try:
+        with batch(a):
+            a.send(can.Message(arbitration_id=0x201, data=b"\x01", is_extended_id=False))
+            t = threading.Thread(target=a.send, args=(can.Message(arbitration_id=0x202, data=b"\x02",
+                                                                  is_extended_id=False),))
+            t.start()
+            t.join(5)
+            first = _collect(b, 1)  # the other thread's frame, while the batch is still held
+        rest = _collect(b, 1)
+    finally:
+        a.shutdown()
+        b.shutdown()
+    assert [m.arbitration_id for m in first] == [0x202]
+    assert [m.arbitration_id for m in rest] == [0x201]
+
+
 def test_batch_does_nothing_on_other_buses():
     with can.Bus(interface="virtual", channel="hil-batch-test") as a, \
             can.Bus(interface="virtual", channel="hil-batch-test") as b:

@@ -25,6 +25,7 @@ import json
 import os
 import select
 import struct
+import threading
 import time
 from collections.abc import Iterator
 
@@ -44,7 +45,8 @@ class BufferedRemoteBus(RemoteBus):
         super().__init__(channel, **config)  # the handshake, read with python-can-remote's own reader
         self.set_filters(config.get("can_filters"))  # RemoteBus only hands them to the server's virtual bus
         self._inbox = bytearray()
-        self._held: list[bytes] | None = None
+        self._held: list[bytes] | None = None  # frames of the running batch() ...
+        self._holder: int | None = None  # ... of this thread
         self._send_lock = self.remote_protocol._ws._send_lock
 
     def fileno(self) -> int:
@@ -59,22 +61,25 @@ class BufferedRemoteBus(RemoteBus):
         payload = (bytes((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(msg.timestamp, msg.arbitration_id,
                                                                           msg.dlc, flags) + bytes(msg.data))
         wire = _masked_frame(BINARY, payload)
-        if self._held is not None:
+        if self._held is not None and self._holder == threading.get_ident():
             self._held.append(wire)
             return
-        self._write(wire)
+        self._write(wire)  # (another thread's frames do not wait for this one's batch)
 
     @contextlib.contextmanager
     def batch(self) -> Iterator[None]:
-        """Frames sent inside the block go out together, in order, when it ends."""
-        if self._held is not None:  # nested: the outer block writes them
-            yield
-            return
-        self._held = []
+        """Frames this thread sends inside the block go out together, in order, when it ends."""
+        me = threading.get_ident()
+        if self._held is not None:
+            if self._holder == me:  # nested: the outer block writes them
+                yield
+                return
+            raise RuntimeError("BufferedRemoteBus.batch() is already held by another thread")
+        self._held, self._holder = [], me
         try:
             yield
         finally:
-            held, self._held = self._held, None
+            held, self._held, self._holder = self._held, None, None
             if held:
                 self._write(b"".join(held))
 
