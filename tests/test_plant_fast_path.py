@@ -166,6 +166,19 @@ def test_fixewb_apply_hold_reverse_end_stops_and_open_bridge():
     assert any(0 < k < n for k, n in runs)
 
 
+def test_fixewb_a_bridge_short_at_the_retracted_stop_then_full_duty():
+    """Pressed into the stop (the current rising to stall), shorted (it dies out), then forward:
+    the sequence that once froze the shaft on the static band's edge."""
+    p = fixewb_pair()
+    p.run(FULL, 15)
+    p.run(BACK, 40)
+    p.run(SHORT, 10)
+    assert p.fast.state.shaft_angle == p.params.end_stop_angle and p.fast._stuck
+    p.run(FULL, 30)
+    assert p.fast.state.shaft_angle > p.params.end_stop_angle + 1.0
+    assert any(k == n for k, n in p.fast_runs)
+
+
 @pytest.mark.parametrize("plant", ["iepb", "fixewb"])
 def test_the_benchmark_profiles(plant):
     """The duty schedules `python -m benchmarks plant_speed` times (FIXEWB: +100/+30/0/-60/+50 %)."""

@@ -258,3 +258,77 @@ def test_a_standing_shaft_with_the_current_still_negative_moves_when_driven_forw
         st = q.step(PlantInput(1.0, True), 1e-3)
     assert st.current > 10.0
     assert st.shaft_angle - a0 > 0.5
+
+
+# -- standing at the retracted end stop -----------------------------------------------------------------------
+SHORT = PlantInput(0.0, True)
+BACK = PlantInput(-1.0, True)
+
+
+def _into_the_retracted_stop(fast_path: bool) -> FixewbPlant:
+    """15 ms forward, 40 ms full reverse: back through the gap into the retracted stop, pressed against it."""
+    plant = FixewbPlant()
+    plant.fast_path = fast_path
+    for _ in range(15):
+        plant.step(FULL, DT)
+    for _ in range(40):
+        plant.step(BACK, DT)
+    return plant
+
+
+@pytest.mark.parametrize("fast_path", [True, False])
+def test_a_bridge_short_at_the_retracted_stop_does_not_freeze_the_shaft(fast_path):
+    """Pressed into the stop at full reverse, then 10 ms of bridge short, then full forward duty.
+    The stop holds any torque into it, so the current follows its exponential while the shaft
+    stands (to the stall current, then back to 0); forward it breaks away as from rest. The
+    integrator once stopped the current exactly on the static band's low edge (-0.5833 A), where
+    rounding put km * i 8.7e-19 N m below the edge: a time-to-edge of 0.0 and no progress in any
+    substep, the shaft stuck at the stop for good, even at full forward duty."""
+    plant = _into_the_retracted_stop(fast_path)
+    stop = plant.params.end_stop_angle
+    s = plant.state
+    assert s.shaft_angle == stop and s.speed == 0.0
+    assert s.current == pytest.approx(-plant.stall_current(), rel=1e-6)     # stalled against the stop
+    for _ in range(10):
+        s = plant.step(SHORT, DT)
+    assert s.shaft_angle == stop and s.speed == 0.0
+    assert abs(s.current) < 1e-4                       # the shorted standing motor's current dies out (tau_e 0.6 ms)
+    fresh = FixewbPlant()                              # the same standing shaft, from rest at the stop
+    fresh.fast_path = fast_path
+    fresh._th = stop
+    currents = []
+    for _ in range(20):
+        s = plant.step(FULL, DT)
+        r = fresh.step(FULL, DT)
+        currents.append(s.current)
+    assert len(set(currents)) == len(currents)          # the current is not frozen
+    assert s.speed > 50.0 and s.shaft_angle - stop > 1.0 and s.stage == Stage.GAP_TRAVEL
+    assert s.shaft_angle == pytest.approx(r.shaft_angle, abs=1e-4)   # no memory of the stop or the short
+    assert s.current == pytest.approx(r.current, abs=1e-3)
+
+
+@pytest.mark.parametrize("fast_path", [True, False])
+def test_the_standing_shaft_stays_while_the_torque_is_inside_the_static_band(fast_path):
+    """Below breakaway (km U / Ra < motor_static) the shaft stands, at the stop and in the gap,
+    while the current settles on U / Ra; just above it, it moves forward."""
+    p = FixewbParams()
+    edge_duty = p.motor_static / p.torque_constant * p.resistance / p.supply_voltage   # 1.2 %
+    for start in ("stop", "gap"):
+        plant = _into_the_retracted_stop(fast_path)
+        for _ in range(10):
+            plant.step(SHORT, DT)
+        if start == "gap":                             # standing in the gap, no force, the current on the edge
+            plant._th, plant._i, plant._state = 2.0, -p.motor_static / p.torque_constant, None
+        a0 = plant.state.shaft_angle
+        for duty in (0.0, 0.8 * edge_duty, -0.8 * edge_duty):
+            for _ in range(10):
+                s = plant.step(PlantInput(duty, True), DT)
+            assert s.shaft_angle == a0 and s.speed == 0.0 and s.extra["standstill"] == 1.0, (start, duty)
+            assert s.current == pytest.approx(duty * p.supply_voltage / p.resistance, abs=1e-5), (start, duty)
+        if start == "stop":                            # pressed into the stop, beyond the band: still stays
+            for _ in range(10):
+                s = plant.step(PlantInput(-0.3, True), DT)
+            assert s.shaft_angle == a0 and s.current == pytest.approx(-0.3 * plant.stall_current(), rel=1e-6)
+        for _ in range(10):
+            s = plant.step(PlantInput(1.2 * edge_duty, True), DT)
+        assert s.shaft_angle > a0 and s.speed > 0.0, start

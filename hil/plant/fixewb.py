@@ -36,7 +36,8 @@ Stick/slip: the shaft stands still while the motor torque stays within the band
 its static friction and the load can hold (the instant it leaves the band is
 solved from the current's exponential); a speed reversal sticks it at the zero
 crossing (interpolated within the substep, then stepped exactly to it). End stops
-at `end_stop_angle` (retracted) and `stroke_angle` (full slider stroke), inelastic.
+at `end_stop_angle` (retracted) and `stroke_angle` (full slider stroke), inelastic; standing
+against one, the stop takes any torque into it (the current goes on to the stall current).
 Each 1 ms frame is cut into `max_substep` pieces (4); the linear parts are exact,
 so the remaining error is the held nonlinear torque and the interpolated events:
 ~0.003 rad and ~0.06 N against a 10 us reference over an apply/hold/reverse/open
@@ -472,51 +473,68 @@ class FixewbPlant(Plant):
     def _stuck_segment(self, rem: float, volts: float | None, force: float, open_bridge: bool) -> float:
         """Standing: the current follows its exponential (speed 0) until the motor torque leaves
         the band the load and the static friction hold, or the freewheeling current dies out.
-        Returns the time left in the substep."""
+        Returns the time left in the substep.
+
+        The band is kept as currents [i_lo, i_hi] (edge torque / km), so a current on an edge is
+        inside it: compared as torques, km * (lo / km) can round below lo, and a current on the edge
+        counted as beyond it with 0 s to go, in every segment (the current froze for the rest of the
+        substep; at the retracted stop after a short, for good). An end stop holds any torque into
+        it: there the band is open on that side, and the current goes on following its exponential
+        (to the stall current at full duty into the stop) instead of freezing where the shaft hit it."""
         m = self.motor
         hi = self._load(force, 1) + self._ts
         lo = self._load(force, -1) - self._ts
+        if self._th <= self._lo_stop:
+            lo = -math.inf
+        if self._th >= self._hi_stop:
+            hi = math.inf
         if volts is None:           # open bridge, no current: only the load can move the shaft
             if lo <= 0.0 <= hi:
                 self._i, self._w = 0.0, 0.0
                 return 0.0
             t, d = 0.0, (1 if 0.0 > hi else -1)
-        elif self._km * self._i > hi or self._km * self._i < lo:   # already beyond the band
-            d = 1 if self._km * self._i > hi else -1
-            edge = (hi if d > 0 else lo) / self._km
-            back = self.motor.time_to_current(self._i, volts, 0.0, edge)
-            if back < math.inf:
-                # The drive is already pulling the current back into the band (e.g. full forward
-                # voltage on a still-negative current): it slips only for the microseconds until
-                # the current crosses the edge, a motion far below the sensors' resolution. Stay
-                # standing and let the current get there; a slip now would reverse at once and the
-                # substep would make no progress (it froze the shaft at full duty for seconds).
-                t = min(rem, back)
-                i_inf = volts / self.motor.resistance
-                self._i, self._w = i_inf + (self._i - i_inf) * math.exp(-t / self.motor.tau_e), 0.0
+        else:
+            km = self._km
+            i0 = self._i
+            i_hi, i_lo = hi / km, lo / km
+            i_inf = volts / m.resistance
+            if i0 > i_hi or i0 < i_lo:   # already beyond the band
+                d = 1 if i0 > i_hi else -1
+                edge = i_hi if d > 0 else i_lo
+                back = m.time_to_current(i0, volts, 0.0, edge)
+                if back < math.inf:
+                    # The drive is already pulling the current back into the band (e.g. full forward
+                    # voltage on a still-negative current): it slips only for the microseconds until
+                    # the current crosses the edge, a motion far below the sensors' resolution. Stay
+                    # standing and let the current get there; a slip now would reverse at once and the
+                    # substep would make no progress (it froze the shaft at full duty for seconds).
+                    t = min(rem, back)
+                    i1 = i_inf + (i0 - i_inf) * math.exp(-t / m.tau_e)
+                    self._w = 0.0
+                    if t >= rem:
+                        self._i = i1
+                        return 0.0
+                    if rem - t == rem or i1 == i0:
+                        # Within rounding of the edge (the time to it rounds to nothing, or the
+                        # exponential does not move the current): put it on the edge, inside the
+                        # band from here. An ulp beyond it again, the segment made no progress, in
+                        # every substep: the shaft at the retracted stop froze for good after a short.
+                        i1 = edge
+                    self._i = i1
+                    return rem - t
+                t = 0.0
+            else:
+                t_hi = m.time_to_current(i0, volts, 0.0, i_hi) if i_inf > i_hi else math.inf
+                t_lo = m.time_to_current(i0, volts, 0.0, i_lo) if i_inf < i_lo else math.inf
+                t_z = m.time_to_current(i0, volts, 0.0, 0.0) if open_bridge and i0 != 0.0 else math.inf
+                t = min(rem, t_hi, t_lo, t_z)
+                if t == t_z and t < rem:
+                    self._i, self._w = 0.0, 0.0
+                    return rem - t
+                self._i, self._w = i_inf + (i0 - i_inf) * math.exp(-t / m.tau_e), 0.0
                 if t >= rem:
                     return 0.0
-                return rem - t
-            t = 0.0
-        else:
-            i0 = self._i
-            km = self._km
-            i_inf = volts / m.resistance
-            t_hi = m.time_to_current(i0, volts, 0.0, hi / km) if km * i_inf > hi else math.inf
-            t_lo = m.time_to_current(i0, volts, 0.0, lo / km) if km * i_inf < lo else math.inf
-            t_z = m.time_to_current(i0, volts, 0.0, 0.0) if open_bridge and i0 != 0.0 else math.inf
-            t = min(rem, t_hi, t_lo, t_z)
-            i1 = i_inf + (i0 - i_inf) * math.exp(-t / m.tau_e)
-            if t == t_z and t < rem:
-                self._i, self._w = 0.0, 0.0
-                return rem - t
-            self._i, self._w = i1, 0.0
-            if t >= rem:
-                return 0.0
-            d = 1 if t == t_hi else -1
-        if (d < 0 and self._th <= self._lo_stop) or (d > 0 and self._th >= self._hi_stop):
-            self._w = 0.0
-            return 0.0              # pressed against an end stop: stays
+                d = 1 if t == t_hi else -1
         self._stuck = False
         self._dir = d
         return rem - t
