@@ -16,6 +16,12 @@ scale and offset, the DBC limits). It gives the very DecodedFrame the generic pa
 (cantools' `Message.decode` and the checks after it) gives, about 4x faster: see
 "Compiled decoding" below. A message it does not handle (multiplexed, a container)
 takes the generic path: `RoleCodec.not_compiled` says why.
+
+Encoding is compiled the same way: each role's `encode` is a function made once from the
+message's signals, giving the very Message the generic path (the clip, then cantools'
+`Message.encode`, the counter and the CRC) gives, about 4x faster: see "Compiled encoding"
+below. A call it does not handle goes to the generic path; a role whose message it does not
+handle keeps it (`RoleCodec.encode_not_compiled` says why).
 """
 
 from __future__ import annotations
@@ -117,6 +123,22 @@ def _numeric_conversion(sig: DbcSignal) -> BaseConversion:
     return conv
 
 
+def _layout(sig: DbcSignal, length: int) -> tuple[str, int]:
+    """Where a signal's bits lie: the payload read as one integer ("le": little-endian, "be": big-endian)
+    and the shift of the signal's least significant bit in it."""
+    bits = 8 * length
+    n = sig.length
+    if sig.byte_order == "little_endian":
+        word, shift = "le", sig.start
+    elif sig.byte_order == "big_endian":  # start is the MSB, in sawtooth numbering; network bit order
+        word, shift = "be", bits - (8 * (sig.start // 8) + 7 - sig.start % 8) - n
+    else:
+        raise _NotCompiled(f"signal {sig.name}: byte order {sig.byte_order!r}")
+    if n < 1 or shift < 0 or shift + n > bits:
+        raise _NotCompiled(f"signal {sig.name}: {n} bits at {sig.start} do not fit {length} bytes")
+    return word, shift
+
+
 def not_compiled_reason(message: DbcMessage) -> str | None:
     """Why a DBC message's decode is not compiled (it stays cantools'), or None: it is."""
     if message.is_container:
@@ -177,14 +199,7 @@ class _Source:
             raise _NotCompiled(f"signal {sig.name}: multiplexed")
         bits = 8 * length
         n = sig.length
-        if sig.byte_order == "little_endian":
-            word, shift = "le", sig.start
-        elif sig.byte_order == "big_endian":  # start is the MSB, in sawtooth numbering; network bit order
-            word, shift = "be", bits - (8 * (sig.start // 8) + 7 - sig.start % 8) - n
-        else:
-            raise _NotCompiled(f"signal {sig.name}: byte order {sig.byte_order!r}")
-        if n < 1 or shift < 0 or shift + n > bits:
-            raise _NotCompiled(f"signal {sig.name}: {n} bits at {sig.start} do not fit {length} bytes")
+        word, shift = _layout(sig, length)
         conv = _numeric_conversion(sig)
         if sig.is_float and n not in _FLOAT_UNPACK:
             raise _NotCompiled(f"signal {sig.name}: a {n}-bit float")
@@ -224,8 +239,9 @@ class _Source:
     def payload_words(self) -> list[str]:
         return [f"{w} = _from_bytes(d, {'little' if w == 'le' else 'big'!r})" for w in sorted(self.words)]
 
-    def build(self, name: str, body: list[str]) -> Callable:
-        """The function `name(d)` of `body`; a signal's `v<i> = ...` (or the payload word) nothing reads is left out."""
+    def build(self, name: str, body: list[str], args: str = "d") -> Callable:
+        """The function `name(<args>)` of `body`; a signal's `v<i> = ...` (or the payload word) nothing reads
+        is left out."""
         while True:
             names = [re.match(r"(v\d+|le|be) = ", line) for line in body]
             read = set().union(*(set(re.findall(r"\w+", line.split(" = ", 1)[1] if m else line))
@@ -234,7 +250,7 @@ class _Source:
             if len(kept) == len(body):
                 break
             body = kept
-        source = f"def {name}(d):\n" + "".join(f"    {line}\n" for line in body)
+        source = f"def {name}({args}):\n" + "".join(f"    {line}\n" for line in body)
         code = compile(source, f"<compiled {name}>", "exec")
         exec(code, self.namespace)  # noqa: S102 - source made above from the DBC's numbers only
         fn = self.namespace[name]
@@ -286,6 +302,141 @@ def compile_signals_json(message: DbcMessage) -> Callable[[bytes | bytearray], b
                      [*src.payload_words(), *src.lines, f'return f"{text}".encode()'])
 
 
+# ---------------------------------------------------------------- compiled encoding
+#
+# cantools encodes generically as well: per signal, its conversion's numeric_scaled_to_raw, then two
+# bitstruct packs (the big- and the little-endian signals) ORed as integers. Each role's message is
+# compiled once into a function doing what RoleCodec._encode_generic does, for the calls it expects: a
+# dict of the role's fields, each a float or an int. Per field: the role's scale, the clip to the DBC
+# [min, max], then cantools' own arithmetic for the signal's conversion, written out with its
+# constants (the same operations in the same order: round() half to even, divmod first for an integer
+# scale), so the raw value is the same, not just close. A range check on the raw value follows where
+# the clip does not already bound it (bitstruct raises OverflowError outside the signal's bits); the
+# bits, shifted, go into the payload as one integer (little- or big-endian, as the signal's byte
+# order), with the fields not given, the unmapped signals, and the CRC signal at their value for 0 (a
+# constant); the alive counter as given (not clipped); last, the CRC over the bytes, its data ID part
+# worked out once. The Message is built as its __init__ builds it, by setting its slots (_plain_message).
+# Anything else goes to the generic path, which gives the bytes or raises: a mapping that is not a
+# dict, a key that is not a field of the role (or the counter or CRC of an E2E role, which encode sets
+# itself), a value of another type (bool, str, a numpy scalar, a NamedSignalValue), an exception on the
+# way (NaN or inf into an integer signal), a raw value outside its bits, a float too large for a
+# 16- or 32-bit float signal (struct raises where bitstruct's f32 gives inf), a field left out whose
+# 0 does not encode. An error from the generic path is raised again as the same type, naming the role,
+# the field and its signal and the value (`RoleCodec._encode_checked`).
+
+#: IEEE half, single and double as bytes, MSB first (bitstruct's f16/f32/f64)
+_FLOAT_PACK = {16: struct.Struct(">e").pack, 32: struct.Struct(">f").pack, 64: struct.Struct(">d").pack}
+#: a field left out of the values (dict.get's default in a compiled encode)
+_MISSING = object()
+#: the slots python-can's Message.__init__ sets; a compiled encode sets them itself (see _plain_message)
+_MESSAGE_FIELDS = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "channel",
+                   "is_fd", "is_rx", "bitrate_switch", "error_state_indicator", "data", "dlc")
+
+
+class _Generic(Exception):
+    """Raised inside a compiled encode: this call is one for the generic path."""
+
+
+def _bit_range(sig: DbcSignal) -> tuple[int, int]:
+    """The raw values an integer signal's bits hold (bitstruct's range for s<n> and u<n>)."""
+    n = sig.length
+    return (-(1 << (n - 1)), (1 << (n - 1)) - 1) if sig.is_signed else (0, (1 << n) - 1)
+
+
+def _fits(sig: DbcSignal, raw: object) -> bool:
+    """A raw value bitstruct packs in the integer signal's bits."""
+    low, high = _bit_range(sig)
+    return type(raw) is int and low <= raw <= high
+
+
+def _zero_bits(sig: DbcSignal, length: int) -> int | None:
+    """The signal's bits at 0, its value when not given, as cantools encodes it (None: cantools raises)."""
+    try:
+        data = DbcMessage(0, "zero", length, [sig], strict=False).encode({sig.name: 0}, scaling=True,
+                                                                         padding=False, strict=False)
+    except Exception:  # the conversion's or bitstruct's error: such a 0 takes the generic path
+        return None
+    word, shift = _layout(sig, length)
+    return (int.from_bytes(data, "little" if word == "le" else "big") >> shift) & ((1 << sig.length) - 1)
+
+
+def _to_raw(src: _Source, conv: BaseConversion, is_float: bool, x: str) -> list[str]:
+    """Lines turning the physical value in `x` into the raw value, in `x`: cantools'
+    `conv.numeric_scaled_to_raw(x)` for its three numeric conversions, the same operations in the same order."""
+    if isinstance(conv, IdentityConversion):
+        return [] if is_float else [f"{x} = round({x})"]
+    if isinstance(conv, LinearIntegerConversion):  # `x - 0` is x (ints, and floats: -0.0 - 0 is -0.0)
+        lines = [] if conv.offset == 0 else [f"{x} = {x} - {src.const(conv.offset)}"]
+        if conv.scale == 1:  # divmod(x, 1) leaves no remainder just when x is whole: round(x) either way
+            return [*lines, f"{x} = round({x})"]
+        scale = src.const(conv.scale)
+        return [*lines, f"q, r = divmod({x}, {scale})", f"{x} = round(q) if r == 0 else round({x} / {scale})"]
+    # `x - 0` (an int 0) is x; `x - 0.0` is not for an int x (a float, then divided as a float)
+    shifted = x if type(conv.offset) is int and conv.offset == 0 else f"({x} - {src.const(conv.offset)})"
+    value = f"{shifted} / {src.const(conv.scale)}"
+    return [f"{x} = {value}" if is_float else f"{x} = round({value})"]
+
+
+def _bits_of(sig: DbcSignal, x: str, checked: bool) -> list[str]:
+    """Lines turning the raw value in `x` into the signal's bits: the range check (unless `checked`: the raw
+    value cannot leave its bits), the two's complement of a signed one, a float's IEEE bits."""
+    if sig.is_float:
+        return [f"{x} = _from_bytes(_p{sig.length}({x}), 'big')"]
+    low, high = _bit_range(sig)
+    lines = [] if checked else [f"if {x} < {low} or {x} > {high}:", "    raise _Generic"]
+    if sig.is_signed:
+        lines.append(f"{x} = {x} & {(1 << sig.length) - 1:#x}")
+    return lines
+
+
+def not_compiled_encode_reason(message: DbcMessage) -> str | None:
+    """Why a DBC message's encode is not compiled (it stays cantools'), or None: it is."""
+    if message.is_container:
+        return "a container message"
+    if message.is_multiplexed():
+        return "a multiplexed message"
+    taken: dict[tuple[int, int], str] = {}  # (byte, bit from the LSB) -> the signal there
+    try:
+        for sig in message.signals:
+            if sig.is_multiplexer or sig.multiplexer_ids:
+                raise _NotCompiled(f"signal {sig.name}: multiplexed")
+            word, shift = _layout(sig, message.length)
+            _numeric_conversion(sig)
+            if sig.is_float and sig.length not in _FLOAT_PACK:
+                raise _NotCompiled(f"signal {sig.name}: a {sig.length}-bit float")
+            if sig.length > 64:
+                raise _NotCompiled(f"signal {sig.name}: {sig.length} bits")
+            for k in range(shift, shift + sig.length):
+                at = (k // 8, k % 8) if word == "le" else (message.length - 1 - k // 8, k % 8)
+                if at in taken:
+                    raise _NotCompiled(f"signals {taken[at]} and {sig.name} overlap")
+                taken[at] = sig.name
+    except _NotCompiled as exc:
+        return str(exc)
+    return None
+
+
+def _plain_message() -> bool:
+    """python-can's Message is still a class of _MESSAGE_FIELDS slots that __init__, given an ID, its kind, a
+    bytearray and a timestamp, sets to those and its other defaults (so a compiled encode may set them itself)."""
+    if set(getattr(can.Message, "__slots__", ())) - {"__weakref__"} != set(_MESSAGE_FIELDS):
+        return False
+    data = bytearray(b"\x01\x02")
+    made = can.Message(arbitration_id=0x123, is_extended_id=False, data=data, timestamp=1.5)
+    want = (1.5, 0x123, False, False, False, None, False, True, False, False, data, 2)
+    return all(type(getattr(made, k)) is type(v) and getattr(made, k) == v for k, v in zip(_MESSAGE_FIELDS, want)) \
+        and made.data is data
+
+
+def _renamed(exc: Exception, text: str) -> Exception:
+    """An exception of exc's type with `text` for its message; exc itself where that type is not made so."""
+    try:
+        new = type(exc)(text)
+    except Exception:
+        return exc
+    return new if type(new) is type(exc) else exc
+
+
 def _plain_frame() -> bool:
     """DecodedFrame is still a dataclass of _FRAME_FIELDS whose __init__ only sets them (in its __dict__)."""
     return (tuple(f.name for f in dataclasses.fields(DecodedFrame)) == _FRAME_FIELDS
@@ -334,10 +485,32 @@ class RoleCodec:
         except _NotCompiled as exc:
             self.not_compiled = str(exc)
             self._decode_data = self._decode_generic
+        #: why this role's encode is not compiled (it then goes through cantools), or None
+        self.encode_not_compiled: str | None = None
+        try:
+            # the compiled function is the instance's encode itself: a call costs no method frame
+            self.encode = self._compile_encode()  # type: ignore[method-assign]
+        except _NotCompiled as exc:
+            self.encode_not_compiled = str(exc)
 
     def encode(self, values: Mapping[str, float], counter: int | None = None,
                timestamp: float = 0.0) -> can.Message:
-        """Physical field values -> a python-can Message (unlisted signals are 0)."""
+        """Physical field values -> a python-can Message (unlisted signals are 0).
+
+        Each value is divided by the role's scale and clipped to its signal's DBC [min, max]; a field not
+        given, and a signal the role does not map, is 0 (not clipped); with E2E, `counter` (None: 0) is the
+        alive counter and the CRC is made last. For a compiled role (`encode_not_compiled` None) the
+        instance's `encode` is the function compiled for its message, giving the same Message as this one;
+        this is the generic path, cantools' Message.encode. An error names the role, field, signal and value.
+        """
+        return self._encode_checked(values, counter, timestamp)
+
+    def _encode_generic(self, values: Mapping[str, float], counter: int | None = None,
+                        timestamp: float = 0.0) -> can.Message:
+        """The encode through cantools' Message.encode (strict=False: the clip here is the range check).
+
+        What `_compile_encode` gives for the calls it handles; the encode of the others, and of the roles
+        it does not compile."""
         sigs: dict[str, float] = dict.fromkeys(self._signal_names, 0)
         signals = self.spec.signals
         scale = self.spec.scale
@@ -358,6 +531,171 @@ class RoleCodec:
             data[self.crc_byte] = e2e_crc(self.data_id, data, self.crc_byte)
         return can.Message(arbitration_id=self.frame_id, is_extended_id=self.is_extended, data=data,
                            timestamp=timestamp)
+
+    def _encode_checked(self, values: Mapping[str, float], counter: int | None = None,
+                        timestamp: float = 0.0) -> can.Message:
+        """`_encode_generic`; what it raises is raised again as the same type, naming what it failed on."""
+        try:
+            return self._encode_generic(values, counter, timestamp)
+        except Exception as exc:
+            named = _renamed(exc, f"role {self.role!r}: {self._encode_culprit(values, counter)}: "
+                                  f"{type(exc).__name__}: {exc}")
+            if named is exc:
+                raise
+            raise named from exc
+
+    def _encode_culprit(self, values: Mapping[str, float], counter: int | None) -> str:
+        """What `_encode_generic` fails on, found by doing its steps again one value at a time: a key that
+        is not a field of the role, or the field (its signal) whose value does not clip, convert or fit."""
+        signals, scale = self.spec.signals, self.spec.scale
+        try:
+            items = list(values.items())
+        except Exception:
+            return f"values of type {type(values).__name__}, not a mapping of field to value"
+        sigs: dict[str, object] = dict.fromkeys(self._signal_names, 0)
+        for f, v in items:
+            try:
+                sig = signals[f]
+            except Exception:
+                return f"no field {f!r} (its fields: {', '.join(signals)})"
+            try:
+                if f in scale:
+                    v = v / scale[f]
+                lo, hi = self._limits[sig]
+                if lo is not None and v < lo:
+                    v = lo
+                elif hi is not None and v > hi:
+                    v = hi
+            except Exception:
+                return f"field {f!r} ({self.name}.{sig}) = {v!r}"
+            sigs[sig] = v
+        if self.e2e:
+            sigs[signals["counter"]] = counter if counter is not None else 0
+        field_of = {s: f for f, s in signals.items()}
+        for sig in self.dbc_message.signals:
+            if sig.is_multiplexer or sig.multiplexer_ids:
+                continue  # a multiplexed signal does not encode alone
+            try:
+                alone = DbcMessage(self.frame_id, self.name, self.length, [sig], strict=False)
+            except Exception:
+                continue
+            try:
+                alone.encode({sig.name: sigs[sig.name]}, scaling=True, padding=False, strict=False)
+            except Exception:
+                what = f"field {field_of[sig.name]!r} ({self.name}.{sig.name})" if sig.name in field_of \
+                    else f"signal {self.name}.{sig.name}"
+                return f"{what} = {sigs[sig.name]!r}"
+        return f"message {self.name}"
+
+    def _compile_encode(self) -> Callable[..., can.Message]:
+        """`_encode_checked`, compiled: the same Message (the same payload bytes) for a dict of the role's
+        fields, each a float or an int; any other call goes to `_encode_checked` (see "compiled encoding").
+
+        The fields are read with dict.get; one left out takes its 0's bits, and counts, so that the dict's
+        length then says whether it held a key that is not one of them."""
+        msg = self.dbc_message
+        reason = not_compiled_encode_reason(msg)
+        if reason is not None:
+            raise _NotCompiled(reason)
+        spec = self.spec
+        seen: dict[str, str] = {}
+        for f, sig_name in spec.signals.items():
+            if sig_name in seen:  # the generic path keeps the value given last, in the values' order
+                raise _NotCompiled(f"fields {seen[sig_name]} and {f} both map to signal {sig_name}")
+            seen[sig_name] = f
+        e2e = self.e2e
+        if e2e and "counter" not in spec.signals:
+            raise _NotCompiled("E2E on, and no signal whose field is 'counter'")
+        fields = {sig_name: f for f, sig_name in spec.signals.items() if not (e2e and f in ("counter", "crc"))}
+        counter_signal = spec.signals["counter"] if e2e else None
+        src = _Source()
+        src.namespace.update(_M=_MISSING, _Generic=_Generic, _slow=self._encode_checked, _Message=can.Message)
+        src.namespace.update({f"_p{n}": pack for n, pack in _FLOAT_PACK.items()})
+        body = ["if type(values) is not dict:", "    raise _Generic", "n = len(values)"]
+        terms: dict[str, list[str]] = {"le": [], "be": []}
+        base = {"le": 0, "be": 0}  # the bits of the signals always at their 0
+        for i, sig in enumerate(msg.signals):
+            word, shift = _layout(sig, self.length)
+            conv = _numeric_conversion(sig)
+            zero = _zero_bits(sig, self.length)  # 0, as the generic path gives it: converted, not clipped
+            if sig.name == counter_signal:
+                x, lines = "c", self._encode_counter(src, sig, conv, zero)
+            elif sig.name in fields:
+                x, lines = f"x{i}", self._encode_field(src, sig, conv, zero, fields[sig.name], f"x{i}")
+            elif zero is None:
+                raise _NotCompiled(f"signal {sig.name}: 0, its value when not given, does not encode")
+            else:
+                base[word] |= zero << shift
+                continue
+            body += lines
+            terms[word].append(f"({x} << {shift})" if shift else x)
+        body += [f"if n != {len(fields)}:", "    raise _Generic"]
+        n = self.length
+        words = {w: " | ".join([*([f"{base[w]:#x}"] if base[w] or not terms[w] else []), *terms[w]])
+                 for w in ("le", "be")}
+        if not terms["be"] and not base["be"]:
+            payload = f"({words['le']}).to_bytes({n}, 'little')"
+        elif not terms["le"] and not base["le"]:
+            payload = f"({words['be']}).to_bytes({n}, 'big')"
+        else:  # cantools' union of the two: the little-endian word read big-endian, ORed with the other
+            payload = f"(_from_bytes(({words['le']}).to_bytes({n}, 'little'), 'big') | {words['be']}).to_bytes({n}, 'big')"
+        body.append(f"d = bytearray({payload})")
+        if e2e:
+            crc = _CRC_TABLE[_CRC_TABLE[0xFF ^ (self.data_id & 0xFF)] ^ ((self.data_id >> 8) & 0xFF)]
+            chain = str(crc)
+            for k in range(n):
+                if k != self.crc_byte:
+                    chain = f"_T[{chain} ^ d[{k}]]"
+            body.append(f"d[{self.crc_byte}] = {chain} ^ 0xFF")
+        out = ["try:", *(f"    {line}" for line in body), "except Exception:",
+               "    return _slow(values, counter, timestamp)"]
+        if _plain_message():
+            given = {"timestamp": "timestamp", "arbitration_id": repr(self.frame_id),
+                     "is_extended_id": repr(self.is_extended), "data": "d", "dlc": repr(n)}
+            defaults = {"is_remote_frame": "False", "is_error_frame": "False", "channel": "None", "is_fd": "False",
+                        "is_rx": "True", "bitrate_switch": "False", "error_state_indicator": "False"}
+            out += ["m = _new(_Message)", *(f"m.{k} = {given.get(k) or defaults[k]}" for k in _MESSAGE_FIELDS),
+                    "return m"]
+        else:  # can.Message has changed: its own __init__
+            out.append(f"return _Message(arbitration_id={self.frame_id!r}, is_extended_id={self.is_extended!r}, "
+                       "data=d, timestamp=timestamp)")
+        return src.build(f"encode_{_identifier(self.role)}", out, "values, counter=None, timestamp=0.0")
+
+    def _encode_field(self, src: _Source, sig: DbcSignal, conv: BaseConversion, zero: int | None,
+                      field: str, x: str) -> list[str]:
+        """Lines putting the bits of `field`'s value (or of its 0 when it is not given) in `x`."""
+        lines = [f"{x} = values.get({field!r}, _M)", f"if {x} is _M:", "    n += 1",
+                 f"    {x} = {zero:#x}" if zero is not None else "    raise _Generic", "else:"]
+        code = [f"if (t := type({x})) is not float and t is not int:", "    raise _Generic"]
+        if field in self.spec.scale:
+            code.append(f"{x} = {x} / {src.const(self.spec.scale[field])}")
+        lo, hi = self._limits[sig.name]
+        if lo is not None:
+            code += [f"if {x} < {src.const(lo)}:", f"    {x} = {src.const(lo)}"]
+        if hi is not None:
+            code += [f"{'elif' if lo is not None else 'if'} {x} > {src.const(hi)}:", f"    {x} = {src.const(hi)}"]
+        code += _to_raw(src, conv, sig.is_float, x)
+        checked = False
+        if lo is not None and hi is not None and not sig.is_float:
+            # the clip keeps the value in [lo, hi] and each step of the conversion is monotonic: the raw
+            # value lies between those of lo and hi; if both fit the bits, it needs no check
+            try:
+                checked = all(_fits(sig, conv.numeric_scaled_to_raw(v)) for v in (lo, hi))
+            except Exception:
+                checked = False
+        code += _bits_of(sig, x, checked)
+        return lines + [f"    {line}" for line in code]
+
+    def _encode_counter(self, src: _Source, sig: DbcSignal, conv: BaseConversion, zero: int | None) -> list[str]:
+        """Lines putting the bits of the alive counter (None: 0) in `c`: converted, not clipped."""
+        lines = ["if counter is None:", f"    c = {zero:#x}" if zero is not None else "    raise _Generic"]
+        if isinstance(conv, IdentityConversion) and not sig.is_float:  # round() leaves an int as it is
+            lines += ["elif (t := type(counter)) is int:", "    c = counter", "elif t is float:", "    c = round(counter)"]
+        else:
+            lines += ["elif (t := type(counter)) is int or t is float:", "    c = counter",
+                      *(f"    {line}" for line in _to_raw(src, conv, sig.is_float, "c"))]
+        lines += ["else:", "    raise _Generic"]
+        return lines + _bits_of(sig, "c", False)
 
     def decode(self, msg: can.Message) -> DecodedFrame:
         """A received frame -> physical field values, the CRC verdict and any field out of its range.
