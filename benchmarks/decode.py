@@ -22,6 +22,20 @@ On the same frames, side by side in each round (CPU time, fastest round kept):
   from its own compiled function) and a `RunRecord` (series, E2E receivers);
   `logger_generic`: the same with the generic decode in the codec;
 - `writer`: `RunLogWriter.write_frame` alone.
+
+The encode path, on the same run's calls (each role's values, counter and timestamp as
+the plant, the ECU and the bench pass them to `RoleCodec.encode`), side by side:
+- `encode`: `RoleCodec.encode`, the function compiled for the role's message
+  (hil/can/codec.py, "compiled encoding"): the clip, the raw values, the alive
+  counter, the CRC and the python-can Message;
+- `encode_generic`: `RoleCodec._encode_generic`, the encode before it was compiled and
+  the path of what is not compiled: the clip, cantools' `Message.encode(strict=False)`,
+  `e2e_crc` and `can.Message(...)`. Checked against `encode` on every call: the same
+  Message, every slot and byte (`encode_mismatches`);
+- `cantools_message_encode`: `Message.encode(signals, strict=False)` alone on the signal
+  values the generic path hands it (clipped, the others 0, the counter; no CRC, no
+  can.Message), and `cantools_encode_message`: `Database.encode_message(frame_id,
+  signals)` with its defaults (strict: the range checks), on the same values.
 """
 
 from __future__ import annotations
@@ -41,7 +55,8 @@ from hil.can.codec import BadFrame, DecodedFrame, FrameCodec, enum_value, load_d
 from hil.can.e2e import AliveCounter
 
 NAME = "decode"
-TITLE = "decode path: frames/s of the bench's decode and logger path vs cantools decode_message"
+TITLE = ("decode path: frames/s of the bench's decode and logger path vs cantools decode_message; "
+         "encode: us per frame of RoleCodec.encode vs its generic path and cantools encode")
 
 SIZES = {"full": {"ticks": 2000, "rounds": 7}, "smoke": {"ticks": 100, "rounds": 1}}
 #: log times start here (a wall-clock-like epoch in s, as real frames have)
@@ -50,8 +65,10 @@ T0 = 1_700_000_000.0
 
 # ---------------------------------------------------------------- the frames of a run
 
-def run_frames(ticks: int, codec: FrameCodec | None = None, t0: float = T0) -> list[can.Message]:
-    """The frames `ticks` ms of a closed IEPB apply / hold / release cycle put on the bus, in bus order."""
+def run_calls(ticks: int, codec: FrameCodec | None = None,
+              t0: float = T0) -> list[tuple[str, dict, int | None, float]]:
+    """The encode calls `ticks` ms of a closed IEPB apply / hold / release cycle make, in bus order:
+    (role, values, counter, timestamp), as the plant, the ECU and the bench pass them to RoleCodec.encode."""
     from hil.plant.base import PlantInput
     from hil.plant.registry import make_plant
 
@@ -63,12 +80,11 @@ def run_frames(ticks: int, codec: FrameCodec | None = None, t0: float = T0) -> l
     modes = {m: enum_value(db, req.name, req.spec.signals["mode"], m) for m in ("APPLY", "HOLD", "RELEASE")}
     states = {m: enum_value(db, st.name, st.spec.signals["state"], m) for m in ("APPLY", "HOLD", "RELEASE")}
     smc = enum_value(db, req.name, req.spec.signals["controller"], "SMC")
+    calls: list[tuple[str, dict, int | None, float]] = []
 
-    def enc(role: str, values: dict, t: float) -> can.Message:
-        rc = codec[role]
-        return rc.encode(values, counters[role].next() if rc.e2e else None, timestamp=t)
+    def enc(role: str, values: dict, t: float) -> None:
+        calls.append((role, values, counters[role].next() if codec[role].e2e else None, t))
 
-    frames: list[can.Message] = []
     mode = "APPLY"
     target = 492.0
     duty = 0.0
@@ -83,21 +99,26 @@ def run_frames(ticks: int, codec: FrameCodec | None = None, t0: float = T0) -> l
         else:
             mode, duty = "RELEASE", (-60.0 if s.shaft_angle > 2.0 else 0.0)
         s = plant.step(PlantInput(duty / 100.0, True), 1e-3)
-        frames.append(enc("sensors", {"angle": s.shaft_angle, "current": s.current}, t))
-        frames.append(enc("force", {"force": s.clamp_force}, t + 20e-6))
+        enc("sensors", {"angle": s.shaft_angle, "current": s.current}, t)
+        enc("force", {"force": s.clamp_force}, t + 20e-6)
         if k % 10 == 0:
-            frames.append(enc("request", {"mode": modes[mode], "target_type": 0, "target": target,
-                                          "controller": smc}, t + 60e-6))
-        frames.append(enc("command", {"duty": duty, "enable": 1}, t + 150e-6))
+            enc("request", {"mode": modes[mode], "target_type": 0, "target": target, "controller": smc}, t + 60e-6)
+        enc("command", {"duty": duty, "enable": 1}, t + 150e-6)
         if k % 10 == 5:
             err = target - s.shaft_angle if mode == "APPLY" else -s.shaft_angle
-            frames.append(enc("status", {"state": states[mode], "fault_code": 0, "active_controller": 1,
-                                         "rejected": 0, "tracking_error": err}, t + 200e-6))
-            frames.append(enc("internals", {"s1": err - 0.03 * s.speed, "s2": 0.5, "i_desired": s.current + 0.5,
-                                            "speed": s.speed}, t + 220e-6))
-            frames.append(enc("truth", {"stage": s.stage, "angle": s.shaft_angle, "force": s.clamp_force,
-                                        "speed": s.speed}, t + 240e-6))
-    return frames
+            enc("status", {"state": states[mode], "fault_code": 0, "active_controller": 1, "rejected": 0,
+                           "tracking_error": err}, t + 200e-6)
+            enc("internals", {"s1": err - 0.03 * s.speed, "s2": 0.5, "i_desired": s.current + 0.5,
+                              "speed": s.speed}, t + 220e-6)
+            enc("truth", {"stage": s.stage, "angle": s.shaft_angle, "force": s.clamp_force, "speed": s.speed},
+                t + 240e-6)
+    return calls
+
+
+def run_frames(ticks: int, codec: FrameCodec | None = None, t0: float = T0) -> list[can.Message]:
+    """The frames `ticks` ms of a closed IEPB apply / hold / release cycle put on the bus, in bus order."""
+    codec = codec or FrameCodec(load_dbc())
+    return [codec[role].encode(values, counter, timestamp=t) for role, values, counter, t in run_calls(ticks, codec, t0)]
 
 
 # ---------------------------------------------------------------- the generic path, and the check
@@ -238,6 +259,80 @@ def time_writer(codec: FrameCodec, frames: Sequence[can.Message], tmp: Path) -> 
         writer.close()
 
 
+# ---------------------------------------------------------------- the encode path
+
+def cantools_signals(codec: FrameCodec, calls: Sequence[tuple[str, dict, int | None, float]]) -> list[tuple]:
+    """Per call, (message, frame ID, the signal values): what `_encode_generic` hands cantools' Message.encode
+    (each field clipped to its DBC range, the signals not given 0, the counter)."""
+    out = []
+    for role, values, counter, _ in calls:
+        rc = codec[role]
+        sigs = dict.fromkeys((s.name for s in rc.dbc_message.signals), 0)
+        for f, v in values.items():
+            sig = rc.spec.signals[f]
+            if f in rc.spec.scale:
+                v = v / rc.spec.scale[f]
+            lo, hi = rc._limits[sig]
+            sigs[sig] = lo if lo is not None and v < lo else hi if hi is not None and v > hi else v
+        if rc.e2e:
+            sigs[rc.spec.signals["counter"]] = counter if counter is not None else 0
+        out.append((rc.dbc_message, rc.frame_id, sigs))
+    return out
+
+
+def _message_fields(m: can.Message) -> list:
+    return [(k, type(getattr(m, k)), getattr(m, k)) for k in can.Message.__slots__ if k != "__weakref__"]
+
+
+def check_encode(codec: FrameCodec, calls: Sequence[tuple[str, dict, int | None, float]]) -> tuple[int, int]:
+    """(calls on which RoleCodec.encode and the generic path give different Messages: any slot, its type, any
+    byte; calls the compiled encode handed to the generic path). The second is counted through the compiled
+    functions' reference to the generic path, swapped for a counting one while this runs."""
+    handed = [0]
+    swapped = {}
+    for rc in codec.by_role.values():
+        if rc.encode_not_compiled is None:
+            namespace = rc.encode.__globals__
+            swapped[id(namespace)] = (namespace, namespace["_slow"])
+
+            def counting(*args, _slow=namespace["_slow"]):
+                handed[0] += 1
+                return _slow(*args)
+
+            namespace["_slow"] = counting
+    try:
+        bad = 0
+        for role, values, counter, t in calls:
+            rc = codec[role]
+            bad += _message_fields(rc.encode(values, counter, t)) != _message_fields(rc._encode_generic(values, counter, t))
+    finally:
+        for namespace, slow in swapped.values():
+            namespace["_slow"] = slow
+    return bad, handed[0]
+
+
+def time_encode(fns: Sequence[tuple[Callable, dict, int | None, float]]) -> float:
+    t0 = time.process_time()
+    for encode, values, counter, t in fns:
+        encode(values, counter, t)
+    return time.process_time() - t0
+
+
+def time_cantools_message_encode(signals: Sequence[tuple]) -> float:
+    t0 = time.process_time()
+    for message, _, sigs in signals:
+        message.encode(sigs, scaling=True, padding=False, strict=False)
+    return time.process_time() - t0
+
+
+def time_cantools_encode_message(db, signals: Sequence[tuple]) -> float:
+    encode = db.encode_message
+    t0 = time.process_time()
+    for _, frame_id, sigs in signals:
+        encode(frame_id, sigs)
+    return time.process_time() - t0
+
+
 def best_of(rounds: int, fns: dict[str, Callable[[], float]]) -> dict[str, float]:
     """Each fn once per round, side by side; per key its fastest round [s]."""
     best = {k: math.inf for k in fns}
@@ -253,10 +348,15 @@ def run(size: str) -> Result:
     cfg = SIZES[size]
     r = Result(NAME, TITLE, size)
     codec = FrameCodec(load_dbc())
-    frames = run_frames(cfg["ticks"], codec)
+    calls = run_calls(cfg["ticks"], codec)
+    frames = [codec[role].encode(values, counter, timestamp=t) for role, values, counter, t in calls]
     n = len(frames)
     generic = GenericDecoder(codec)
     mismatches = check_codec(codec, frames)
+    encode_mismatches, encode_handed = check_encode(codec, calls)
+    compiled_calls = [(codec[role].encode, values, counter, t) for role, values, counter, t in calls]
+    generic_calls = [(codec[role]._encode_generic, values, counter, t) for role, values, counter, t in calls]
+    signals = cantools_signals(codec, calls)
     with tempfile.TemporaryDirectory(prefix="bench-decode-") as tmp:
         best = best_of(cfg["rounds"], {
             "cantools": lambda: time_cantools(codec.db, frames),
@@ -265,6 +365,10 @@ def run(size: str) -> Result:
             "writer": lambda: time_writer(codec, frames, Path(tmp)),
             "logger": lambda: time_logger(codec, frames, Path(tmp)),
             "logger_generic": lambda: time_logger(codec, frames, Path(tmp), _GenericCodec(codec)),
+            "encode": lambda: time_encode(compiled_calls),
+            "encode_generic": lambda: time_encode(generic_calls),
+            "cantools_message_encode": lambda: time_cantools_message_encode(signals),
+            "cantools_encode_message": lambda: time_cantools_encode_message(codec.db, signals),
         })
     rate = {k: n / v for k, v in best.items()}
     not_compiled = {role: rc.not_compiled for role, rc in codec.by_role.items() if rc.not_compiled}
@@ -288,7 +392,28 @@ def run(size: str) -> Result:
     r.add("writer_fps", rate["writer"], "frames/s", "RunLogWriter.write_frame alone (its own decode), finished")
     # the bench's bus carries 3,400 frames/s; a 1 Mbit/s bus full of 8-byte frames ~7,400
     r.add("logger_headroom_full_bus", rate["logger"] / 7400.0, "x", "logger frames/s over a full 1 Mbit/s bus")
+    us = {k: 1e6 / rate[k] for k in ("encode", "encode_generic", "cantools_message_encode", "cantools_encode_message")}
+    r.add("encode_us_per_frame", us["encode"], "us", "RoleCodec.encode: the compiled encode, Message included")
+    r.add("encode_generic_us_per_frame", us["encode_generic"], "us",
+          "RoleCodec._encode_generic: clip + cantools Message.encode + e2e_crc + can.Message (the encode before)")
+    r.add("cantools_message_encode_us_per_frame", us["cantools_message_encode"], "us",
+          "Message.encode(signals, strict=False) alone, on the values the generic path hands it (no CRC, no Message)")
+    r.add("cantools_encode_message_us_per_frame", us["cantools_encode_message"], "us",
+          "Database.encode_message(frame_id, signals), strict (range checks), on the same values")
+    r.add("encode_vs_generic", us["encode_generic"] / us["encode"], "x", "generic / compiled encode CPU per frame")
+    r.add("encode_vs_cantools", us["cantools_message_encode"] / us["encode"], "x",
+          "cantools Message.encode alone / the whole compiled encode, CPU per frame")
+    r.add("encode_mismatches", encode_mismatches, "frames",
+          f"of {n} encode calls where the compiled encode and the generic path give different Messages "
+          "(every slot, its type, every byte)")
+    r.add("encode_handed_to_generic", encode_handed, "calls",
+          f"of {n} encode calls the compiled encode handed to the generic path (a value it does not handle)")
+    encode_not_compiled = {role: rc.encode_not_compiled for role, rc in codec.by_role.items() if rc.encode_not_compiled}
+    r.add("encode_not_compiled", len(encode_not_compiled), "roles",
+          "roles whose encode is the generic path" + (f": {encode_not_compiled}" if encode_not_compiled else ""))
     r.target("codec_vs_cantools", ">=", 1.0, "x")
+    r.target("encode_mismatches", "==", 0.0, "frames")
+    r.target("encode_vs_cantools", ">=", 1.0, "x")
     r.target("logger_headroom_full_bus", ">=", 1.0, "x")
     r.target("codec_mismatches", "==", 0.0, "frames")
     r.notes.append(f"{n} frames ({cfg['ticks']} ms of an IEPB apply/hold/release run, 7 messages); "
