@@ -53,7 +53,9 @@ def _pct(a: np.ndarray, q: float) -> float:
     return float(np.percentile(a, q)) if a.size else math.nan
 
 
-def one_run(duration: float, bus: str) -> dict[str, float]:
+def one_run(duration: float, bus: str, chain_cpu: int | None = None) -> dict[str, float]:
+    """One real-time run; chain_cpu as `hil run --chain-cpu` (None: auto, -1: off)."""
+    from hil.affinity import place_process, plan
     from hil.bench.runner import BenchRun, RunOptions
     from hil.can.bus import BusSpec
     from hil.can.embedded import start_embedded_bus_process
@@ -65,6 +67,9 @@ def one_run(duration: float, bus: str) -> dict[str, float]:
     if bus == "embedded":
         server = start_embedded_bus_process()
         spec = server.spec
+        placement = plan(chain_cpu)
+        if placement is not None:  # as hil run places the embedded bus it starts itself
+            place_process(server.pid, placement.chain)
     else:
         spec = BusSpec("socketcan", "vcan0")
     out: dict[str, float] = {}
@@ -73,7 +78,8 @@ def one_run(duration: float, bus: str) -> dict[str, float]:
             log = Path(tmp) / "run.mcap"
             cpu0, wall0 = time.process_time(), time.perf_counter()
             srv0 = _cpu_s(server.pid) if server else math.nan
-            res = BenchRun(p, RunOptions(out_dir=Path(tmp), log_path=log, live=False, bus=spec)).run()
+            res = BenchRun(p, RunOptions(out_dir=Path(tmp), log_path=log, live=False, bus=spec,
+                                         chain_cpu=chain_cpu)).run()
             wall = time.perf_counter() - wall0
             out["bench_cpu"] = (time.process_time() - cpu0) / wall
             if server is not None:
@@ -142,4 +148,13 @@ def run(size: str) -> Result:
         r.target(pre + "latency_p99", "<=", 1e-3, "s")
     if len(buses) == 1:
         r.notes.append("no vcan0 on this machine: the embedded bus only")
+    # side by side: the same run with the processes left to the OS (--chain-cpu off), a third as long
+    f = one_run(max(0.6, duration / 3), "embedded", chain_cpu=-1)
+    if "error_text" in f:
+        r.notes.append(f"unplaced: the run reported: {f.pop('error_text')}")
+    for k in ("plant_jitter_p99", "plant_jitter_max", "latency_p50", "latency_p99", "latency_max"):
+        r.add("unplaced_" + k, f[k], "s", "the same, --chain-cpu off")
+    r.add("unplaced_missed_cycles", f["missed_cycles"], "", f"of {f['cycles']:.0f} cycles")
+    r.notes.append("the 60 s run has the plant, the ECU and the bus server on one CPU and the bench on the other "
+                   "(hil run's default, hil.affinity); unplaced_* is a 20 s run with --chain-cpu off")
     return r

@@ -104,7 +104,8 @@ class RunOptions:
     log_path: Path | None = None
     #: file paths in the profile may point outside its folder (the children load it the same way)
     allow_outside_paths: bool = False
-    #: lockstep: the CPU the plant, ECU and embedded bus share (hil.affinity); None: picked by cpu_slot; -1: off
+    #: the CPU the plant, ECU and embedded bus share (hil.affinity); None: picked by cpu_slot where the bench
+    #: runs both its plant and its ECU; -1: off
     chain_cpu: int | None = None
     #: a suite's job number, so that jobs side by side get different CPUs
     cpu_slot: int = 0
@@ -516,8 +517,10 @@ class BenchRun:
             self.console.print(f"[yellow]warning:[/] the DBC's periodic frames need {load:.0%} of "
                                f"{p.station.bitrate / 1e6:g} Mbit/s (worst case), above the 50 % budget")
         spec = o.bus or default_bus_spec()
-        # lockstep: placed unless told not to; real time: only on a CPU the user named
-        placed = o.lockstep or (o.chain_cpu is not None and o.chain_cpu >= 0)
+        # placed where the bench runs the whole relay (its own plant and ECU: always in lockstep), or on the
+        # CPU the user named; never with --chain-cpu off
+        relay = o.ecu == "internal" and o.plant == "internal"
+        placed = (o.chain_cpu is None and relay) or (o.chain_cpu is not None and o.chain_cpu >= 0)
         self.placement: Placement | None = plan(o.chain_cpu, o.cpu_slot) if placed else None
         if spec is None:
             from hil.can.embedded import start_embedded_bus_process

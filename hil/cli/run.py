@@ -30,7 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--chain-cpu", default="auto", metavar="auto|off|N",
                    help="the CPU the plant, the ECU and the embedded bus share, the bench's logger on the "
                         "others (a wake-up across CPUs costs more than a lockstep tick's work); default auto: "
-                        "in lockstep the last CPU this process may use, in real time none; off: leave it to the OS")
+                        "the last CPU this process may use where the bench runs both the plant and the ECU; "
+                        "off: leave it to the OS")
     p.add_argument("--log", type=Path, default=None, metavar="FILE",
                    help="write the MCAP log to FILE (default: OUT/<profile>_<date>-<time>.mcap)")
     p.add_argument("--allow-outside-paths", action="store_true",
