@@ -442,3 +442,25 @@ def test_a_killed_suite_leaves_no_run_behind(tmp_path):
     assert not [c for p, c in seen.items() if _alive(p, c)]
     verdict, why = read_verdict(out / "cases" / "long.mcap")
     assert verdict is not None and verdict["outcome"] == "ABORTED", why
+
+
+def test_jobs_side_by_side_get_their_chains_on_different_cpus(tmp_path, monkeypatch):
+    from hil import affinity
+    from hil.bench.suite import SuiteOptions, SuiteRun
+
+    monkeypatch.setattr(affinity, "allowed_cpus", lambda: [0, 1])
+    s = load_suite(write_suite(tmp_path, f"""
+        [suite]
+        name = "two"
+        [[cases]]
+        profile = "{IEPB}"
+        """))
+    run = SuiteRun(s, SuiteOptions(out_dir=tmp_path / "out", jobs=2))
+    case = s.cases[0]
+    cpus = []
+    for slot in (0, 1, 2):
+        argv = run.argv(case, tmp_path / "x.mcap", [], slot)
+        cpus.append(argv[argv.index("--chain-cpu") + 1])
+    assert cpus == ["1", "0", "1"]
+    monkeypatch.setattr(affinity, "allowed_cpus", lambda: [0])
+    assert "--chain-cpu" not in run.argv(case, tmp_path / "x.mcap", [], 0)  # one CPU: nothing to place

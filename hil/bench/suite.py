@@ -578,9 +578,9 @@ class SuiteRun:
                 "--log", str(log), "--out", str(self.cases_dir)]
         if self.o.lockstep:
             argv.append("--lockstep")
-            placement = plan(slot=slot)  # jobs side by side: their chains on different CPUs (hil.affinity)
-            if placement is not None:
-                argv += ["--chain-cpu", str(min(placement.chain))]
+        placement = plan(slot=slot)  # jobs side by side: their chains on different CPUs (hil.affinity)
+        if placement is not None:
+            argv += ["--chain-cpu", str(min(placement.chain))]
         for item in case.overrides:
             argv += ["--set", item]
         return argv + list(bus_argv)  # last: --bus-kwargs takes several values
