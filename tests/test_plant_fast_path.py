@@ -147,6 +147,28 @@ def test_iepb_random_commands_frame_lengths_and_parameters(params):
     assert stages == {int(s) for s in Stage} and handovers > 0
 
 
+
+def test_iepb_a_current_the_drive_pulls_back_into_the_band():
+    """Standing with the current beyond the static band while the duty pulls it back: braking into
+    the retracted stop, and a reverse pulse that stops the shaft in the clamp; the sequences that once
+    froze the current (the slip from rest reversed at once, with no progress)."""
+    p = iepb_pair()
+    p.run(FULL, 20)
+    p.run(BACK, 20)
+    p.run(PlantInput(-0.12, True), 100)     # runs into the stop with a braking current, stands there
+    assert p.fast.state.shaft_angle == p.params.end_stop_angle and p.fast._stuck
+    p.run(FULL, 30)
+    assert p.fast.state.speed > 500.0
+    q = iepb_pair()
+    q.run(FULL, 300)
+    q.run(BACK, 149, 1e-4)                  # a 14.9 ms pulse: stops at 287 rad with the current below the band
+    q.run(PlantInput(-0.03, True), 10)
+    assert q.fast.state.speed == 0.0 and q.fast._stuck and q.fast.state.stage == Stage.CLAMPING
+    q.run(FULL, 10)
+    assert q.fast.state.speed > 50.0
+    for pair in (p, q):
+        assert any(k == n for k, n in pair.fast_runs) and any(0 < k < n for k, n in pair.fast_runs)
+
 def test_fixewb_apply_hold_reverse_end_stops_and_open_bridge():
     p = fixewb_pair()
     p.run(FULL, 15)                        # breakaway, gap travel

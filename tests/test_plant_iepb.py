@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from pathlib import Path
@@ -377,3 +378,173 @@ def test_random_schedules_converge_at_1ms(schedule):
                 b = fine.step(u, DT / 50)
             worst = max(worst, abs(a.shaft_angle - b.shaft_angle))
     assert worst < 2e-3
+
+
+# -- standing: the band's edges, the retracted stop, a current the drive pulls back -------------------------
+BACK = PlantInput(-1.0, True)
+
+
+def _standing(th: float, i: float, fast_path: bool, *, stuck: bool = True, d: int = 1) -> IepbPlant:
+    plant = IepbPlant()
+    plant.fast_path = fast_path
+    plant._th, plant._i, plant._w, plant._stuck, plant._dir, plant._state = th, i, 0.0, stuck, d, None
+    return plant
+
+
+def _edge(plant: IepbPlant, side: int) -> float:
+    """The current on the static band's edge on side `side` (+1 forward, -1 backward) [A], as the plant aims at it."""
+    force = plant.screw.force_per_rad * (plant.state.shaft_angle - plant.params.gap_angle)
+    tq = force * plant.screw.torque_per_newton_fwd + plant.params.motor_static if side > 0 else \
+        force * plant.screw.torque_per_newton_bwd - plant.params.motor_static
+    return tq / plant.params.torque_constant
+
+
+@pytest.mark.parametrize("fast_path", [True, False])
+@pytest.mark.parametrize("stuck", [True, False], ids=["standing", "just-unstuck"])
+@pytest.mark.parametrize("th, side, duty", [(300.0, -1, 0.1), (300.0, -1, -0.1), (353.5, 1, 0.3), (353.5, 1, 0.0)])
+def test_a_current_on_the_band_edge_is_inside_the_band(th, side, duty, stuck, fast_path):
+    """Clamped and standing, the current exactly on an edge of the holding band, the drive pulling it
+    inwards: the shaft stays, the current follows its exponential and the electrical energy is its
+    integral. Compared as torques, km * (edge / km) rounds beyond the edge (6.9e-18 N m below the
+    -4.94 A edge at 300 rad, 1.4e-17 above the +10.2 A one at 353.5 rad): the current counted as
+    beyond the band, and each slip from rest reversed at once with no progress. Standing, the 16-segment
+    guard stepped the current but booked no energy (4-7 % of it lost); just unstuck (as the stuck
+    segment leaves it at an edge crossing), the current stayed frozen on the edge, 0 J booked."""
+    plant = _standing(th, 0.0, fast_path)
+    i0 = _edge(plant, side)
+    plant = _standing(th, i0, fast_path, stuck=stuck, d=side)
+    p, m = plant.params, plant.motor
+    u = duty * p.supply_voltage
+    for k in range(1, 6):
+        s = plant.step(PlantInput(duty, True), DT)
+        assert s.shaft_angle == th and s.speed == 0.0 and s.extra["standstill"] == 1.0
+        assert s.current == pytest.approx(m.current_at(i0, u, 0.0, k * DT), rel=1e-9, abs=1e-12)
+    i_inf, t = u / p.resistance, 5 * DT
+    energy = u * (i_inf * t + (i0 - i_inf) * m.tau_e * (1.0 - math.exp(-t / m.tau_e)))
+    assert s.extra["electrical_energy"] == pytest.approx(energy, rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.parametrize("fast_path", [True, False])
+def test_braking_into_the_retracted_stop_the_current_goes_on_to_u_over_ra(fast_path):
+    """Released at full reverse duty, then a weak reverse duty (-12 %): the shaft runs into the stop
+    at 155 rad/s with a braking current of +0.23 A, beyond breakaway (+0.15 A) but pulled back to
+    -3.1 A. Standing at the stop the current follows its exponential there; forward duty then breaks
+    it away. A slip off the stop would reverse within microseconds, and the integrator once found that
+    reversal at 0 s in every segment: the current frozen at +0.22 A for good, U / Ra never reached."""
+    plant = IepbPlant()
+    plant.fast_path = fast_path
+    p, stop = plant.params, plant.params.end_stop_angle
+    for _ in range(20):
+        plant.step(FULL, DT)
+    for _ in range(20):
+        plant.step(BACK, DT)
+    weak = PlantInput(-0.12, True)
+    at_stop, arriving = [], None
+    for _ in range(100):
+        s = plant.step(weak, DT)
+        if s.shaft_angle == stop:
+            at_stop.append(s.current)
+        else:
+            arriving = s
+    assert len(at_stop) > 30 and arriving.speed < -100.0            # it got there fast, still braking:
+    assert arriving.current > p.motor_static / p.torque_constant    # the torque beyond breakaway
+    assert s.speed == 0.0 and s.current == pytest.approx(-0.12 * p.supply_voltage / p.resistance, rel=1e-6)
+    assert len(set(at_stop[:10])) == 10                             # not frozen
+    for _ in range(10):
+        s = plant.step(FULL, DT)
+    assert s.shaft_angle > stop + 1.0 and s.speed > 100.0
+
+
+@pytest.fixture(scope="module")
+def clamped_then_reversing():
+    """300 ms at full duty (~287 rad, ~7.3 kN), then 14 ms of full reverse: still moving forward."""
+    plant = IepbPlant()
+    for _ in range(300):
+        plant.step(FULL, DT)
+    for _ in range(140):
+        plant.step(BACK, DT / 10)
+    assert plant.state.speed > 0.0
+    return plant
+
+
+@pytest.mark.parametrize("fast_path", [True, False])
+@pytest.mark.parametrize("pulse, duty", [(148, -0.12), (149, -0.01), (149, -0.03), (150, -0.03)])
+def test_a_reverse_pulse_that_stops_the_shaft_does_not_freeze_it(clamped_then_reversing, pulse, duty, fast_path):
+    """A full reverse pulse of 14.8-15 ms, then a weak reverse duty: the shaft stops in the clamp with
+    the current still below the band's low edge (e.g. -6.3 A < -4.9 A at 287 rad) while the duty
+    pulls it back (to -0.8 A). It holds (the screw self-locks), the current settles on U / Ra, and
+    full duty then drives the shaft on. The integrator once froze it there for good: the current at
+    -6.31 A, the shaft standing even at full forward duty."""
+    plant = copy.deepcopy(clamped_then_reversing)
+    plant.fast_path = fast_path
+    p = plant.params
+    for _ in range(pulse - 140):
+        plant.step(BACK, DT / 10)
+    for _ in range(10):
+        s0 = plant.step(PlantInput(duty, True), DT)
+    assert s0.speed == 0.0 and s0.stage == Stage.CLAMPING
+    assert s0.current == pytest.approx(duty * p.supply_voltage / p.resistance, rel=1e-6)
+    currents = []
+    for _ in range(10):
+        s = plant.step(FULL, DT)
+        currents.append(s.current)
+    assert len(set(currents)) == len(currents)
+    assert s.shaft_angle - s0.shaft_angle > 0.5 and s.speed > 50.0
+
+
+@pytest.mark.parametrize("fast_path", [True, False])
+def test_full_reverse_into_the_stop_then_a_short_then_full_duty(fast_path):
+    """Pressed into the retracted stop at full reverse (the stop takes any torque into it: the current
+    goes on to the stall current), shorted (it dies out), then full forward: standing, the current
+    follows its exponential frame by frame, it is never frozen, and the shaft breaks away within the
+    frame the torque passes breakaway (0.15 A), then moves as from rest."""
+    plant = IepbPlant()
+    plant.fast_path = fast_path
+    p, m, stop = plant.params, plant.motor, plant.params.end_stop_angle
+    for _ in range(30):
+        plant.step(FULL, DT)
+    s = plant.state
+    for cmd, frames in ((BACK, 80), (SHORT, 10)):
+        u = cmd.duty * p.supply_voltage
+        for _ in range(frames):
+            i_prev, standing = s.current, s.shaft_angle == stop
+            s = plant.step(cmd, DT)
+            if standing:
+                assert s.shaft_angle == stop and s.speed == 0.0
+                assert s.current == pytest.approx(m.current_at(i_prev, u, 0.0, DT), rel=1e-9, abs=1e-12)
+                assert s.current != i_prev or abs(s.current - u / p.resistance) < 1e-12
+        assert s.shaft_angle == stop
+        if cmd is BACK:
+            assert s.current == pytest.approx(-plant.stall_current(), rel=1e-9)
+    assert abs(s.current) < 1e-12
+    fresh = IepbPlant()                                 # the same shaft from rest at the stop
+    fresh.fast_path = fast_path
+    fresh._th = stop
+    for _ in range(20):
+        s, r = plant.step(FULL, DT), fresh.step(FULL, DT)
+    assert s.shaft_angle > stop + 5.0 and s.stage == Stage.GAP_TRAVEL
+    assert s.shaft_angle == pytest.approx(r.shaft_angle, abs=1e-6)   # no memory of the stop or the short
+    assert s.current == pytest.approx(r.current, abs=1e-6)
+
+
+@pytest.mark.parametrize("fast_path", [True, False])
+@pytest.mark.parametrize("start", ["stop", "gap"])
+def test_the_standing_shaft_stays_while_the_torque_is_inside_the_static_band(start, fast_path):
+    """Unloaded (at the stop, in the gap) the shaft stands while km U / Ra < motor_static (0.58 % duty),
+    the current settling on U / Ra; pressed into the stop, any reverse duty holds it; just above
+    breakaway it moves forward."""
+    p = IepbParams()
+    edge_duty = p.motor_static / p.torque_constant * p.resistance / p.supply_voltage
+    th = p.end_stop_angle if start == "stop" else 20.0
+    plant = _standing(th, 0.0, fast_path)
+    duties = [0.0, 0.8 * edge_duty, -0.8 * edge_duty] + ([-0.3, -1.0] if start == "stop" else [])
+    for duty in duties:
+        for _ in range(10):
+            s = plant.step(PlantInput(duty, True), DT)
+        assert s.shaft_angle == th and s.speed == 0.0 and s.extra["standstill"] == 1.0, duty
+        assert s.current == pytest.approx(duty * p.supply_voltage / p.resistance, rel=1e-6, abs=1e-9), duty
+    for _ in range(10):
+        plant.step(SHORT, DT)
+    for _ in range(10):
+        s = plant.step(PlantInput(1.2 * edge_duty, True), DT)
+    assert s.shaft_angle > th and s.speed > 0.0

@@ -12,7 +12,10 @@ substep the shaft is either
   the segment at the zero crossing and sticks the shaft;
 - stuck (stiction / screw self-locking): the speed is 0, the current follows its
   exact exponential, and the segment ends at the instant the motor torque leaves
-  the band the screw and the motor's static friction can hold;
+  the band the screw and the motor's static friction can hold (at the retracted end
+  stop the band is open below: the stop takes any torque into it, and the current
+  goes on to the stall current); a slip from rest that the drive, already pulling
+  the current back into the band, would reverse at once stays standing instead;
 - coasting on an open bridge with no current: mechanical exponential only.
 So events inside a frame are resolved in time instead of being rounded to the frame.
 
@@ -363,24 +366,30 @@ class IepbPlant(Plant):
         return fr if d > 0 else -fr
 
     def _band(self) -> tuple[float, float]:
-        """Motor torque range that leaves the stuck shaft standing [N m]."""
+        """Motor current range that leaves the stuck shaft standing [A] (the torque band / km).
+
+        Kept in current units: compared as torques, km * (edge / km) can round beyond the edge
+        (6.9e-18 N m below it at the -4.94 A edge at 300 rad), and a current put on the edge
+        counted as beyond it. At the retracted end stop the band is open below."""
         excess = self._th - self._gap
         force = self._kf * excess if excess > 0.0 else 0.0
-        lo = force * self._cb - self._ts
-        hi = force * self._cf + self._ts
+        km = self._km
+        lo = (force * self._cb - self._ts) / km
+        hi = (force * self._cf + self._ts) / km
         if self._th <= self._stop + 1e-9:
             lo = -math.inf
         return lo, hi
 
     # -- segments ---------------------------------------------------------------------------
     def _stuck_segment(self, rem: float, volts: float | None, open_bridge: bool) -> float:
+        """Standing: the current follows its exponential (speed 0) until it leaves the band
+        `_band` gives, or the freewheeling current dies out. Returns the time left in the substep."""
         lo, hi = self._band()
         i0 = self._i
-        tq = self._km * i0
-        if tq > hi:
+        if i0 > hi:
             self._stuck, self._dir = False, 1
             return rem
-        if tq < lo:
+        if i0 < lo:
             self._stuck, self._dir = False, -1
             return rem
         if volts is None:  # open bridge, no current: nothing drives the shaft
@@ -388,21 +397,47 @@ class IepbPlant(Plant):
         m = self.motor
         i_inf = volts / m.resistance
         # the current heads for i_inf: find when it crosses a band edge (or 0 on an open bridge)
-        t_f = m.time_to_current(i0, volts, 0.0, hi / self._km) if self._km * i_inf > hi else math.inf
-        t_b = m.time_to_current(i0, volts, 0.0, lo / self._km) if self._km * i_inf < lo else math.inf
+        t_f = m.time_to_current(i0, volts, 0.0, hi) if i_inf > hi else math.inf
+        t_b = m.time_to_current(i0, volts, 0.0, lo) if i_inf < lo else math.inf
         t_z = m.time_to_current(i0, volts, 0.0, 0.0) if open_bridge else math.inf
         t = min(rem, t_f, t_b, t_z)
         decay = math.exp(-t / m.tau_e)
         self._i = i_inf + (i0 - i_inf) * decay
         self._energy += volts * (i_inf * t + (i0 - i_inf) * m.tau_e * (1.0 - decay))
         if t == t_f and t < rem:
-            self._i = hi / self._km
+            self._i = hi
             self._stuck, self._dir = False, 1
         elif t == t_b and t < rem:
-            self._i = lo / self._km
+            self._i = lo
             self._stuck, self._dir = False, -1
         elif t == t_z and t < rem:
             self._i = 0.0
+        return rem - t
+
+    def _pulled_back(self, rem: float, volts: float, d: int, open_bridge: bool) -> float:
+        """A slip from rest that reverses within its segment: stay standing, the current following
+        its exponential back to the band's edge (put on it: inside the band from there).
+
+        The current is beyond the band on side d while the drive already pulls it back (a braking
+        current as the shaft runs into the retracted stop, a weak reverse duty after a reverse pulse
+        stopped the shaft in the clamp): the shaft would slip only for the microseconds until the
+        current crosses the edge, a motion far below the sensors' resolution. The zero-crossing
+        search, starting at rest, finds that reversal at 0 s, so the slip made no progress, in every
+        segment. When the substep began standing, the 16-segment guard then stepped the current but
+        booked no energy; when it began with a move (the shaft stopping or reaching the stop), the
+        guard ended unstuck and the current stayed frozen for good (-6.31 A at 287 rad, the shaft
+        standing even at full forward duty). Returns the time left in the substep."""
+        m = self.motor
+        lo, hi = self._band()
+        edge = hi if d > 0 else lo
+        i0 = self._i
+        i_inf = volts / m.resistance
+        t_z = m.time_to_current(i0, volts, 0.0, 0.0) if open_bridge else math.inf
+        t = min(rem, m.time_to_current(i0, volts, 0.0, edge), t_z)
+        decay = math.exp(-t / m.tau_e)
+        self._energy += volts * (i_inf * t + (i0 - i_inf) * m.tau_e * (1.0 - decay))
+        self._i = i_inf + (i0 - i_inf) * decay if t == rem else 0.0 if t == t_z else edge
+        self._w, self._stuck = 0.0, True
         return rem - t
 
     def _apply(self, z: Zoh, i0: float, w0: float, volts: float, tq: float) -> tuple[float, float, float, float]:
@@ -436,6 +471,8 @@ class IepbPlant(Plant):
                 self._th = th0 + dth
                 self._i = i1
                 self._energy += volts * dq
+            elif w0 == 0.0:  # a slip from rest that reverses at once: no progress, stand instead
+                return self._pulled_back(rem, volts, d, open_bridge)
             self._w = 0.0
             self._stuck = True
             return rem - seg0
