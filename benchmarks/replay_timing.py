@@ -105,18 +105,31 @@ def run(size: str) -> Result:
         _hil("export", str(log), "--format", "asc", "-o", str(asc))
         logged = _frames_of_log(log)
         r.add("frames", len(logged), "", f"{duration:g} s of an iepb_smc_492 lockstep run")
+        players = {
+            "hil_replay": lambda url: [sys.executable, "-m", "hil.cli.main", "replay", str(log), "--bus",
+                                       f"remote:{url}"],
+            "can_player": lambda url: [sys.executable, "-m", "can.player", "-i", "remote", "-c", url, str(asc)],
+        }
+        # two rounds, in the order hil, player, player, hil, so that both see the same machine; each player's
+        # figures are from its round with the lower p99 (a machine stall in one capture moves p99 3x)
+        order = ["hil_replay", "can_player"] if size == "smoke" else ["hil_replay", "can_player", "can_player",
+                                                                        "hil_replay"]
+        best: dict[str, tuple[np.ndarray, float]] = {}
+        captured: dict[str, int] = {}
         with start_embedded_bus_process() as bus:
             url = bus.spec.channel
-            cap_hil = tmp_path / "hil.log"
-            _capture(url, cap_hil, [sys.executable, "-m", "hil.cli.main", "replay", str(log), "--bus",
-                                    f"remote:{url}"], timeout=duration * 5 + 60)
-            cap_player = tmp_path / "player.log"
-            _capture(url, cap_player, [sys.executable, "-m", "can.player", "-i", "remote", "-c", url, str(asc)],
-                     timeout=duration * 5 + 60)
-        for tag, cap in (("hil_replay", cap_hil), ("can_player", cap_player)):
-            got = _frames_of_capture(cap)
-            e = interval_errors(logged, got)
-            r.add(f"{tag}_captured", len(got), "", f"of {len(logged)} frames")
+            for k, tag in enumerate(order):
+                cap = tmp_path / f"{tag}_{k}.log"
+                _capture(url, cap, players[tag](url), timeout=duration * 5 + 60)
+                got = _frames_of_capture(cap)
+                captured[tag] = min(captured.get(tag, len(got)), len(got))  # every round must capture all
+                e = interval_errors(logged, got)
+                p99 = float(np.percentile(e, 99)) if e.size else math.inf
+                if tag not in best or p99 < best[tag][1]:
+                    best[tag] = (e, p99)
+        for tag in players:
+            e = best[tag][0]
+            r.add(f"{tag}_captured", captured[tag], "", f"of {len(logged)} frames, fewest of the rounds")
             for q in (50, 99):
                 r.add(f"{tag}_err_p{q}", float(np.percentile(e, q)) if e.size else math.nan, "s")
             r.add(f"{tag}_err_max", float(e.max()) if e.size else math.nan, "s")
@@ -124,7 +137,8 @@ def run(size: str) -> Result:
         r.add("p99_hil_over_player", a / b if b > 0 else math.nan, "x", "< 1: hil replay keeps time better")
         r.target("hil_replay_captured", ">=", len(logged))
         r.target("p99_hil_over_player", "<=", 1.0, "x")
-    r.notes.append("both send on an absolute schedule (start + logged offset); hil replay sleeps to 0.5 ms "
-                   "before each deadline and spins the rest, can.player (MessageSync) only sleeps, and not at all "
-                   "for less than 0.1 ms, so its sends land by the sleep's granularity")
+    r.notes.append("both send on an absolute schedule (start + logged offset); hil replay sleeps to 0.1 ms "
+                   "before each deadline and spins the rest, and sends the frames due at one instant in one write; "
+                   "can.player (MessageSync) only sleeps, and not at all for less than 0.1 ms, so its sends land "
+                   "by the sleep's granularity")
     return r

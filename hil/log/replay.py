@@ -35,6 +35,7 @@ from pathlib import Path
 
 import can
 
+from hil.can.remote import batch
 from hil.errors import HilTimeout, InputError, LogError
 
 SENDERS = ("ecu", "plant", "bench")
@@ -165,6 +166,18 @@ class Player:
                     buf.append(nxt)
             yield buf.popleft()
 
+    @staticmethod
+    def _instants(items: Iterator[tuple[int, can.Message]]) -> Iterator[tuple[int, list[can.Message]]]:
+        """(deadline, frames due then), in order: a lockstep log's tick is 3-5 frames at one instant."""
+        nxt = next(items, None)
+        while nxt is not None:
+            deadline, group = nxt[0], [nxt[1]]
+            nxt = next(items, None)
+            while nxt is not None and nxt[0] == deadline:
+                group.append(nxt[1])
+                nxt = next(items, None)
+            yield deadline, group
+
     def play(self, source: Callable[[int], Iterable[tuple[int, can.Message]]]) -> ReplayStats:
         """`source(origin_ns)` yields (deadline_ns, frame) — e.g. a `replay_frames` over a reader."""
         stats = ReplayStats()
@@ -176,14 +189,16 @@ class Player:
             while not self._stop.is_set():
                 first = last = None
                 n = 0
-                for deadline, msg in self._read_ahead(source(origin)):
+                for deadline, group in self._instants(self._read_ahead(source(origin))):
                     if not self._wait_until(deadline):
                         break
                     achieved = clock()
-                    self.bus.send(msg)
-                    errors.append(achieved - deadline)
-                    stats.frames += 1
-                    n += 1
+                    with batch(self.bus):  # frames due at one instant leave in one write where the bus can
+                        for msg in group:
+                            self.bus.send(msg)
+                    errors.extend([achieved - deadline] * len(group))
+                    stats.frames += len(group)
+                    n += len(group)
                     first = deadline if first is None else first
                     last = deadline
                 stats.passes += 1
