@@ -104,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     console = Console(stderr=True)
     results: list[Result] = []
     started = datetime.now(timezone.utc).isoformat()
+    machine = _machine()  # its load average now, before the first benchmark
     t0 = time.perf_counter()
     for m in mods:
         console.print(f"[bold]{m.NAME}[/]: {m.TITLE} ({size})")
@@ -117,7 +118,6 @@ def main(argv: list[str] | None = None) -> int:
         r.judge()
         results.append(r)
     out = args.out if args.out is not None else (None if args.smoke else HERE / "results.json")
-    machine = _machine()
     machine["load_average_at_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     doc = {"date": started, "wall_s": time.perf_counter() - t0, "size": size, "machine": machine,
            "versions": _versions(), "benchmarks": {r.name: r.as_dict() for r in results}}

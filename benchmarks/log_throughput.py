@@ -13,8 +13,8 @@ bytes per frame, and no frame lost at a full 1 Mbit/s bus load on the embedded b
    starts it), a sender process putting 8-byte frames on it at the rate that fills
    1 Mbit/s (rate = 1e6 / the frames' exact bits on the wire, stuff bits included:
    118 bits, so 8,473/s, more than the ~7,400/s of worst-case 135-bit frames), and in
-   this process the bench's logger (`hil.bench.runner._Logger`, its thread, niced as in
-   a real-time run) receiving them into a `RunLogWriter`. Each frame carries a sequence
+   this process the bench's logger (`hil.bench.runner._Logger`, its thread, at normal
+   priority as in a real-time run) receiving them into a `RunLogWriter`. Each frame carries a sequence
    number; the MCAP file is read back with the plain `mcap` reader and sent, logged,
    lost, duplicated and reordered frames are counted. The logger's lag (receive wall
    time minus the server's timestamp) says whether it kept up live.
