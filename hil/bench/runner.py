@@ -17,6 +17,8 @@ to its end so that the other side's reaction shows (an unexpected death still en
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import importlib.metadata
 import json
 import math
@@ -24,7 +26,7 @@ import os
 import platform
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -146,6 +148,23 @@ def _torque_per_newton(p: Profile) -> float | None:
     params = getattr(make_plant(p.actuator, p.plant.params), "params", None)
     mu, r = getattr(params, "pad_friction", None), getattr(params, "effective_radius", None)
     return 2.0 * mu * r if mu is not None and r is not None else None
+
+
+@contextlib.contextmanager
+def _start_up_frozen() -> Iterator[None]:
+    """The objects made so far (modules, the DBC, the codec) out of the collector's way during the run.
+
+    A full collection of the bench's heap held the GIL for 33 ms on a quiet machine (gc.callbacks, a 10 s
+    real-time run), long enough on a loaded one to stop the bench's requests past the ECU's timeout. The
+    children freeze their start-up the same way (hil.endpoint_main); here the host process (a user's
+    pytest, a suite) gets its heap back as it was afterwards.
+    """
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 #: lockstep: the logger drains the bus this often instead of being woken by every frame (hil.affinity)
@@ -573,7 +592,8 @@ class BenchRun:
                     logger.poll, logger.cpus = LOCKSTEP_POLL, self.placement.bench
                 logger.start()
                 try:
-                    error = self._run_on_bus(bus, spec, logger)
+                    with _start_up_frozen():
+                        error = self._run_on_bus(bus, spec, logger)
                 except KeyboardInterrupt:
                     aborted, error = True, "interrupted (Ctrl-C)"
                 finally:
