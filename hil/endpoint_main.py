@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import sys
 import threading
 from collections.abc import Callable
@@ -85,7 +86,8 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
     finally:
         _ignore_stop_signals()
         close_bus(bus)
-    report(kind, scheduling=sched, **stats)
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    report(kind, scheduling=sched, cpus=cpus, **stats)  # cpus: where it ran (the bench may place it)
     return 0
 
 

@@ -78,3 +78,32 @@ def test_place_this_thread_moves_only_the_calling_thread():
     t.join()
     assert seen["worker"] == {cpu}
     assert os.sched_getaffinity(0) == before
+
+
+@linux_affinity
+@pytest.mark.slow
+@pytest.mark.parametrize("chain_cpu", [None, -1], ids=["auto", "off"])
+def test_a_lockstep_run_places_its_chain_and_says_so_in_the_log(tmp_path, chain_cpu):
+    from pathlib import Path
+
+    from hil.bench.runner import BenchRun, RunOptions
+    from hil.log.reader import RunLogReader
+    from hil.profile import load_profile
+
+    if len(affinity.allowed_cpus()) < 2:
+        pytest.skip("one CPU: nothing to place")
+    root = Path(__file__).resolve().parents[1]
+    p = load_profile(root / "bench_profiles" / "iepb_smc_492.toml", ("duration=0.2 s",))
+    run = BenchRun(p, RunOptions(out_dir=tmp_path, live=False, lockstep=True, chain_cpu=chain_cpu))
+    res = run.run()
+    assert res.error is None, res.error
+    with RunLogReader(res.log_path) as r:
+        meta = r.metadata["hil"]
+    if chain_cpu is None:
+        chain = affinity.allowed_cpus()[-1]
+        assert run.placement.chain == {chain}
+        assert meta["cpu_placement"].startswith(f"plant, ECU and embedded bus on CPU {chain},")
+        assert res.reports["plant"]["cpus"] == [chain] and res.reports["ecu"]["cpus"] == [chain]
+    else:
+        assert run.placement is None and "cpu_placement" not in meta
+        assert res.reports["plant"]["cpus"] == affinity.allowed_cpus()
