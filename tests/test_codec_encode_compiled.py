@@ -44,6 +44,7 @@ from hil.can.codec import (
 )
 from hil.can.roles import MessageRole, RoleMap
 from hil.profile import load_profile
+from tests.random_layouts import LENGTHS, LIMITS, draw_signals
 
 FOREIGN_PROFILE = Path(__file__).resolve().parent / "foreign_ecu" / "profile.toml"
 SETTINGS = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -343,7 +344,7 @@ def roles(draw) -> tuple[RoleCodec, dict[str, str]]:
     """A role on a message of 1-8 or 12-64 bytes with up to 8 signals that do not overlap: little- and
     big-endian, signed or not, integers of 1-64 bits and floats, any scale and offset, limits or none,
     choices or not; some of them mapped (some scaled); E2E (a CRC byte and a 4-bit counter) or not."""
-    length = draw(st.sampled_from([1, 2, 3, 4, 5, 6, 7, 8, 8, 8, 12, 16, 64]))
+    length = draw(st.sampled_from(LENGTHS))
     bits = 8 * length
     taken: set[tuple[int, int]] = set()
     signals = []
@@ -353,31 +354,7 @@ def roles(draw) -> tuple[RoleCodec, dict[str, str]]:
         first = draw(st.sampled_from([k for k in range(0, bits - 3) if k // 8 != cb and (k + 3) // 8 != cb]))
         signals += [Signal("Crc", 8 * cb, 8, "little_endian"), Signal("Ctr", first, 4, "little_endian")]
         taken |= {(cb, k) for k in range(8)} | {(k // 8, k % 8) for k in range(first, first + 4)}
-    for i in range(draw(st.integers(1, 8))):
-        is_float = draw(st.integers(0, 5)) == 0
-        n = draw(st.sampled_from([32, 64])) if is_float else draw(st.integers(1, min(64, bits)))
-        if n > bits:
-            continue
-        first = draw(st.integers(0, bits - n))
-        if draw(st.booleans()):
-            order, start = "little_endian", first
-            where = {(k // 8, k % 8) for k in range(first, first + n)}
-        else:  # first: the MSB in network order (bit 0 = byte 0's MSB); start in cantools' sawtooth numbering
-            order, start = "big_endian", 8 * (first // 8) + 7 - first % 8
-            where = {(k // 8, 7 - k % 8) for k in range(first, first + n)}
-        if where & taken:
-            continue
-        taken |= where
-        scale = draw(st.one_of(st.sampled_from([1, 1.0, 2, -1, 0.1, 0.01, 0.001, 1e-6, 0.5, -0.25, 10.0, 3]),
-                               st.floats(-1e6, 1e6, allow_nan=False).filter(lambda x: x != 0)))
-        offset = draw(st.one_of(st.sampled_from([0, 0.0, -0.0, 1, -40, 0.5, -273.15]),
-                                st.floats(-1e6, 1e6, allow_nan=False), st.integers(-10**6, 10**6)))
-        choices = draw(st.sampled_from([None, {0: "OFF", 1: "ON"}]))
-        limits = draw(st.sampled_from([(None, None), (0, 100), (-1e3, 1e3), (-5, None), (None, 5), (-1e30, 1e30),
-                                       (0.5, 2.5), (-2**70, 2**70)]))
-        signals.append(Signal(f"S{i}", start, n, order, is_signed=draw(st.booleans()),
-                              conversion=BaseConversion.factory(scale, offset, choices, is_float),
-                              minimum=limits[0], maximum=limits[1]))
+    signals += draw_signals(draw, bits, taken, LIMITS + [(-1e30, 1e30), (0.5, 2.5), (-2**70, 2**70)])
     message = Message(0x123, "Random", length, signals, is_fd=length > 8, strict=True)
     names = [s.name for s in message.signals if s.name not in ("Crc", "Ctr")]
     mapped = draw(st.lists(st.sampled_from(names), unique=True)) if names else []

@@ -1,0 +1,42 @@
+"""Random DBC signal layouts for the compiled codec's tests (hypothesis): decode and encode draw the same."""
+
+from __future__ import annotations
+
+from cantools.database.can import Signal
+from cantools.database.conversion import BaseConversion
+from hypothesis import strategies as st
+
+LENGTHS = [1, 2, 3, 4, 5, 6, 7, 8, 8, 8, 12, 16, 64]  # bytes: classic CAN mostly, some CAN FD
+LIMITS = [(None, None), (0, 100), (-1e3, 1e3), (-5, None), (None, 5)]
+
+
+def draw_signals(draw, bits: int, taken: set[tuple[int, int]], limits: list = LIMITS) -> list[Signal]:
+    """Up to 8 signals in a `bits`-bit payload that overlap neither each other nor `taken` (updated):
+    little- and big-endian, signed or not, integers of 1-64 bits and floats, any scale and offset,
+    limits from `limits`, choices or not."""
+    signals = []
+    for i in range(draw(st.integers(1, 8))):
+        is_float = draw(st.integers(0, 5)) == 0
+        n = draw(st.sampled_from([32, 64])) if is_float else draw(st.integers(1, min(64, bits)))
+        if n > bits:
+            continue
+        first = draw(st.integers(0, bits - n))
+        if draw(st.booleans()):
+            order, start = "little_endian", first
+            where = {(k // 8, k % 8) for k in range(first, first + n)}
+        else:  # first: the MSB in network order (bit 0 = byte 0's MSB); start in cantools' sawtooth numbering
+            order, start = "big_endian", 8 * (first // 8) + 7 - first % 8
+            where = {(k // 8, 7 - k % 8) for k in range(first, first + n)}
+        if where & taken:
+            continue
+        taken |= where
+        scale = draw(st.one_of(st.sampled_from([1, 1.0, 2, -1, 0.1, 0.01, 0.001, 1e-6, 0.5, -0.25, 10.0, 3]),
+                               st.floats(-1e6, 1e6, allow_nan=False).filter(lambda x: x != 0)))
+        offset = draw(st.one_of(st.sampled_from([0, 0.0, -0.0, 1, -40, 0.5, -273.15]),
+                                st.floats(-1e6, 1e6, allow_nan=False), st.integers(-10**6, 10**6)))
+        choices = draw(st.sampled_from([None, {0: "OFF", 1: "ON"}]))
+        lo_hi = draw(st.sampled_from(limits))
+        signals.append(Signal(f"S{i}", start, n, order, is_signed=draw(st.booleans()),
+                              conversion=BaseConversion.factory(scale, offset, choices, is_float),
+                              minimum=lo_hi[0], maximum=lo_hi[1]))
+    return signals
