@@ -14,10 +14,8 @@ offsets. Values are compared by type and repr, so 1 is not 1.0 and -0.0 is not 0
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
-from pathlib import Path
 
 import can
 import pytest
@@ -37,28 +35,13 @@ from hil.can.codec import (
 )
 from hil.can.e2e import e2e_crc
 from hil.can.roles import MessageRole, RoleMap
-from hil.profile import load_profile
-from tests.random_layouts import LENGTHS, draw_signals
+from tests.codec_cases import FOREIGN_PROFILE, LENGTHS, codecs, draw_signals
 
-FOREIGN_PROFILE = Path(__file__).resolve().parent / "foreign_ecu" / "profile.toml"
 DBCS = {"bench": DEFAULT_DBC, "foreign": FOREIGN_PROFILE.parent / "foreign.dbc"}
 SETTINGS = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def _codecs() -> dict[str, FrameCodec]:
-    foreign = load_profile(FOREIGN_PROFILE)
-    # every field scaled, the counter by 1.0 (a float: int() makes it the counter again)
-    scaled = RoleMap({role: dataclasses.replace(spec, scale={f: 1.0 if f == "counter" else 0.5 for f in spec.signals})
-                      for role, spec in RoleMap().roles.items()})
-    return {
-        "bench": FrameCodec(load_dbc()),
-        "bench_e2e_off": FrameCodec(load_dbc(), RoleMap().with_e2e(False)),
-        "bench_scaled": FrameCodec(load_dbc(), scaled),
-        "foreign": FrameCodec(load_dbc(foreign.station.dbc), foreign.station.role_map()),
-    }
-
-
-CODECS = _codecs()
+CODECS = codecs()
 ROLES = [(name, role) for name, codec in CODECS.items() for role in codec.by_role]
 
 

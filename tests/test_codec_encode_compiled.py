@@ -17,12 +17,10 @@ in range decodes to its values within half a scale step.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import types
 from collections.abc import Mapping
 from fractions import Fraction
-from pathlib import Path
 
 import can
 import numpy as np
@@ -43,27 +41,12 @@ from hil.can.codec import (
     not_compiled_encode_reason,
 )
 from hil.can.roles import MessageRole, RoleMap
-from hil.profile import load_profile
-from tests.random_layouts import LENGTHS, LIMITS, draw_signals
+from tests.codec_cases import LENGTHS, LIMITS, codecs, draw_signals
 
-FOREIGN_PROFILE = Path(__file__).resolve().parent / "foreign_ecu" / "profile.toml"
 SETTINGS = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def _codecs() -> dict[str, FrameCodec]:
-    foreign = load_profile(FOREIGN_PROFILE)
-    scaled = RoleMap({role: dataclasses.replace(spec, scale={f: 1.0 if f == "counter" else 0.5 for f in spec.signals})
-                      for role, spec in RoleMap().roles.items()})
-    return {
-        "bench": FrameCodec(load_dbc(DEFAULT_DBC)),
-        "bench_e2e_off": FrameCodec(load_dbc(DEFAULT_DBC), RoleMap().with_e2e(False)),
-        "bench_scaled": FrameCodec(load_dbc(DEFAULT_DBC), scaled),
-        "foreign": FrameCodec(load_dbc(foreign.station.dbc), foreign.station.role_map()),
-        "foreign_e2e_off": FrameCodec(load_dbc(foreign.station.dbc), foreign.station.role_map().with_e2e(False)),
-    }
-
-
-CODECS = _codecs()
+CODECS = codecs()
 ROLES = [(name, role) for name, codec in CODECS.items() for role in codec.by_role]
 
 

@@ -1,10 +1,20 @@
-"""Random DBC signal layouts for the compiled codec's tests (hypothesis): decode and encode draw the same."""
+"""What the compiled codec's tests share: the codecs they check (the bench's DBC and the foreign ECU's, E2E on
+and off, every field scaled) and random DBC signal layouts (hypothesis), for decode and encode alike."""
 
 from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
 
 from cantools.database.can import Signal
 from cantools.database.conversion import BaseConversion
 from hypothesis import strategies as st
+
+from hil.can.codec import DEFAULT_DBC, FrameCodec, load_dbc
+from hil.can.roles import RoleMap
+from hil.profile import load_profile
+
+FOREIGN_PROFILE = Path(__file__).resolve().parent / "foreign_ecu" / "profile.toml"
 
 LENGTHS = [1, 2, 3, 4, 5, 6, 7, 8, 8, 8, 12, 16, 64]  # bytes: classic CAN mostly, some CAN FD
 LIMITS = [(None, None), (0, 100), (-1e3, 1e3), (-5, None), (None, 5)]
@@ -40,3 +50,17 @@ def draw_signals(draw, bits: int, taken: set[tuple[int, int]], limits: list = LI
                               conversion=BaseConversion.factory(scale, offset, choices, is_float),
                               minimum=lo_hi[0], maximum=lo_hi[1]))
     return signals
+
+
+def codecs() -> dict[str, FrameCodec]:
+    foreign = load_profile(FOREIGN_PROFILE)
+    # every field scaled, the counter by 1.0 (a float: int() makes it the counter again)
+    scaled = RoleMap({role: dataclasses.replace(spec, scale={f: 1.0 if f == "counter" else 0.5 for f in spec.signals})
+                      for role, spec in RoleMap().roles.items()})
+    return {
+        "bench": FrameCodec(load_dbc(DEFAULT_DBC)),
+        "bench_e2e_off": FrameCodec(load_dbc(DEFAULT_DBC), RoleMap().with_e2e(False)),
+        "bench_scaled": FrameCodec(load_dbc(DEFAULT_DBC), scaled),
+        "foreign": FrameCodec(load_dbc(foreign.station.dbc), foreign.station.role_map()),
+        "foreign_e2e_off": FrameCodec(load_dbc(foreign.station.dbc), foreign.station.role_map().with_e2e(False)),
+    }
