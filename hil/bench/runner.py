@@ -167,8 +167,8 @@ def _start_up_frozen() -> Iterator[None]:
         gc.unfreeze()
 
 
-#: lockstep: the logger drains the bus this often instead of being woken by every frame (hil.affinity)
-LOCKSTEP_POLL = 0.0003  # s
+#: a placed run (hil.affinity): the logger drains the bus this often instead of being woken by every frame
+LOGGER_POLL = 0.0003  # s
 
 
 class _Logger(threading.Thread):
@@ -191,7 +191,7 @@ class _Logger(threading.Thread):
         self._last_state: tuple[int, int] | None = None
         self.lockstep: _LockstepDriver | None = None
         self.sync_id = sync_id(codec.db)  # lockstep sync frames (hil.faults.LockstepSync): who sent them
-        #: lockstep: drain the bus every `poll` s instead of a wake-up per frame, on these CPUs (hil.affinity)
+        #: a placed run: drain the bus every `poll` s instead of a wake-up per frame, on these CPUs (hil.affinity)
         self.poll: float | None = None
         self.cpus: frozenset[int] | None = None
 
@@ -589,7 +589,7 @@ class BenchRun:
             with bus:
                 logger = self._logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
                 if self.placement is not None:  # the logger has a CPU of its own: it polls there
-                    logger.poll, logger.cpus = LOCKSTEP_POLL, self.placement.bench
+                    logger.poll, logger.cpus = LOGGER_POLL, self.placement.bench
                 logger.start()
                 try:
                     with _start_up_frozen():
