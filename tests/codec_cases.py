@@ -16,6 +16,22 @@ from hil.profile import load_profile
 
 FOREIGN_PROFILE = Path(__file__).resolve().parent / "foreign_ecu" / "profile.toml"
 
+#: what the compilers leave to the generic path: a multiplexed message, and one whose signals need the generic
+#: encoder's care (an offset that makes 0 unencodable)
+MUX_DBC = '''VERSION ""
+NS_ :
+BS_:
+BU_: A B
+BO_ 100 Mux: 8 A
+ SG_ Sel M : 0|8@1+ (1,0) [0|255] "" B
+ SG_ Crc m0 : 8|8@1+ (1,0) [0|255] "" B
+ SG_ ValA m0 : 16|16@1- (0.1,0) [-100|100] "" B
+ SG_ ValB m1 : 16|16@1+ (1,0) [0|1000] "" B
+BO_ 200 Offset: 2 A
+ SG_ Low : 0|8@1+ (1,10) [10|265] "" B
+ SG_ Rest : 8|8@1+ (1,0) [0|255] "" B
+'''
+
 LENGTHS = [1, 2, 3, 4, 5, 6, 7, 8, 8, 8, 12, 16, 64]  # bytes: classic CAN mostly, some CAN FD
 LIMITS = [(None, None), (0, 100), (-1e3, 1e3), (-5, None), (None, 5)]
 

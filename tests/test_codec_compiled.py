@@ -35,7 +35,7 @@ from hil.can.codec import (
 )
 from hil.can.e2e import e2e_crc
 from hil.can.roles import MessageRole, RoleMap
-from tests.codec_cases import FOREIGN_PROFILE, LENGTHS, codecs, draw_signals
+from tests.codec_cases import FOREIGN_PROFILE, LENGTHS, MUX_DBC, codecs, draw_signals
 
 DBCS = {"bench": DEFAULT_DBC, "foreign": FOREIGN_PROFILE.parent / "foreign.dbc"}
 SETTINGS = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -198,18 +198,6 @@ def test_out_of_range_fields_are_named_in_the_role_maps_order():
 
 
 # ---------------------------------------------------------------- what is not compiled
-
-MUX_DBC = '''VERSION ""
-NS_ :
-BS_:
-BU_: A B
-BO_ 100 Mux: 8 A
- SG_ Sel M : 0|8@1+ (1,0) [0|255] "" B
- SG_ Crc m0 : 8|8@1+ (1,0) [0|255] "" B
- SG_ ValA m0 : 16|16@1- (0.1,0) [-100|100] "" B
- SG_ ValB m1 : 16|16@1+ (1,0) [0|1000] "" B
-'''
-
 
 @pytest.fixture(scope="module")
 def mux_codec(tmp_path_factory) -> FrameCodec:

@@ -41,7 +41,7 @@ from hil.can.codec import (
     not_compiled_encode_reason,
 )
 from hil.can.roles import MessageRole, RoleMap
-from tests.codec_cases import LENGTHS, LIMITS, codecs, draw_signals
+from tests.codec_cases import LENGTHS, LIMITS, MUX_DBC, codecs, draw_signals
 
 SETTINGS = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -226,21 +226,6 @@ def test_the_clip_and_the_rounding_are_cantools():
 
 
 # ---------------------------------------------------------------- what is not compiled
-
-MUX_DBC = '''VERSION ""
-NS_ :
-BS_:
-BU_: A B
-BO_ 100 Mux: 8 A
- SG_ Sel M : 0|8@1+ (1,0) [0|255] "" B
- SG_ Crc m0 : 8|8@1+ (1,0) [0|255] "" B
- SG_ ValA m0 : 16|16@1- (0.1,0) [-100|100] "" B
- SG_ ValB m1 : 16|16@1+ (1,0) [0|1000] "" B
-BO_ 200 Offset: 2 A
- SG_ Low : 0|8@1+ (1,10) [10|265] "" B
- SG_ Rest : 8|8@1+ (1,0) [0|255] "" B
-'''
-
 
 @pytest.fixture(scope="module")
 def other_codec(tmp_path_factory) -> FrameCodec:
