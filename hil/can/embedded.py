@@ -44,7 +44,7 @@ from pathlib import Path
 from types import TracebackType
 
 import can
-from can_remote.protocol import BINARY_MESSAGE_TYPE, BINARY_MSG_STRUCT
+from can_remote.protocol import BINARY_MESSAGE_TYPE
 from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerProtocol
 from can_remote.websocket import (
     BINARY,
@@ -59,6 +59,7 @@ from can_remote.websocket import (
 
 import hil
 from hil.can.bus import BusSpec
+from hil.can.remote import BINARY_HEADER, message_from_binary
 from hil.errors import EXIT_USAGE, BusError, HilError, HilTimeout, InputError
 from hil.proc import PARENT_PID_ENV, expected_parent
 
@@ -66,17 +67,7 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_HOST = "127.0.0.1"
 
-# python-can-remote's binary frame: type byte, then >dIBB (timestamp, id, dlc, flags), then data
-_BINARY_HEADER = 1 + BINARY_MSG_STRUCT.size
-_TIMESTAMP = struct.Struct(">d")
-
-
-def _message_from_binary(frame: bytearray) -> can.Message:
-    timestamp, arb_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(frame, 1)
-    return can.Message(timestamp=timestamp, arbitration_id=arb_id, dlc=dlc, is_extended_id=bool(flags & 0x1),
-                       is_remote_frame=bool(flags & 0x2), is_error_frame=bool(flags & 0x4),
-                       is_fd=bool(flags & 0x8), bitrate_switch=bool(flags & 0x10),
-                       error_state_indicator=bool(flags & 0x20), data=frame[_BINARY_HEADER:])
+_TIMESTAMP = struct.Struct(">d")  # the frame's timestamp, at offset 1 of python-can-remote's binary frame
 _channel_numbers = itertools.count(1)
 
 
@@ -196,7 +187,7 @@ class _Protocol(RemoteServerProtocol):
             while self.running:
                 batch: list[bytearray] = []
                 for opcode, payload in reader.frames():
-                    if (opcode == BINARY and _BINARY_HEADER <= len(payload) <= 125
+                    if (opcode == BINARY and BINARY_HEADER <= len(payload) <= 125
                             and payload[0] == BINARY_MESSAGE_TYPE):
                         batch.append(payload)
                         continue
@@ -264,7 +255,7 @@ class _Protocol(RemoteServerProtocol):
                         peer.deliver(wire)
                     else:  # a JSON-protocol client gets each frame as python-can-remote would send it
                         for frame in frames:
-                            peer.send_msg(_message_from_binary(frame))
+                            peer.send_msg(message_from_binary(frame))
                 except (OSError, WebsocketClosed) as exc:
                     logger.info("embedded bus: client gone while sending: %s", exc)
                     peer.running = False

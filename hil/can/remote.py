@@ -34,7 +34,7 @@ from can_remote.client import RemoteBus
 from can_remote.protocol import BINARY_MESSAGE_TYPE, BINARY_MSG_STRUCT, RemoteError
 from can_remote.websocket import BINARY, CLOSE, PING, PONG, TEXT, WebsocketClosed
 
-_HEADER = 1 + BINARY_MSG_STRUCT.size  # type byte, then >dIBB (timestamp, id, dlc, flags), then data
+BINARY_HEADER = 1 + BINARY_MSG_STRUCT.size  # type byte, then >dIBB (timestamp, id, dlc, flags), then data
 _FLAG_EXTENDED, _FLAG_REMOTE, _FLAG_ERROR, _FLAG_FD, _FLAG_BRS, _FLAG_ESI = 0x1, 0x2, 0x4, 0x8, 0x10, 0x20
 
 
@@ -139,8 +139,8 @@ class BufferedRemoteBus(RemoteBus):
             payload = buf[head:end]
             del buf[:end]
             if opcode == BINARY:
-                if len(payload) >= _HEADER and payload[0] == BINARY_MESSAGE_TYPE:
-                    return _message(payload)
+                if len(payload) >= BINARY_HEADER and payload[0] == BINARY_MESSAGE_TYPE:
+                    return message_from_binary(payload)
             elif opcode == TEXT:
                 msg = self._event(payload.decode("utf-8", "replace"))
                 if msg is not None:
@@ -204,13 +204,14 @@ def _masked_frame(opcode: int, payload: bytes) -> bytes:
     return head + key + masked
 
 
-def _message(payload: bytearray) -> can.Message:
+def message_from_binary(payload: bytearray) -> can.Message:
+    """A CAN frame of python-can-remote's binary protocol (type byte, >dIBB, data) as a can.Message."""
     timestamp, arbitration_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(payload, 1)
     return can.Message(timestamp=timestamp, arbitration_id=arbitration_id, dlc=dlc,
                        is_extended_id=bool(flags & _FLAG_EXTENDED), is_remote_frame=bool(flags & _FLAG_REMOTE),
                        is_error_frame=bool(flags & _FLAG_ERROR), is_fd=bool(flags & _FLAG_FD),
                        bitrate_switch=bool(flags & _FLAG_BRS), error_state_indicator=bool(flags & _FLAG_ESI),
-                       data=payload[_HEADER:], check=False)
+                       data=payload[BINARY_HEADER:], check=False)
 
 
 @contextlib.contextmanager
@@ -224,4 +225,4 @@ def batch(bus: can.BusABC) -> Iterator[None]:
         yield
 
 
-__all__ = ["BufferedRemoteBus", "batch"]
+__all__ = ["BINARY_HEADER", "BufferedRemoteBus", "batch", "message_from_binary"]
