@@ -182,8 +182,8 @@ def test_a_periodic_task_of_a_stock_client_reaches_the_buffered_client(server):
 def test_an_error_event_from_the_server_is_raised(server):
     bus = open_bus(server.spec)
     try:
-        bus._inbox += b"\x81" + bytes((len(b'{"type": "error", "payload": "bad"}'),)) + \
-            b'{"type": "error", "payload": "bad"}'
+        bus._reader.feed(b"\x81" + bytes((len(b'{"type": "error", "payload": "bad"}'),)) +
+                         b'{"type": "error", "payload": "bad"}')
         with pytest.raises(RemoteError, match="bad"):
             bus.recv(0)
     finally:

@@ -39,7 +39,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
 
@@ -59,7 +59,7 @@ from can_remote.websocket import (
 
 import hil
 from hil.can.bus import BusSpec
-from hil.can.remote import BINARY_HEADER, message_from_binary
+from hil.can.remote import BINARY_HEADER, FrameReader, message_from_binary
 from hil.errors import EXIT_USAGE, BusError, HilError, HilTimeout, InputError
 from hil.proc import PARENT_PID_ENV, expected_parent
 
@@ -181,7 +181,7 @@ class _Protocol(RemoteServerProtocol):
         that sends its frames of a cycle at once (the plant's truth, force and sensors)
         costs one wake-up of each peer, not three.
         """
-        reader = _FrameReader()
+        reader = FrameReader()
         sock = self._ws.socket
         try:
             while self.running:
@@ -291,64 +291,6 @@ class _Protocol(RemoteServerProtocol):
         finally:
             self.running = False
             self.bus.shutdown()  # idempotent
-
-
-class _FrameReader:
-    """Incremental parser of client-to-server websocket frames (RFC 6455: masked), fragments joined."""
-
-    def __init__(self) -> None:
-        self._buf = bytearray()
-        self._fragments: bytearray | None = None
-        self._fragment_opcode = 0
-
-    def feed(self, data: bytes) -> None:
-        self._buf += data
-
-    def frames(self) -> Iterator[tuple[int, bytearray]]:
-        buf = self._buf
-        pos = 0
-        n = len(buf)
-        while n - pos >= 2:
-            b0, b1 = buf[pos], buf[pos + 1]
-            length = b1 & 0x7F
-            head = 2
-            if length == 126:
-                if n - pos < 4:
-                    break
-                length = int.from_bytes(buf[pos + 2:pos + 4], "big")
-                head = 4
-            elif length == 127:
-                if n - pos < 10:
-                    break
-                length = int.from_bytes(buf[pos + 2:pos + 10], "big")
-                head = 10
-            masked = b1 & 0x80
-            start = pos + head + (4 if masked else 0)
-            end = start + length
-            if end > n:
-                break
-            payload = buf[start:end]
-            if masked and length:
-                mask = buf[start - 4:start]
-                key = (bytes(mask) * (length // 4 + 1))[:length]
-                payload = bytearray((int.from_bytes(payload, "little") ^ int.from_bytes(key, "little"))
-                                    .to_bytes(length, "little"))
-            pos = end
-            opcode, fin = b0 & 0x0F, b0 & 0x80
-            if opcode >= 0x8:  # control frames are never fragmented and may come between fragments
-                yield opcode, payload
-                continue
-            if opcode != 0:  # a new message
-                if fin:
-                    yield opcode, payload
-                    continue
-                self._fragments, self._fragment_opcode = payload, opcode
-            elif self._fragments is not None:
-                self._fragments += payload
-                if fin:
-                    done, self._fragments = self._fragments, None
-                    yield self._fragment_opcode, done
-        del buf[:pos]
 
 
 class _Handler(ClientRequestHandler):

@@ -20,6 +20,7 @@ uses its thread, which calls ``recv()``).
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import json
 import os
@@ -44,7 +45,8 @@ class BufferedRemoteBus(RemoteBus):
     def __init__(self, channel: str, **config: object) -> None:
         super().__init__(channel, **config)  # the handshake, read with python-can-remote's own reader
         self.set_filters(config.get("can_filters"))  # RemoteBus only hands them to the server's virtual bus
-        self._inbox = bytearray()
+        self._reader = FrameReader()
+        self._frames: collections.deque[tuple[int, bytearray]] = collections.deque()  # parsed, not yet taken
         self._held: list[bytes] | None = None  # frames of the running batch() ...
         self._holder: int | None = None  # ... of this thread
         self._send_lock = self.remote_protocol._ws._send_lock
@@ -114,30 +116,17 @@ class BufferedRemoteBus(RemoteBus):
                 raise can.CanOperationError(f"the embedded bus connection failed: {exc}") from exc
             if not chunk:
                 raise WebsocketClosed(1006, "Socket closed unexpectedly")
-            self._inbox += chunk
+            self._reader.feed(chunk)
 
     def _next_message(self) -> can.Message | None:
         """The next CAN frame in the buffer (handling what else the server sends); None: need more bytes."""
-        buf = self._inbox
-        while len(buf) >= 2:
-            b0, b1 = buf[0], buf[1]
-            length, head = b1 & 0x7F, 2
-            if length == 126:
-                if len(buf) < 4:
+        frames = self._frames
+        while True:
+            if not frames:
+                frames.extend(self._reader.frames())
+                if not frames:
                     return None
-                length, head = struct.unpack_from(">H", buf, 2)[0], 4
-            elif length == 127:
-                if len(buf) < 10:
-                    return None
-                length, head = struct.unpack_from(">Q", buf, 2)[0], 10
-            if b1 & 0x80:  # a server does not mask (RFC 6455 5.1)
-                raise RemoteError("the server sent a masked websocket frame")
-            end = head + length
-            if len(buf) < end:
-                return None
-            opcode = b0 & 0x0F
-            payload = buf[head:end]
-            del buf[:end]
+            opcode, payload = frames.popleft()
             if opcode == BINARY:
                 if len(payload) >= BINARY_HEADER and payload[0] == BINARY_MESSAGE_TYPE:
                     return message_from_binary(payload)
@@ -152,8 +141,6 @@ class BufferedRemoteBus(RemoteBus):
                 reason = payload[2:].decode("utf-8", "replace")
                 self.remote_protocol._ws.close(status, reason)
                 raise WebsocketClosed(status, reason)
-            # continuation frames: the server never fragments (python-can-remote's neither)
-        return None
 
     @staticmethod
     def _event(text: str) -> can.Message | None:
@@ -187,6 +174,65 @@ class BufferedRemoteBus(RemoteBus):
             except OSError:
                 pass
             can.BusABC.shutdown(self)
+
+
+class FrameReader:
+    """Incremental parser of websocket frames, masked (client to server) or not, fragments joined:
+    `feed()` what the socket gave, then `frames()` yields every whole (opcode, payload) in it."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._fragments: bytearray | None = None
+        self._fragment_opcode = 0
+
+    def feed(self, data: bytes) -> None:
+        self._buf += data
+
+    def frames(self) -> Iterator[tuple[int, bytearray]]:
+        buf = self._buf
+        pos = 0
+        n = len(buf)
+        while n - pos >= 2:
+            b0, b1 = buf[pos], buf[pos + 1]
+            length = b1 & 0x7F
+            head = 2
+            if length == 126:
+                if n - pos < 4:
+                    break
+                length = int.from_bytes(buf[pos + 2:pos + 4], "big")
+                head = 4
+            elif length == 127:
+                if n - pos < 10:
+                    break
+                length = int.from_bytes(buf[pos + 2:pos + 10], "big")
+                head = 10
+            masked = b1 & 0x80
+            start = pos + head + (4 if masked else 0)
+            end = start + length
+            if end > n:
+                break
+            payload = buf[start:end]
+            if masked and length:
+                mask = buf[start - 4:start]
+                key = (bytes(mask) * (length // 4 + 1))[:length]
+                payload = bytearray((int.from_bytes(payload, "little") ^ int.from_bytes(key, "little"))
+                                    .to_bytes(length, "little"))
+            pos = end
+            opcode, fin = b0 & 0x0F, b0 & 0x80
+            if opcode >= 0x8:  # control frames are never fragmented and may come between fragments
+                yield opcode, payload
+                continue
+            if opcode != 0:  # a new message
+                if fin:
+                    yield opcode, payload
+                    continue
+                self._fragments, self._fragment_opcode = payload, opcode
+            elif self._fragments is not None:
+                self._fragments += payload
+                if fin:
+                    done, self._fragments = self._fragments, None
+                    yield self._fragment_opcode, done
+        del buf[:pos]
 
 
 def _masked_frame(opcode: int, payload: bytes) -> bytes:
@@ -225,4 +271,4 @@ def batch(bus: can.BusABC) -> Iterator[None]:
         yield
 
 
-__all__ = ["BINARY_HEADER", "BufferedRemoteBus", "batch", "message_from_binary"]
+__all__ = ["BINARY_HEADER", "BufferedRemoteBus", "FrameReader", "batch", "message_from_binary"]
