@@ -279,7 +279,8 @@ def test_corrupted_feedback_frames_are_rejected_and_a_run_of_them_is_a_fault():
     ("1902ff", "59022f5110872f"), ("190208", "59022f5110872f"), ("190210", "59022f"), ("1901ff", "59012f010001"),
     ("1902", "7f1913"), ("1955", "7f1912"),
     ("14ffffff", "54"), ("14511087", "54"), ("14123456", "7f1431"), ("14ff", "7f1413"),
-    ("22f195", "62f195" + b"EPB-X7 3.2.0".hex()), ("22f186", "62f18601"), ("22fd00f186", "62fd0000f18601"), ("22f190", "7f2231"), ("22f1", "7f2213"),
+    ("22f195", "62f195" + b"EPB-X7 3.2.0".hex()), ("22f186", "62f18601"), ("22fd00f186", "62fd0000f18601"),
+    ("22f190", "7f2231"), ("22f1", "7f2213"),
     ("2e f195 00".replace(" ", ""), "7f2e11"), ("31010203", "7f3111"),
 ])
 def test_uds_services_and_negative_responses(request_hex, response_hex):
@@ -304,6 +305,25 @@ def test_uds_clear_empties_the_memory_and_the_session_falls_back_after_s3():
     server.handle(bytes.fromhex("1003"), 1.0)
     assert server.handle(bytes.fromhex("22f186"), 5.9) == bytes.fromhex("62f18603")
     assert server.handle(bytes.fromhex("22f186"), 11.0) == bytes.fromhex("62f18601")  # 5 s without a request
+
+
+@pytest.mark.parametrize("argv", [(), ("--no-diag",)])
+def test_uds_over_iso_tp_in_the_ecus_loop(argv):
+    """A single-frame request on 0x18DA10F1 is answered on 0x18DAF110, padded with 0xAA, in the step
+    that took it; an ECU started with --no-diag does not answer."""
+    ecu = E.ParkingBrakeEcu(DB, _opts(*argv))
+    ecu.dtcs.fail(FEEDBACK_MISSING)
+    request = can.Message(arbitration_id=0x18DA10F1, is_extended_id=True, data=bytes.fromhex("031902ffaaaaaaaa"))
+    ecu.receive(request, 0.0)
+    out = [m for m in ecu.step(0.0) if m.arbitration_id != 0x0CFF2010]
+    if argv:
+        assert out == []
+        return
+    assert [(m.arbitration_id, m.is_extended_id, m.is_fd, bytes(m.data).hex()) for m in out] == [
+        (0x18DAF110, True, False, "0759022f5110872f")]  # 7 bytes: a single frame, no padding needed
+    request = can.Message(arbitration_id=0x18DA10F1, is_extended_id=True, data=bytes.fromhex("023e00aaaaaaaaaa"))
+    ecu.receive(request, 0.1)
+    assert [bytes(m.data).hex() for m in ecu.step(0.1) if m.arbitration_id == 0x18DAF110] == ["027e00aaaaaaaaaa"]
 
 
 # ---------------------------------------------------------------- the program on the embedded bus

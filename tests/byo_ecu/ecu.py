@@ -541,7 +541,8 @@ def run(ecu: ParkingBrakeEcu, bus: can.BusABC, stop: list[bool], silent: bool) -
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="byo-ecu", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="byo-ecu", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     can.cli.add_bus_arguments(p)
     p.add_argument("--dbc", type=Path, default=DBC, help=f"its DBC (default {DBC.name} beside this program)")
     p.add_argument("--e2e", choices=("on", "off"), default="on", help="alive counters and CRCs (default on)")
