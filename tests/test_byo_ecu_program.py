@@ -24,6 +24,10 @@ import can
 import cantools
 import isotp
 import pytest
+import udsoncan
+import udsoncan.client
+import udsoncan.connections
+import udsoncan.exceptions
 
 from hil.can.e2e import e2e_crc
 from hil.can.embedded import start_embedded_bus_process
@@ -305,6 +309,58 @@ def test_uds_clear_empties_the_memory_and_the_session_falls_back_after_s3():
     server.handle(bytes.fromhex("1003"), 1.0)
     assert server.handle(bytes.fromhex("22f186"), 5.9) == bytes.fromhex("62f18603")
     assert server.handle(bytes.fromhex("22f186"), 11.0) == bytes.fromhex("62f18601")  # 5 s without a request
+
+
+class _InProcess(udsoncan.connections.BaseConnection):
+    """A udsoncan connection straight to the ECU's UDS server (no transport): each request's response
+    is there at once."""
+
+    def __init__(self, server):
+        super().__init__("byo-ecu")
+        self.server, self.responses, self.opened = server, [], False
+
+    def open(self):
+        self.opened = True
+        return self
+
+    def close(self):
+        self.opened = False
+
+    def is_open(self):
+        return self.opened
+
+    def empty_rxqueue(self):
+        self.responses.clear()
+
+    def specific_send(self, payload, timeout=None):
+        resp = self.server.handle(bytes(payload), 0.0)
+        if resp is not None:
+            self.responses.append(resp)
+
+    def specific_wait_frame(self, timeout=None):
+        if not self.responses:
+            raise udsoncan.exceptions.TimeoutException("no response")
+        return self.responses.pop(0)
+
+
+def test_a_uds_library_understands_its_hand_written_answers():
+    """udsoncan (the bench's UDS client) reads, decodes and clears its DTCs."""
+    dtcs = E.DtcMemory()
+    dtcs.fail(FEEDBACK_MISSING)
+    dtcs.fail(VEHICLE_MISSING)
+    dtcs.passed(VEHICLE_MISSING)
+    with _InProcess(E.UdsServer(dtcs)) as conn, udsoncan.client.Client(conn, request_timeout=1) as client:
+        client.change_session(3)
+        client.tester_present()
+        read = client.get_dtc_by_status_mask(0xFF).service_data
+        assert read.dtc_count == 2
+        got = {d.id: (d.status.test_failed, d.status.confirmed, d.status.get_byte_as_int()) for d in read.dtcs}
+        assert got == {FEEDBACK_MISSING: (True, True, 0x2F), VEHICLE_MISSING: (False, True, 0x2E)}
+        assert client.get_number_of_dtc_by_status_mask(0x01).service_data.dtc_count == 1
+        client.clear_dtc(0xFFFFFF)
+        assert client.get_dtc_by_status_mask(0xFF).service_data.dtcs == []
+        with pytest.raises(udsoncan.exceptions.NegativeResponseException, match="RequestOutOfRange"):
+            client.clear_dtc(0x123456)
 
 
 @pytest.mark.parametrize("argv", [(), ("--no-diag",)])
