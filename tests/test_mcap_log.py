@@ -32,6 +32,7 @@ from mcap.reader import make_reader
 from rich.console import Console
 
 from hil.cli import info
+from hil.cli.main import main
 from hil.errors import EXIT_USAGE, LogError
 from hil.log.reader import RunLogReader
 from hil.log.writer import FRAMES_TOPIC, RunLogWriter
@@ -483,10 +484,6 @@ def test_info_on_a_bad_log_is_log_error(tmp_path):
 
 
 def test_hil_info_through_main(log_path, tmp_path, capsys):
-    pytest.importorskip("hil.cli.run")  # main imports every subcommand; run is written elsewhere
-    pytest.importorskip("hil.cli.bus")
-    from hil.cli.main import main
-
     assert main(["info", str(log_path)]) == 0
     assert "/can/frames" in capsys.readouterr().out
     bad = tmp_path / "bad.mcap"
