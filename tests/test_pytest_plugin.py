@@ -213,23 +213,8 @@ def test_a_failed_verdict_is_reported_with_its_limits(pytester: pytest.Pytester)
                               "*FAIL final_angle_error = * rad (expected >= -0.5 and <= -0.4)*"])
 
 
-def _overrides_supported() -> bool:
-    from hil.errors import ProfileError
-    from hil.profile import load_profile
-
-    try:
-        load_profile(PROFILE, ["request.target=400rad"])
-    except ProfileError as exc:
-        if "not supported yet" in str(exc):
-            return False
-        raise
-    return True
-
-
 @pytest.mark.slow
 def test_overrides_reach_the_profile(pytester: pytest.Pytester):
-    if not _overrides_supported():
-        pytest.skip("hil.profile.load_profile does not take --set overrides yet (issue 4 item 2, in progress)")
     _user_project(pytester)
     pytester.makepyfile(test_user="""
         def test_target(hil_bench):
