@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
+from pathlib import Path
 
 import can
 import pytest
+from hilrun import RETRIED
 
 # A session started where SIGINT is ignored (a background job of a non-interactive shell, as a
 # CI runner may start it) passes SIG_IGN on to every process the tests start, and the tests of
@@ -63,3 +66,20 @@ def no_leaked_buses_or_processes():
     problems += [f"child process left behind: pid {pid}" for pid in leaked_pids]
     if problems:
         pytest.fail("; ".join(problems), pytrace=False)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """Say how many runs were made once more after the bench lost real time, and in which tests.
+
+    Also written as JSON (to $HIL_RETRIES_FILE, default .pytest_cache/hil-retries.json) for CI.
+    """
+    tests = sorted({test for test, _ in RETRIED})
+    terminalreporter.write_line(f"{len(RETRIED)} runs retried after the bench lost real time"
+                                + (f": {', '.join(tests)}" if tests else ""))
+    for test, why in RETRIED:
+        terminalreporter.write_line(f"  {test}: {why}")
+    path = Path(os.environ.get("HIL_RETRIES_FILE") or config.rootpath / ".pytest_cache" / "hil-retries.json")
+    with contextlib.suppress(OSError):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"retried": len(RETRIED), "tests": tests,
+                                    "runs": [{"test": t, "why": w} for t, w in RETRIED]}, indent=1) + "\n")

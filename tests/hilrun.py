@@ -2,14 +2,27 @@
 
 One helper for all of them: the child is killed and reaped on a timeout, and a run the
 bench itself spoiled (exit 3, "the bench lost real time": a stalled shared machine, not
-the code under test) is run once more, saying so.
+the code under test) is run once more, saying so and counting it (`note_retry`): the
+session's summary lists every retried run (tests/conftest.py), so a machine that keeps
+stalling, or a bug that looks like one, shows.
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
+
+#: (test id, why) of every run made once more in this session
+RETRIED: list[tuple[str, str]] = []
+
+
+def note_retry(why: str) -> None:
+    """Count a run made once more because the machine stalled it, and say so."""
+    test = os.environ.get("PYTEST_CURRENT_TEST", "?").rsplit(" (", 1)[0]  # "path::name (call)"
+    RETRIED.append((test, why))
+    print(f"the bench lost real time on this machine; running once more: {why}")
 
 
 def _once(args: tuple[str, ...], cwd: Path, timeout: float) -> subprocess.CompletedProcess[str]:
@@ -29,7 +42,7 @@ def hil(*args: str, cwd: Path, timeout: float = 120, retry_lost_real_time: bool 
     """`hil ARGS` in cwd; logs: the folder whose MCAPs a repeated run replaces (default cwd)."""
     res = _once(args, cwd, timeout)
     if retry_lost_real_time and res.returncode == 3 and "lost real time" in res.stdout + res.stderr:
-        print("the bench lost real time on this machine; running once more:", res.stdout[-300:])
+        note_retry(f"hil {' '.join(args)}: exit 3, {res.stdout[-300:].strip()}")
         for f in (logs or cwd).glob("*.mcap"):
             f.unlink()
         res = _once(args, cwd, timeout)

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from hilrun import hil
+from hilrun import hil, note_retry
 
 from hil.can.embedded import start_embedded_bus_process
 from hil.log.reader import RunLogReader
@@ -134,9 +134,9 @@ def test_a_foreign_ecu_closes_the_loop(tmp_path, case):
         # while the motor runs at full duty overshoots (the plant holds the last command), a longer
         # one faults the ECU. Such a run is made once more, saying why; the loop must pass then.
         m = {x["name"]: x["value"] for x in verdict["metrics"]}
-        print(f"run {attempt} failed: {[v['metric'] for v in verdict['verdicts'] if not v['passed']]}, "
-              f"ECU states {[c['state'] for c in verdict['ecu_state_changes']]}, "
-              f"largest sensor gap {m.get('plant_jitter_max')} s over the period; running once more")
+        note_retry(f"run {attempt} failed: {[v['metric'] for v in verdict['verdicts'] if not v['passed']]}, "
+                   f"ECU states {[c['state'] for c in verdict['ecu_state_changes']]}, "
+                   f"largest sensor gap {m.get('plant_jitter_max')} s over the period")
     # exit code as the verdicts say, and they pass
     passed = all(v["passed"] for v in verdict["verdicts"])
     assert res.returncode == (0 if passed else 1) and verdict["outcome"] == ("PASS" if passed else "FAIL")

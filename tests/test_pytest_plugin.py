@@ -17,6 +17,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from hilrun import note_retry
 
 # imported before any in-process pytester session: such a session removes the modules it imported
 # when it ends, and numpy cannot be imported twice in one process
@@ -46,7 +47,7 @@ def _run_inner(pytester: pytest.Pytester, *args: str) -> pytest.RunResult:
     """Run the user's suite in a subprocess; once more if the shared machine stalled a real-time run."""
     res = pytester.runpytest_subprocess("-p", "no:cacheprovider", *args, timeout=240)
     if "lost real time" in res.stdout.str():
-        print("the bench lost real time on this machine; running the user's suite once more")
+        note_retry("the user's suite (pytester): a run lost real time")
         res = pytester.runpytest_subprocess("-p", "no:cacheprovider", *args, timeout=240)
     return res
 

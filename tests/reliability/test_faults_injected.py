@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+from hilrun import note_retry
 from reliability_summary import record
 from rich.console import Console
 
@@ -92,7 +93,7 @@ def run_profile(name: str, tmp: Path, *, lockstep: bool) -> tuple[Profile, RunRe
         res = BenchRun(p, opts).run()
         if lockstep or not (res.error and "lost real time" in res.error) or attempt == RETRIES:
             return p, res, read_log(log)
-        print(f"{name}: the bench lost real time on this machine ({res.error}); running once more")
+        note_retry(f"{name}: {res.error}")
     raise AssertionError("unreachable")
 
 

@@ -28,6 +28,7 @@ from bench_process import (
     port_is_free,
     wait_gone,
 )
+from hilrun import note_retry
 from mcap.reader import make_reader
 from mcap.records import Channel
 from reliability_summary import record
@@ -81,7 +82,7 @@ def test_a_dead_child_is_noticed_within_100_ms_and_the_run_ends_with_exit_3(tmp_
             verdict = _verdict(log)
             died = [(t, e) for t, e in log.iter_json("/bench/events") if e.get("kind") == "process_died"]
         if attempt == 1 and not died and "went silent" in str(verdict.get("error")):
-            print(f"the machine stalled the {mode} run before the kill: {verdict['error']}; once more")
+            note_retry(f"the machine stalled the {mode} run before the kill: {verdict['error']}")
             continue
         break
     assert rc == 3, output
