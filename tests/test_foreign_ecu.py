@@ -93,23 +93,19 @@ def test_bad_role_maps_are_profile_errors(tmp_path, roles, message):
 
 @pytest.mark.slow
 def test_e2e_off_runs_without_counters_or_crcs(tmp_path):
-    res = hil("run", str(ROOT / "bench_profiles" / "iepb_smc_300.toml"), "--e2e", "off", "--out", str(tmp_path),
-              "--no-live", cwd=tmp_path, timeout=90, retry_lost_real_time=False)
-    # 1: a verdict failed (real-time SMC precision on a loaded machine, never an E2E one: checked below);
-    # 3 only if the machine stalled the bench
-    assert res.returncode in (0, 1, 3), res.stdout + res.stderr
+    """In lockstep: deterministic, so the run must pass (in real time the SMC's precision on a loaded
+    machine could fail a verdict, and a stalled bench exit 3, whatever E2E does)."""
+    res = hil("run", str(ROOT / "bench_profiles" / "iepb_smc_300.toml"), "--e2e", "off", "--lockstep",
+              "--out", str(tmp_path), "--no-live", cwd=tmp_path, timeout=90)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "PASS" in res.stdout
     with RunLogReader(next(tmp_path.glob("*.mcap"))) as r:
         sensors = [o for _, o in r.iter_json("/can/PLANT_Sensors")]
         commands = [o for _, o in r.iter_json("/can/ECU_MotorCommand")]
+        verdict = [o for _, o in r.iter_json("/bench/verdict")][-1]
     assert len(sensors) > 500 and len(commands) > 500
     assert {o["Crc8"] for o in sensors} == {0} and {o["AliveCounter"] for o in commands} == {0}
-    if res.returncode == 0:
-        assert "PASS" in res.stdout
-    if res.returncode == 1:
-        with RunLogReader(next(tmp_path.glob("*.mcap"))) as r:
-            verdict = [o for _, o in r.iter_json("/bench/verdict")][-1]
-        failed = {v["metric"] for v in verdict["verdicts"] if not v["passed"]}
-        assert failed and not any(m.startswith("e2e") for m in failed), failed
+    assert verdict["outcome"] == "PASS" and all(v["passed"] for v in verdict["verdicts"])
 
 
 @pytest.mark.slow
