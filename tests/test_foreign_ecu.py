@@ -11,9 +11,11 @@ import textwrap
 import time
 from pathlib import Path
 
+import can
 import pytest
 from hilrun import hil
 
+from hil.can.bus import open_bus
 from hil.can.codec import FrameCodec, load_dbc
 from hil.can.embedded import start_embedded_bus_process
 from hil.errors import DbcError, ProfileError
@@ -108,12 +110,23 @@ def test_e2e_off_runs_without_counters_or_crcs(tmp_path):
     assert verdict["outcome"] == "PASS" and all(v["passed"] for v in verdict["verdicts"])
 
 
+def _wait_for_frame(bus: can.BusABC, name: str, timeout: float) -> None:
+    """Return when a frame of the bench DBC's message `name` is on the bus; fail after timeout seconds."""
+    frame_id = load_dbc().get_message_by_name(name).frame_id
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = bus.recv(timeout=0.5)
+        if msg is not None and msg.arbitration_id == frame_id:
+            return
+    pytest.fail(f"no {name} frame on the bus within {timeout} s")
+
+
 @pytest.mark.slow
 def test_an_external_ecu_that_goes_silent_is_reported_not_hung_on(tmp_path):
     profile = tmp_path / "long.toml"
     profile.write_text((ROOT / "bench_profiles" / "iepb_smc_492.toml").read_text()
                        .replace('duration = "1.6 s"', 'duration = "8 s"'))
-    with start_embedded_bus_process() as server:
+    with start_embedded_bus_process() as server, open_bus(server.spec) as bus:
         ecu = subprocess.Popen([sys.executable, "-m", "ecu_sim", "--profile", str(profile), *server.spec.to_argv()],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
@@ -121,10 +134,7 @@ def test_an_external_ecu_that_goes_silent_is_reported_not_hung_on(tmp_path):
                                     *server.spec.to_argv(), "--out", str(tmp_path), "--no-live"],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
             try:
-                deadline = time.monotonic() + 30
-                while not list(tmp_path.glob("*.mcap")) and time.monotonic() < deadline:
-                    time.sleep(0.1)
-                time.sleep(2.5)  # the run is under way (the bench waited for the ECU's first frames)
+                _wait_for_frame(bus, "BENCH_BrakeRequest", 30)  # the run is under way: the ECU was heard
                 os.kill(ecu.pid, signal.SIGKILL)  # the "real" ECU dies mid-run
                 out, err = run.communicate(timeout=60)
             finally:
