@@ -576,15 +576,15 @@ def test_param_number_and_family():
 def test_report_of_a_real_hil_run(tmp_path):
     """`hil run` (ECU and plant processes, embedded bus, real time) then `hil report` on its log.
 
-    Whatever the run's outcome on a busy machine (a real-time loss is the bench's ERROR), the
-    report must read the log the bench wrote: so only what holds for any run is asserted.
+    The shipped profile passes: exit 0 (a run the machine stalled, "lost real time", is made once
+    more and counted by tests/hilrun.py; a bench error any other time is a failure).
     """
     from hilrun import hil
 
     root = Path(__file__).resolve().parents[1]
     res = hil("run", str(root / "bench_profiles" / "iepb_smc_492.toml"), "--out", str(tmp_path), "--no-live",
               cwd=tmp_path, timeout=120)
-    assert res.returncode in (0, 1, 3), res.stderr[-2000:]
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     (log,) = tmp_path.glob("*.mcap")
     run = rs.load_run(log)
     assert run.controller == "smc" and run.complete and run.actuator == "iepb"
