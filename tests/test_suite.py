@@ -320,6 +320,18 @@ def _alive(pid: int, cmdline: str) -> bool:
         return False
 
 
+def _wait_for_the_chain(root: int, seen: dict[int, str], deadline: float) -> None:
+    """Poll root's descendants into seen until a plant and an ECU process run among them (fail at deadline)."""
+    while time.monotonic() < deadline:
+        now = _descendants(root)
+        seen.update(now)
+        modules = {m for c in now.values() for m in ("\0-m\0hil.plant\0", "\0-m\0ecu_sim\0") if m in c}
+        if len(modules) == 2:
+            return
+        time.sleep(0.02)
+    pytest.fail(f"no plant and ECU process under the suite (pid {root}): {sorted(seen.values())}")
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_ctrl_c_stops_cleanly_keeps_finished_cases_and_leaves_no_process(tmp_path):
@@ -343,8 +355,7 @@ def test_ctrl_c_stops_cleanly_keeps_finished_cases_and_leaves_no_process(tmp_pat
         while time.monotonic() < deadline and not second_log.exists():  # the second case's bench is up
             seen.update(_descendants(proc.pid))
             time.sleep(0.02)
-        time.sleep(0.3)
-        seen.update(_descendants(proc.pid))
+        _wait_for_the_chain(proc.pid, seen, deadline)  # and its plant and ECU
         os.kill(proc.pid, signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=90)
     finally:
@@ -430,8 +441,7 @@ def test_a_killed_suite_leaves_no_run_behind(tmp_path):
         while time.monotonic() < deadline and not (out / "cases" / "long.mcap").exists():
             seen.update(_descendants(proc.pid))
             time.sleep(0.02)
-        time.sleep(0.5)
-        seen.update(_descendants(proc.pid))
+        _wait_for_the_chain(proc.pid, seen, deadline)
         assert any("hil.cli.main run" in c.replace("\0", " ") for c in seen.values())
     finally:
         proc.kill()  # the suite alone, by its PID
