@@ -34,6 +34,7 @@ import numpy as np
 import pytest
 from hilrun import hil
 
+from hil.can.bus import open_bus
 from hil.can.embedded import start_embedded_bus_process
 from hil.log.reader import RunLogReader
 from hil.log.replay import Player, replay_frames
@@ -43,6 +44,8 @@ PROFILE = ROOT / "bench_profiles" / "iepb_smc_492.toml"
 P99_BOUND_US = 20_000.0
 P50_BOUND_US = 500.0
 P50_MARGIN_US = 200.0  # hil replay's p50 may exceed can.player's by this much at most
+MARK_ID = 0x1FFFFFFF  # a frame after the play's (the bench's DBC has no 29-bit IDs), left out of the capture
+MARK_ASC = "1FFFFFFFx"  # as the ASC writer writes its ID
 
 
 @pytest.fixture(scope="module")
@@ -67,9 +70,30 @@ def _wait_for_line(proc: subprocess.Popen, text: str, timeout: float) -> str:
     raise AssertionError(f"no {text!r} within {timeout:g} s")
 
 
-def _captured(capture: Path, play: list[str], cwd: Path) -> tuple[list[can.Message], subprocess.CompletedProcess]:
+def _wait_until_logged(bus: can.BusABC, frames: int, capture: Path, timeout: float) -> None:
+    """Return once the logger has read every one of `frames` frames on the bus.
+
+    This bus (opened before the play) seeing them all means the server has relayed them; it
+    relays in one order to every client, so a MARK frame sent after them reaches the logger after
+    them, and one MARK in the capture file (the writer flushes a few kB at a time) means the
+    logger read them all."""
+    deadline = time.monotonic() + timeout
+    seen = 0
+    while seen < frames:
+        assert time.monotonic() < deadline, f"the bus relayed {seen} of {frames} frames within {timeout:g} s"
+        seen += bus.recv(timeout=0.5) is not None
+    while MARK_ASC not in capture.read_text():
+        assert time.monotonic() < deadline, f"no marker frame in {capture} within {timeout:g} s"
+        for _ in range(20):
+            bus.send(can.Message(arbitration_id=MARK_ID, is_extended_id=True, data=b"MARK"))
+        time.sleep(0.01)  # polling the file: the writer flushes when its buffer fills
+
+
+def _captured(capture: Path, play: list[str], cwd: Path,
+              frames: int) -> tuple[list[can.Message], subprocess.CompletedProcess]:
     """Start an embedded bus and `python -m can.logger` on it, run `play` (with URL for the bus's
-    URL), stop the logger with SIGINT (it flushes) and read its capture with python-can's reader."""
+    URL), stop the logger with SIGINT once it has read the play's `frames` frames (it flushes) and
+    read its capture with python-can's reader, marker frames left out."""
     with start_embedded_bus_process() as server:
         logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "remote", "-c", server.url,
                                    "-f", str(capture)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -77,8 +101,11 @@ def _captured(capture: Path, play: list[str], cwd: Path) -> tuple[list[can.Messa
         try:
             _wait_for_line(logger, "Connected to", 30)
             argv = [a.replace("URL", server.url) for a in play]
-            res = subprocess.run(argv, capture_output=True, text=True, timeout=120, cwd=cwd, stdin=subprocess.DEVNULL)
-            time.sleep(0.5)  # the last frames on their way through the bus
+            with open_bus(server.spec) as bus:
+                res = subprocess.run(argv, capture_output=True, text=True, timeout=120, cwd=cwd,
+                                     stdin=subprocess.DEVNULL)
+                if res.returncode == 0:
+                    _wait_until_logged(bus, frames, capture, 30)
             logger.send_signal(signal.SIGINT)
             logger.communicate(timeout=20)
         finally:
@@ -87,7 +114,7 @@ def _captured(capture: Path, play: list[str], cwd: Path) -> tuple[list[can.Messa
                 logger.communicate()
     assert logger.returncode == 0, logger.returncode
     with can.LogReader(str(capture)) as reader:
-        return list(reader), res
+        return [m for m in reader if not (m.is_extended_id and m.arbitration_id == MARK_ID)], res
 
 
 def _key(m: can.Message) -> tuple:
@@ -107,7 +134,7 @@ def test_hil_replay_and_can_player_captured_by_can_logger(lockstep_log, tmp_path
     assert len(logged) > 5000 and 1.5 < log_ts[-1] - log_ts[0] < 1.7
 
     ours, res = _captured(tmp_path / "hil.asc", [sys.executable, "-m", "hil.cli.main", "replay", str(lockstep_log),
-                                                 "--bus", "remote:URL"], tmp_path)
+                                                 "--bus", "remote:URL"], tmp_path, len(logged))
     assert res.returncode == 0, res.stdout + res.stderr
     assert "timing error p99" in res.stdout
     own = " ".join(" ".join(line.split()) for line in res.stdout.splitlines() if "timing error" in line)
@@ -119,7 +146,7 @@ def test_hil_replay_and_can_player_captured_by_can_logger(lockstep_log, tmp_path
         done = hil("export", str(lockstep_log), "--format", fmt, "-o", str(exported), cwd=tmp_path, timeout=60)
         assert done.returncode == 0, done.stdout + done.stderr
         theirs, res = _captured(tmp_path / f"player-{fmt}.asc", [sys.executable, "-m", "can.player", "-i", "remote",
-                                                                 "-c", "URL", str(exported)], tmp_path)
+                                                                 "-c", "URL", str(exported)], tmp_path, len(logged))
         assert res.returncode == 0, res.stdout + res.stderr
         assert [_key(m) for m in theirs] == [_key(m) for m in logged]
         figures[f"can.player ({fmt.upper()})"] = _interval_errors_us(log_ts, np.array([m.timestamp for m in theirs]))
