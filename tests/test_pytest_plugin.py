@@ -281,14 +281,17 @@ def test_ctrl_c_during_a_run_stops_the_session_and_its_processes(pytester: pytes
             pass
         """)
     profile = str(pytester.path / "profiles")  # in the plant's and the ECU's command lines
-    proc = subprocess.Popen([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", str(pytester.path)],
+    logs = pytester.path / "logs"
+    proc = subprocess.Popen([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", "--hil-out", str(logs),
+                             str(pytester.path)],
                             cwd=pytester.path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 60
-        while len(_processes_naming(profile)) < 2 and time.monotonic() < deadline:  # plant and ECU are up
+        # plant and ECU are up, and the bench has begun its log: the run is under way
+        while ((len(_processes_naming(profile)) < 2 or not list(logs.rglob("*.mcap")))
+               and time.monotonic() < deadline):
             time.sleep(0.05)
-        assert len(_processes_naming(profile)) >= 2
-        time.sleep(0.3)
+        assert len(_processes_naming(profile)) >= 2 and list(logs.rglob("*.mcap"))
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
     finally:
