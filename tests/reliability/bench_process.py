@@ -193,6 +193,16 @@ class BenchProcess:
             return None
         return self.wait_for(started, "run_start and both process_start events in the log", timeout)
 
+    def wait_logged(self, frames: int, topic: str = "/can/PLANT_Sensors", timeout: float = 60.0) -> None:
+        """Until the log on disk holds `frames` messages of `topic`: the run is that far along."""
+        def far_enough() -> bool:
+            log = self.read()
+            if log is None:
+                return False
+            with log:
+                return log.topics().get(topic, 0) >= frames
+        self.wait_for(far_enough, f"{frames} {topic} messages in the log", timeout)
+
     def bus_port(self) -> int | None:
         """The embedded bus's port, from the log's `hil` metadata (None for another bus)."""
         bus = self.metadata().get("bus", "")

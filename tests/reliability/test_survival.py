@@ -71,7 +71,7 @@ def test_a_dead_child_is_noticed_within_100_ms_and_the_run_ends_with_exit_3(tmp_
         with BenchProcess(tmp_path, lockstep=lockstep, duration=30, name=f"{victim}-{attempt}") as bench:
             pids = bench.wait_running()
             port, kids = bench.bus_port(), bench.children()
-            time.sleep(0.3)
+            bench.wait_logged(100)  # mid-run: 0.1 s of sensor frames logged
             killed_at = time.time()
             os.kill(pids[victim], signal.SIGKILL)
             rc = bench.finish(90)
@@ -106,7 +106,7 @@ def test_ctrl_c_stops_cleanly_with_exit_130_and_a_finished_aborted_log(tmp_path,
     with BenchProcess(tmp_path, lockstep=True, duration=30) as bench:
         bench.wait_running()
         port, kids = bench.bus_port(), bench.children()
-        time.sleep(0.3)
+        bench.wait_logged(100)  # mid-run: 0.1 s of sensor frames logged
         sent = bench.signal(signal.SIGINT, group=group)
         rc = bench.finish(60)
         took = time.time() - sent
@@ -195,7 +195,7 @@ def test_a_sigkilled_bench_loses_at_most_its_last_100_ms_leaves_nothing_running_
         assert len(embedded) == 1 and set(pids.values()) <= set(kids), (kids, pids)
         assert listening_addresses(embedded[0]) == [("127.0.0.1", port)]  # the bench's bus: this machine only
         assert all(listening_addresses(pid) == [] for pid in (bench.pid, *pids.values()))  # and nothing else listens
-        time.sleep(1.5)
+        bench.wait_logged(1000)  # a second of sensor frames on disk, then the kill
         killed_at = bench.signal(signal.SIGKILL)
         gone = wait_gone(kids, 5.0, since=killed_at)
         rc = bench.finish(10)
@@ -292,7 +292,7 @@ def test_a_bus_server_that_dies_mid_run_ends_the_run_with_exit_3_and_leaves_noth
         pids = bench.wait_running()
         port, kids = bench.bus_port(), bench.children()
         embedded = [pid for pid in kids if "hil.can.embedded" in cmdline(pid)]
-        time.sleep(0.3)
+        bench.wait_logged(100)  # mid-run: 0.1 s of sensor frames logged
         os.kill(embedded[0], signal.SIGKILL)
         rc = bench.finish(90)
         output = bench.out + bench.err
