@@ -148,11 +148,13 @@ def test_real_time_logs_of_the_same_ecu_give_no_false_divergence(tmp_path):
     results = []
     for n in range(3):
         log = tmp_path / f"rt{n}.mcap"
-        # exit 3 (the machine stalled the bench: the ECU faulted on a sensor timeout) is still a log
-        # of the ECU's behaviour to reproduce, so it is kept (no retry)
+        # a run the machine stalled (exit 3, "the bench lost real time": the ECU faulted on a sensor
+        # timeout) is still a log of the ECU's behaviour to reproduce, so it is kept (no retry); exit
+        # 3 for any other reason is a broken bench
         res = hil("run", str(PROFILE), "--log", str(log), "--no-live", cwd=tmp_path, timeout=120,
                   retry_lost_real_time=False)
-        assert res.returncode in (0, 1, 3), res.stdout + res.stderr
+        text = res.stdout + res.stderr
+        assert res.returncode in (0, 1) or (res.returncode == 3 and "lost real time" in text), text
         same = replay_against_ecu(log)
         with RunLogReader(log) as r:
             verdict = [o for _, o in r.iter_json("/bench/verdict")][-1]
