@@ -173,19 +173,27 @@ def test_real_time_logs_of_the_same_ecu_give_no_false_divergence(tmp_path):
             assert changed.diverged and changed.max_duty_diff_pct > 50.0, (log, changed)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "known limitation: on real-time FIXEWB logs from a loaded machine the cascade PID's hidden state "
-    "(integrators, dt of each step) can follow a mailbox assignment that fitted every command while "
-    "the output was saturated and shows only seconds later, beyond the search's 8-command reach; "
-    "1 of 4 such logs still diverged (a beam of assignments kept alive would be the fix)"))
-def test_a_real_time_log_of_the_cascade_pid_gives_no_false_divergence(tmp_path):
+@pytest.fixture(scope="module")
+def cascade_lockstep_log(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("cascade")
+    log = out / "fixewb.mcap"
+    res = hil("run", str(ROOT / "bench_profiles" / "fixewb_step_400.toml"), "--lockstep", "--log", str(log),
+              "--no-live", cwd=out, timeout=180)
+    assert res.returncode == 0, res.stdout + res.stderr
+    return log
+
+
+@pytest.mark.parametrize("kind", ["crossing", "burst"])
+def test_a_loaded_bus_order_of_the_cascade_pid_gives_no_false_divergence(cascade_lockstep_log, tmp_path, kind):
     """A continuous controller with integrators: a mailbox placed wrong while its output is
-    saturated leaves its state off, and that shows seconds later (measured on 4 logs: 2 diverged
-    with one search order, 1 with both)."""
-    log = tmp_path / "fixewb.mcap"
-    res = hil("run", str(ROOT / "bench_profiles" / "fixewb_step_400.toml"), "--log", str(log), "--no-live",
-              cwd=tmp_path, timeout=180, retry_lost_real_time=False)
-    assert res.returncode in (0, 1, 3), res.stdout + res.stderr
+    saturated leaves its state off, and that shows seconds later. The log is a lockstep one,
+    re-stamped as a loaded bus would have (one of the bursts falls in the saturated apply, at
+    0.5 s): deterministic, unlike the real-time runs this test was first written on (1 of 4 of
+    those diverged on a loaded machine, the search's 8-command reach; it was an xfail that passed
+    either way)."""
+    log = tmp_path / f"{kind}.mcap"
+    assert _restamp(cascade_lockstep_log, log, kind) > 100
     same = replay_against_ecu(log, timeout=300)
-    assert same.mode == "realtime" and same.commands > 5000
+    assert same.mode == "realtime" and same.commands == 10000  # 10 s, one command per 1 ms sensor frame
+    assert same.reordered_commands > 100  # the search placed the moved commands
     assert not same.diverged and same.max_duty_diff_pct == 0.0 and same.enable_mismatches == 0, same
