@@ -89,7 +89,7 @@ def test_two_lockstep_runs_give_identical_frames_and_metrics(tmp_path, profile):
         log = tmp_path / f"run{i}.mcap"
         res = hil("run", str(PROFILES / f"{profile}.toml"), "--lockstep", "--no-live", "--log", str(log),
                   *SHORT.get(profile, ()), cwd=tmp_path, timeout=180)
-        assert res.returncode in (0, 1), res.stdout[-2000:] + res.stderr[-2000:]
+        assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]  # deterministic: both profiles pass
         assert "x real time" in res.stderr + res.stdout
         logs.append(log)
     a, b = (_payloads(log) for log in logs)

@@ -33,5 +33,6 @@ def test_a_dbc_outside_the_profile_folder_is_refused(tmp_path):
 def test_allow_outside_paths_runs_it_children_included(tmp_path):
     res = hil("run", str(_profile(tmp_path)), "--lockstep", "--no-live", "--set", "duration=0.2",
               "--allow-outside-paths", "--log", str(tmp_path / "run.mcap"), cwd=tmp_path, timeout=120)
-    assert res.returncode in (0, 1), res.stdout[-1500:] + res.stderr[-1500:]
+    # it ran to its verdicts: lockstep, 0.2 s is too short for the file's (a FAIL, exit 1, every time)
+    assert res.returncode == 1, res.stdout[-1500:] + res.stderr[-1500:]
     assert (tmp_path / "run.mcap").exists()

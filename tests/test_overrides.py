@@ -203,7 +203,7 @@ def test_a_run_with_overrides_replays_against_the_ecu_it_ran_with(tmp_path):
     log = tmp_path / "np.mcap"
     res = hil("run", str(IEPB), "--lockstep", "--no-live", "--set", "controller=np", "--set", "target=150",
               "--set", "duration=0.6", "--log", str(log), cwd=tmp_path, timeout=120)
-    assert res.returncode in (0, 1), res.stderr
+    assert res.returncode == 1, res.stdout + res.stderr  # lockstep: 0.6 s is too short for the file's verdicts
     same = replay_against_ecu(log)
     assert same.commands >= 500 and not same.diverged and same.max_duty_diff_pct == 0.0
     other = replay_against_ecu(log, profile=IEPB)  # the profile as the file has it: SMC to 492 rad

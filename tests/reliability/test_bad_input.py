@@ -359,7 +359,7 @@ def test_frames_with_unknown_ids_or_wrong_dlcs_are_ignored_and_counted(tmp_path)
                 time.sleep(0.005)
         rc = bench.finish(120)
         output = bench.out + bench.err
-    assert rc in (0, 1), output  # the run went on to its verdicts
+    assert rc == 0, output  # the run went on to its verdicts, and they pass: the frames were ignored
     with RunLogReader(bench.log) as log:
         stats = log.metadata["hil.log.stats"]
         reports = {e["process"]: e["report"] for _, e in log.iter_json("/bench/events") if e["kind"] == "process_stop"}

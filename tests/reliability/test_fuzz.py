@@ -284,7 +284,7 @@ def real_log(tmp_path_factory) -> bytes:
     tmp = tmp_path_factory.mktemp("fuzzlog")
     with BenchProcess(tmp, lockstep=True, duration=0.3) as bench:
         rc = bench.finish(120)
-    assert rc in (0, 1), bench.out + bench.err  # 0.3 s is too short for the profile's verdicts: a FAIL is fine
+    assert rc == 1, bench.out + bench.err  # lockstep: 0.3 s is too short for the profile's verdicts, a FAIL every time
     return bench.log.read_bytes()
 
 
