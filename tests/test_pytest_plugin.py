@@ -17,6 +17,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from hilrun import note_retry
 
 # imported before any in-process pytester session: such a session removes the modules it imported
 # when it ends, and numpy cannot be imported twice in one process
@@ -46,7 +47,7 @@ def _run_inner(pytester: pytest.Pytester, *args: str) -> pytest.RunResult:
     """Run the user's suite in a subprocess; once more if the shared machine stalled a real-time run."""
     res = pytester.runpytest_subprocess("-p", "no:cacheprovider", *args, timeout=240)
     if "lost real time" in res.stdout.str():
-        print("the bench lost real time on this machine; running the user's suite once more")
+        note_retry("the user's suite (pytester): a run lost real time")
         res = pytester.runpytest_subprocess("-p", "no:cacheprovider", *args, timeout=240)
     return res
 
@@ -213,23 +214,8 @@ def test_a_failed_verdict_is_reported_with_its_limits(pytester: pytest.Pytester)
                               "*FAIL final_angle_error = * rad (expected >= -0.5 and <= -0.4)*"])
 
 
-def _overrides_supported() -> bool:
-    from hil.errors import ProfileError
-    from hil.profile import load_profile
-
-    try:
-        load_profile(PROFILE, ["request.target=400rad"])
-    except ProfileError as exc:
-        if "not supported yet" in str(exc):
-            return False
-        raise
-    return True
-
-
 @pytest.mark.slow
 def test_overrides_reach_the_profile(pytester: pytest.Pytester):
-    if not _overrides_supported():
-        pytest.skip("hil.profile.load_profile does not take --set overrides yet (issue 4 item 2, in progress)")
     _user_project(pytester)
     pytester.makepyfile(test_user="""
         def test_target(hil_bench):
@@ -295,14 +281,17 @@ def test_ctrl_c_during_a_run_stops_the_session_and_its_processes(pytester: pytes
             pass
         """)
     profile = str(pytester.path / "profiles")  # in the plant's and the ECU's command lines
-    proc = subprocess.Popen([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", str(pytester.path)],
+    logs = pytester.path / "logs"
+    proc = subprocess.Popen([sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", "--hil-out", str(logs),
+                             str(pytester.path)],
                             cwd=pytester.path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 60
-        while len(_processes_naming(profile)) < 2 and time.monotonic() < deadline:  # plant and ECU are up
+        # plant and ECU are up, and the bench has begun its log: the run is under way
+        while ((len(_processes_naming(profile)) < 2 or not list(logs.rglob("*.mcap")))
+               and time.monotonic() < deadline):
             time.sleep(0.05)
-        assert len(_processes_naming(profile)) >= 2
-        time.sleep(0.3)
+        assert len(_processes_naming(profile)) >= 2 and list(logs.rglob("*.mcap"))
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
     finally:
