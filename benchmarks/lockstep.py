@@ -104,8 +104,8 @@ def _in_process_run(overrides: tuple[str, ...]) -> tuple[float, float]:
         ttype = {k: enum_value(db, rq.name, sig["target_type"], v) for k, v in TTYPE_LABEL.items()}
         ctrl = {k: enum_value(db, rq.name, sig["controller"], v) for k, v in CTRL_LABEL.items()}
         counter = AliveCounter()
-        pending = list(request_ticks(p))
-        n = ticks(p)
+        pending = list(request_ticks(p.requests, p.duration, p.plant.frame_period))
+        n = ticks(p.duration, p.plant.frame_period)
         cmd = codec["command"]
 
         def send_due(tick: int) -> None:

@@ -19,7 +19,7 @@ from hil.can.codec import FrameCodec, enum_value
 from hil.can.e2e import AliveCounter
 from hil.can.remote import batch
 from hil.errors import ProfileError
-from hil.faults import lockstep_sync, sync_frame, sync_id, sync_party
+from hil.lockstep import COMMAND, EcuTurn, EcuTurns, FrameKinds, lockstep_sync, sync_frame, sync_id
 from hil.proc import StopFlag
 from hil.profile import Profile
 
@@ -158,89 +158,50 @@ class EcuProcess:
                 "transitions": [[t - wall0, s, f] for t, s, f in self.core.transitions]}
 
     def run_lockstep(self, stop: StopFlag) -> dict[str, float]:
-        """Lockstep (see hil.lockstep): the clock is the count of sensor frames; each gets one command.
+        """Lockstep (hil.lockstep.EcuTurns): the clock is the count of the ECU's turns; each ends with one frame.
 
-        Status and internals go out before the command when due, so the command is always the
-        ECU's last frame of a tick: the plant steps on it, and nothing of this tick follows it.
-
-        With frame faults on the plant's streams the plant ends its turns with a sync frame
-        (hil.faults.LockstepSync): the tick is then that frame, the sensor frames of the tick
-        are taken as they come (a mailbox), and the ECU answers with its command as in real
-        time (after a control step, or in FAULT), else with its own sync frame.
+        A turn is a sensor frame, or with frame faults on the plant's streams the plant's sync
+        frame (the tick's sensor frames are then taken as they come, a mailbox). Status and
+        internals go out before the turn's last frame when due, so the command (synced, else the
+        ECU's sync frame) is always the ECU's last frame of a tick: nothing of this tick follows it.
         """
-        if lockstep_sync(self.p.faults).plant:
-            return self._run_lockstep_synced(stop)
-        period = self.p.plant.frame_period
-        status_period = self.p.ecu.status_period
-        sensors = self.codec["sensors"]
-        sid, sext = sensors.frame_id, sensors.is_extended
-        k = 0
-        next_status = 0.0
+        sid = sync_id(self.codec.db)
+        turns = EcuTurns(self.p.plant.frame_period, self.p.ecu.status_period, lockstep_sync(self.p.faults))
+        kinds = FrameKinds(sid, sensors=self.codec["sensors"])
         cpu0, wall0 = time.process_time(), time.perf_counter()
         idle = 0
         bus = self.bus
+        while not stop.set:
+            msg = bus.recv(0.1)
+            if msg is None:
+                idle += 1
+                if idle % 10 == 0:
+                    stop.check_parent()
+                continue
+            kind = kinds.of(msg)
+            if turns.takes(kind):
+                self.handle(msg, turns.now)
+            turn = turns.frame(kind)
+            if turn is not None:
+                self._lockstep_turn(turns, turn, sid)
+        return self._lockstep_report(turns.tick, cpu0, wall0)
+
+    def _lockstep_turn(self, turns: EcuTurns, turn: EcuTurn, sid: int) -> None:
+        """One control period and the ECU's frames of the tick, the command (or its sync frame) last."""
         core = self.core
-        while not stop.set:
-            msg = bus.recv(0.1)
-            if msg is None:
-                idle += 1
-                if idle % 10 == 0:
-                    stop.check_parent()
-                continue
-            now = k * period
-            self.handle(msg, now)
-            if msg.arbitration_id != sid or msg.is_extended_id != sext:
-                continue
-            k += 1
-            core.control(now)  # None if the frame was rejected: the command of the last period stands
-            core.tick(now)
-            with batch(bus):  # the tick's frames in one write where the bus can
-                if now >= next_status - 1e-9:
-                    self.send_status()
-                    next_status += status_period
-                self.send_command(now)
-        return self._lockstep_report(k, cpu0, wall0)
-
-
-    def _run_lockstep_synced(self, stop: StopFlag) -> dict[str, float]:
-        period = self.p.plant.frame_period
-        status_period = self.p.ecu.status_period
-        sid = sync_id(self.codec.db)
-        k = 0
-        next_status = 0.0
-        cpu0, wall0 = time.process_time(), time.perf_counter()
-        idle = 0
-        bus, core = self.bus, self.core
-        while not stop.set:
-            msg = bus.recv(0.1)
-            if msg is None:
-                idle += 1
-                if idle % 10 == 0:
-                    stop.check_parent()
-                continue
-            now = k * period
-            party = sync_party(msg, sid)
-            if party is None:
-                self.handle(msg, now)
-                continue
-            if party != "plant":
-                continue
-            k += 1
-            cmd = core.control(now)
-            core.tick(now)
-            with batch(bus):
-                if now >= next_status - 1e-9:
-                    self.send_status()
-                    next_status += status_period
-                if cmd is not None or core.state == "FAULT":
-                    self.send_command(now)
-                else:
-                    bus.send(sync_frame(sid, "ecu"))
-                    self.sent += 1
-        return self._lockstep_report(k, cpu0, wall0)
+        cmd = core.control(turn.now)  # None if no sensor frame was accepted: the last period's command stands
+        core.tick(turn.now)
+        with batch(self.bus):  # the tick's frames in one write where the bus can
+            if turn.status:
+                self.send_status()
+            if turns.answer(cmd is not None, core.state == "FAULT") == COMMAND:
+                self.send_command(turn.now)
+            else:
+                self.bus.send(sync_frame(sid, "ecu"))
+                self.sent += 1
 
     def _lockstep_report(self, ticks: int, cpu0: float, wall0: float) -> dict:
-        """The closing statistics of a lockstep run (either loop)."""
+        """The closing statistics of a lockstep run."""
         core = self.core
         return {"mode": "lockstep", "ticks": ticks, "frames_sent": self.sent, "frames_received": self.received,
                 "frames_unknown": self.unknown, "rejected": core.rejected, "cpu_s": time.process_time() - cpu0,

@@ -212,54 +212,12 @@ def realtime_only(faults: Iterable[FaultSpec]) -> list[FaultSpec]:
     return [f for f in faults if KINDS[f.kind].realtime_only]
 
 
-# ------------------------------------------------------------------ lockstep turn ends
-
-@dataclass(frozen=True)
-class LockstepSync:
-    """Which parties end their lockstep turn with an explicit sync frame (see docs/design-notes.md).
-
-    Frame faults change how many frames a party sends in a tick (none, two, a late one), so
-    the frame the next party waits for may not come: then that party ends every turn with a
-    sync frame instead, on an ID the DBC does not use, one data byte naming the party.
-    plant: frame faults on the plant's streams (sensors, force): the plant sends a sync as
-    its last frame of every tick, the ECU ticks on it, and answers with its command or (no
-    accepted sensor frame, not in FAULT: a real ECU sends nothing then) an ECU sync.
-    bench: frame faults on the requests: the bench sends a sync at every tick, the plant waits for it.
-    """
-
-    plant: bool = False
-    bench: bool = False
-
-
-SYNC_PARTIES = {"bench": 1, "plant": 2, "ecu": 3}
-_PARTY_OF = {v: k for k, v in SYNC_PARTIES.items()}
-
-
-def lockstep_sync(faults: Iterable[FaultSpec]) -> LockstepSync:
-    faults = [f for f in faults if f.klass == "frames"]
-    return LockstepSync(plant=any(f.target in ("sensors", "force") for f in faults),
-                        bench=any(f.target == "request" for f in faults))
-
+# ------------------------------------------------------------------ free IDs
 
 def unused_ids(db: Any) -> list[int]:
+    """The standard IDs the DBC leaves free (a flood's ID, the lockstep sync frame's: hil.lockstep)."""
     used = {m.frame_id for m in db.messages if not m.is_extended_frame}
     return [i for i in range(0x800) if i not in used]
-
-
-def sync_id(db: Any) -> int:
-    """The lockstep sync frame's ID: 0x7FF (the lowest priority) unless the DBC uses it."""
-    return unused_ids(db)[-1]
-
-
-def sync_frame(arbitration_id: int, party: str) -> can.Message:
-    return can.Message(arbitration_id=arbitration_id, is_extended_id=False, data=bytes([SYNC_PARTIES[party]]))
-
-
-def sync_party(msg: can.Message, arbitration_id: int) -> str | None:
-    """"bench", "plant" or "ecu" for a sync frame, else None."""
-    if msg.arbitration_id != arbitration_id or msg.is_extended_id or len(msg.data) != 1:
-        return None
-    return _PARTY_OF.get(msg.data[0])
 
 
 # ------------------------------------------------------------------ frame appliers
@@ -636,7 +594,6 @@ class PlantFaults:
         self.plant = [PlantFault(f, actuator) for f in faults if f.klass == "plant"]
         self.out = {role: frame_gate(faults, role, codec_of(role), seed) for role in ("force", "sensors")}
         self.command = frame_gate(faults, "command", codec_of("command"), seed)
-        self.sync = lockstep_sync(faults)
         self.param_changes: list[tuple[float, dict[str, float]]] = []
 
     def __bool__(self) -> bool:
@@ -664,4 +621,4 @@ class PlantFaults:
 
 
 __all__ = ["KINDS", "FaultSpec", "FrameGate", "frame_gate", "SensorChain", "PlantFault", "PlantFaults", "Flood",
-           "LockstepSync", "lockstep_sync", "sync_id", "sync_frame", "sync_party", "realtime_only", "unused_ids"]
+           "realtime_only", "unused_ids"]

@@ -31,10 +31,6 @@ from hil.faults import (
     SensorChain,
     frame_counter,
     frame_gate,
-    lockstep_sync,
-    sync_frame,
-    sync_id,
-    sync_party,
 )
 from hil.plant.base import PlantInput
 from hil.plant.fixewb import FixewbPlant
@@ -219,19 +215,6 @@ def test_flood_sends_its_rate_from_its_start_to_its_stop():
     assert len(sent) == pytest.approx(200, abs=2)
     assert all(m.arbitration_id == 0 and len(m.data) == 8 for m in sent)
     assert CODEC.lookup(sent[0]) is None  # an ID no role uses
-
-
-# ---------------------------------------------------------------- lockstep sync frames
-
-def test_sync_frames_are_on_an_unused_id_and_name_their_sender():
-    sid = sync_id(CODEC.db)
-    assert sid == 0x7FF and all(m.frame_id != sid for m in CODEC.db.messages)
-    for party in ("bench", "plant", "ecu"):
-        assert sync_party(sync_frame(sid, party), sid) == party
-    assert sync_party(CODEC["sensors"].encode({"angle": 1.0, "current": 0.0}, 0), sid) is None
-    assert lockstep_sync([spec("stop", "sensors")]).plant and not lockstep_sync([spec("stop", "sensors")]).bench
-    assert lockstep_sync([spec("drop", "request", rate=0.5)]).bench
-    assert lockstep_sync([spec("stuck", "shaft_angle"), spec("stop", "command")]) == lockstep_sync([])
 
 
 # ---------------------------------------------------------------- sensor faults

@@ -22,16 +22,16 @@ PROFILES = ROOT / "bench_profiles"
 
 def test_ticks_cover_the_duration():
     p = load_profile(PROFILES / "iepb_smc_492.toml")
-    assert ticks(p) == round(p.duration / p.plant.frame_period) == 1600
+    assert ticks(p.duration, p.plant.frame_period) == round(p.duration / p.plant.frame_period) == 1600
 
 
 def test_requests_every_10_ms_with_off_before_the_first_step():
     p = load_profile(PROFILES / "iepb_smc_492.toml")  # apply at 0.1 s
-    sched = list(request_ticks(p))
+    sched = list(request_ticks(p.requests, p.duration, p.plant.frame_period))
     dt = p.plant.frame_period
     every = round(REQUEST_PERIOD / dt)
     assert sched[0].tick == 0 and sched[0].step.mode == "off" and not sched[0].changed
-    assert [r.tick for r in sched] == list(range(0, ticks(p), every))
+    assert [r.tick for r in sched] == list(range(0, ticks(p.duration, p.plant.frame_period), every))
     apply = [r for r in sched if r.changed]
     assert len(apply) == 1 and apply[0].tick == 100 and apply[0].step.mode == "apply"
     assert apply[0].target == pytest.approx(492.0)
@@ -41,7 +41,7 @@ def test_requests_every_10_ms_with_off_before_the_first_step():
 
 def test_a_change_between_periods_is_sent_on_its_own_tick():
     p = load_profile(PROFILES / "iepb_smc_492_release.toml")
-    sched = list(request_ticks(p))
+    sched = list(request_ticks(p.requests, p.duration, p.plant.frame_period))
     dt = p.plant.frame_period
     for step in p.requests:
         k = next(r.tick for r in sched if r.changed and r.step is step)
@@ -55,7 +55,7 @@ def test_a_demand_signal_is_sampled_on_the_ticks():
     p = load_profile(PROFILES / "fixewb_sine_400.toml")
     step = next(s for s in p.requests if s.signal is not None)
     dt = p.plant.frame_period
-    for r in request_ticks(p):
+    for r in request_ticks(p.requests, p.duration, p.plant.frame_period):
         if r.step is step:
             assert r.target == pytest.approx(step.target_at(r.tick * dt))
 
@@ -94,7 +94,8 @@ def test_two_lockstep_runs_give_identical_frames_and_metrics(tmp_path, profile):
         logs.append(log)
     a, b = (_payloads(log) for log in logs)
     p = load_profile(PROFILES / f"{profile}.toml", SHORT.get(profile, ())[1::2])
-    assert len(a) > 2 * ticks(p)  # sensors + force + command per tick at least, decoded and raw
+    n = ticks(p.duration, p.plant.frame_period)
+    assert len(a) > 2 * n  # sensors + force + command per tick at least, decoded and raw
     assert a == b
     va, vb = (_verdict(log) for log in logs)
     assert va["metrics"] == vb["metrics"]
@@ -117,7 +118,7 @@ def test_lockstep_run_follows_the_protocol(tmp_path):
     with RunLogReader(log) as r:
         frames = [(m.arbitration_id, s) for m, s in r.iter_frames()]
     senders = [s for _id, s in frames]
-    n = ticks(p)
+    n = ticks(p.duration, p.plant.frame_period)
     assert senders.count("plant") >= 2 * n
     db = load_dbc(p.station.dbc)
     cmd_id = db.get_message_by_name("ECU_MotorCommand").frame_id
@@ -130,7 +131,8 @@ def test_lockstep_run_follows_the_protocol(tmp_path):
         if fid in (cmd_id, sens_id):
             assert fid != last, "two sensor frames without a command between them, or two commands"
             last = fid
-    assert sum(1 for _i, s in frames if s == "bench") == len(list(request_ticks(p)))
+    requests = list(request_ticks(p.requests, p.duration, p.plant.frame_period))
+    assert sum(1 for _i, s in frames if s == "bench") == len(requests)
 
 
 def test_lockstep_refuses_an_external_ecu(tmp_path):

@@ -63,17 +63,18 @@ from hil.errors import (
     HilTimeout,
     InputError,
 )
-from hil.faults import (
-    FaultSpec,
-    Flood,
-    frame_gate,
+from hil.faults import FaultSpec, Flood, frame_gate, realtime_only
+from hil.lockstep import (
+    OFF_STEP,
+    REQUEST_PERIOD,
+    BenchTurns,
+    RequestTick,
     lockstep_sync,
-    realtime_only,
+    request_ticks,
     sync_frame,
     sync_id,
     sync_party,
 )
-from hil.lockstep import OFF_STEP, REQUEST_PERIOD, RequestTick, request_ticks
 from hil.lockstep import ticks as lockstep_ticks
 from hil.log.writer import RunLogWriter
 from hil.measures import METRICS
@@ -293,25 +294,29 @@ class _FloodThread(threading.Thread):
 
 
 class _LockstepDriver:
-    """The bench's turn in a lockstep run (hil.lockstep): it counts the ECU's commands, one per tick,
-    and sends the request of a tick once the command of the tick before has been seen.
+    """The bench's turn in a lockstep run (hil.lockstep.BenchTurns): on each end of the ECU's turn
+    (its command, or its sync frame) it sends the requests due at the next tick.
 
     Runs in the logger thread, so the bench's frames are logged in the order they went on the bus.
     """
 
     def __init__(self, profile: Profile, send: Callable[[RequestTick], None],
                  turn: Callable[[float, bool], None] | None = None):
-        self.dt = profile.plant.frame_period
-        self.n = lockstep_ticks(profile)
-        self.pending = list(request_ticks(profile))
+        self.dt = dt = profile.plant.frame_period
+        self.turns = BenchTurns(request_ticks(profile.requests, profile.duration, dt),
+                                lockstep_ticks(profile.duration, dt), every_tick=turn is not None)
+        self.n = self.turns.n
         self.send = send
         #: turn(t, before): the bench's own business of the tick (faults), before and after its requests
         self.turn = turn
-        self.tick = 0
         self.base = 0.0  # wall time of tick 0, for the log's timestamps only
         self.done = threading.Event()
         self.wall_start: float | None = None
         self.wall_end: float | None = None
+
+    @property
+    def tick(self) -> int:
+        return self.turns.tick
 
     def start(self, base: float | None = None) -> None:
         """Tick 0: base is the wall time the log stamps it with (default: now)."""
@@ -321,23 +326,22 @@ class _LockstepDriver:
     def command_seen(self) -> None:
         if self.done.is_set():
             return
-        self.tick += 1
-        if self.tick >= self.n:
+        if self.turns.ecu_ended():
+            self._send_due()
+        else:
             self.wall_end = time.time()
             self.done.set()
-        else:
-            self._send_due()
 
     def turn_next(self) -> bool:
         """True when the bench has a turn once the awaited command is in: the others wait for it then."""
-        return self.turn is not None or bool(self.pending and self.pending[0].tick <= self.tick + 1)
+        return self.turns.turn_next()
 
     def _send_due(self) -> None:
         t = self.tick * self.dt
         if self.turn is not None:
             self.turn(t, True)
-        while self.pending and self.pending[0].tick <= self.tick:
-            self.send(self.pending.pop(0))
+        for rt in self.turns.due():
+            self.send(rt)
         if self.turn is not None:
             self.turn(t, False)
 

@@ -28,7 +28,20 @@ from hil.can.codec import FrameCodec
 from hil.can.e2e import AliveCounter, E2EReceiver
 from hil.can.remote import batch
 from hil.clock import PeriodicClock
-from hil.faults import PlantFaults, sync_frame, sync_id, sync_party
+from hil.faults import PlantFaults
+from hil.lockstep import (
+    COMMAND,
+    REQUEST,
+    SYNC_BENCH,
+    SYNC_ECU,
+    FrameKinds,
+    PlantTurns,
+    lockstep_sync,
+    request_ticks,
+    sync_frame,
+    sync_id,
+    ticks,
+)
 from hil.plant.base import Plant, PlantInput
 from hil.plant.registry import make_plant
 from hil.plant.sensors import build_sensors
@@ -218,50 +231,36 @@ class PlantProcess:
         return out
 
     # ------------------------------------------------------------------ lockstep
-    def _wait_frame(self, stop: StopFlag, want_command: bool, want_requests: int, now: float) -> bool:
-        """Receive until the ECU's turn ends (want_command) or the bench's turns add up to `want_requests`;
-        False on stop.
-
-        The ECU's turn ends with an accepted command; with faults on the commands, with any command
-        frame (the gateway may drop or spoil it after it was on the bus); with frame faults on the
-        plant's streams, also with the ECU's sync frame. The bench's turns are its request frames;
-        with faults on the requests, its sync frames (hil.faults.LockstepSync).
-        """
-        cmd, req = self._cmd, self._req
-        sync = self.faults.sync
-        gate = self.faults.command
+    def _wait_turn(self, stop: StopFlag, turns: PlantTurns, kinds: FrameKinds, now: float) -> bool:
+        """Receive until `turns` stops waiting (the bench's turns are in, or the ECU's is over); False on stop."""
         polls = 0
-        while not stop.set:
+        while turns.waiting:
+            if stop.set:
+                return False
             msg = self.bus.recv(0.1)
             if msg is None:
                 polls += 1
                 if polls % 10 == 0:
                     stop.check_parent()
                 continue
-            if msg.arbitration_id == req.frame_id and msg.is_extended_id == req.is_extended:
+            kind = kinds.of(msg)
+            accepted = False
+            if kind == REQUEST:
                 self.requests += 1
-                if not sync.bench:
-                    self.bench_turns += 1
-            elif msg.arbitration_id == cmd.frame_id and msg.is_extended_id == cmd.is_extended:
-                if gate:
-                    for m in gate.push(msg, now):
-                        self._take_command(m, now)
-                    if want_command:
-                        return True
-                elif self._take_command(msg, now) and want_command:
-                    return True
-            else:
-                party = sync_party(msg, self._sync_id)
-                if party == "bench":
-                    self.bench_turns += 1
-                elif party == "ecu":
-                    if want_command:
-                        return True
-                else:
-                    self.unknown += 1
-            if not want_command and self.bench_turns >= want_requests:
-                return True
-        return False
+            elif kind == COMMAND:
+                accepted = self._receive_command(msg, now)
+            elif kind not in (SYNC_BENCH, SYNC_ECU):
+                self.unknown += 1
+            turns.frame(kind, accepted)
+        return True
+
+    def _receive_command(self, msg: can.Message, now: float) -> bool:
+        """A command frame off the bus, through the faults' gateway if there is one; True if one was taken."""
+        gate = self.faults.command
+        if not gate:
+            return self._take_command(msg, now)
+        taken = [self._take_command(m, now) for m in gate.push(msg, now)]
+        return any(taken)
 
     def _take_command(self, msg, now: float) -> bool:
         try:
@@ -277,53 +276,56 @@ class PlantProcess:
         self.u = PlantInput(duty=float(d.values["duty"]) / 100.0, enable=bool(round(d.values.get("enable", 1))))
         return True
 
+    def _lockstep_tick(self, turns: PlantTurns, state):
+        """The start of a tick: commands the gateway held back that are due, then (after tick 0) one model step."""
+        dt = self.p.plant.frame_period
+        t = turns.tick * dt
+        faults = self.faults
+        if faults.command:
+            for m in faults.command.due(t):
+                self._take_command(m, t)
+        if turns.tick == 0:
+            return state
+        u = self._input(t, self.last_cmd, t)
+        if faults.plant:
+            faults.update_plant(self.plant, t - dt)
+        return self.plant.step(u, dt)
+
     def run_lockstep(self, stop: StopFlag) -> dict[str, float]:
-        """One period per exchange (see hil.lockstep): step, wait for the tick's request, send, wait for the command.
+        """One period per exchange (hil.lockstep): step, wait for the tick's request, send, wait for the command.
 
         A rejected command counts and is waited past: the ECU answers every sensor frame, so
         a missing one is a broken ECU, and the bench reports the stall.
         """
-        from hil.lockstep import request_ticks, ticks
-
-        dt = self.p.plant.frame_period
-        truth_every = max(1, round(self.p.plant.truth_period / dt))
-        n = ticks(self.p)
+        p = self.p
+        dt = p.plant.frame_period
+        truth_every = max(1, round(p.plant.truth_period / dt))
+        n = ticks(p.duration, dt)
+        sync = lockstep_sync(self.faults.specs)
+        turns = PlantTurns(n, request_ticks(p.requests, p.duration, dt), sync, any_command=bool(self.faults.command))
+        kinds = FrameKinds(self._sync_id, request=self._req, command=self._cmd)
         self.requests = 0
-        self.bench_turns = 0
-        sync = self.faults.sync
-        # the bench's turns: its request ticks, or every tick where it ends them with a sync frame
-        due = list(range(n)) if sync.bench else [rt.tick for rt in request_ticks(self.p)]
         wall0, cpu0 = time.perf_counter(), time.process_time()
         self.u = SAFE_INPUT
         self.last_cmd = None
         self._timed_out = True
         state = self.plant.state
-        need = 0
-        k = 0
-        faults = self.faults
-        while k < n and not stop.set:
-            t = k * dt
-            if faults.command:
-                for m in faults.command.due(t):
-                    self._take_command(m, t)
-            if k > 0:
-                u = self._input(t, self.last_cmd, t)
-                if faults.plant:
-                    faults.update_plant(self.plant, t - dt)
-                state = self.plant.step(u, dt)
-            while need < len(due) and due[need] <= k:
-                need += 1
-            if self.bench_turns < need and not self._wait_frame(stop, False, need, t):
+        while not turns.done and not stop.set:
+            t = turns.tick * dt
+            state = self._lockstep_tick(turns, state)
+            if not self._wait_turn(stop, turns, kinds, t):
                 break
             with batch(self.bus):  # the tick's frames in one write where the bus can
-                if k % truth_every == 0:
+                if turns.tick % truth_every == 0:
                     self.send_truth()
                 self._send_measurements(state, 1, t)
                 if sync.plant:
                     self.bus.send(sync_frame(self._sync_id, "plant"))
-            if not self._wait_frame(stop, True, 0, t):
+            turns.sent()
+            if not self._wait_turn(stop, turns, kinds, t):
                 break
-            k += 1
+            turns.next()
+        k = turns.tick
         wall = time.perf_counter() - wall0
         while not stop.set:  # the run is over: the bus stays quiet until the bench stops us
             if self.bus.recv(0.1) is None:
