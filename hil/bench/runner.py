@@ -191,7 +191,7 @@ class _Logger(threading.Thread):
         self.t0: float | None = None  # the run's start (bus time), once it has started
         self._last_state: tuple[int, int] | None = None
         self.lockstep: _LockstepDriver | None = None
-        self.sync_id = sync_id(codec.db)  # lockstep sync frames (hil.faults.LockstepSync): who sent them
+        self.sync_id = sync_id(codec.db)  # lockstep sync frames (hil.lockstep.LockstepSync): who sent them
         #: a placed run: drain the bus every `poll` s instead of a wake-up per frame, on these CPUs (hil.affinity)
         self.poll: float | None = None
         self.cpus: frozenset[int] | None = None
