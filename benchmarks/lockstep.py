@@ -93,8 +93,8 @@ def _in_process_run(overrides: tuple[str, ...]) -> tuple[float, float]:
     buses = [can.Bus(interface="virtual", channel=channel) for _ in range(3)]
     plant_bus, ecu_bus, bench_bus = buses
     try:
-        plant = PlantProcess(p, plant_bus, codec, lockstep=True)
-        ecu = EcuProcess(p, ecu_bus, codec, lockstep=True)
+        plant = PlantProcess(p.plant, p.run, plant_bus, codec, lockstep=True)
+        ecu = EcuProcess(p.ecu, p.run, ecu_bus, codec, lockstep=True)
         stops = [_Stop(), _Stop()]
         threads = [threading.Thread(target=plant.run, args=(stops[0],), daemon=True),
                    threading.Thread(target=ecu.run, args=(stops[1],), daemon=True)]

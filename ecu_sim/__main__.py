@@ -9,7 +9,7 @@ def main(argv: list[str] | None = None) -> int:
     from ecu_sim.ecu import EcuProcess
     from hil.endpoint_main import run_endpoint
 
-    return run_endpoint("ecu", "python -m ecu_sim", __doc__, EcuProcess, argv=argv)
+    return run_endpoint("ecu", "python -m ecu_sim", __doc__, EcuProcess, section="ecu", argv=argv)
 
 
 if __name__ == "__main__":

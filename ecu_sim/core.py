@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from hil.can.e2e import E2EReceiver
-from hil.profile import CONTROLLER_LABELS
+from hil.sections import CONTROLLER_LABELS, EcuSection
 
 # value-table labels of the DBC (numbers are looked up from the DBC by the process)
 STATES = ("IDLE", "APPLY", "HOLD", "RELEASE", "FAULT")
@@ -53,28 +53,6 @@ LABEL_OF_CONTROLLER = dict(CONTROLLER_LABELS)
 ANGLE_TARGETS = ("MOTOR_ANGLE", "SHAFT_ANGLE")
 #: the request target types each controller serves (default: angle targets)
 TARGET_TYPES_OF = {"cascade": ("BRAKE_TORQUE",), "relay": ("BRAKE_TORQUE",)}
-
-
-@dataclass(frozen=True)
-class EcuSettings:
-    period: float = 1e-3
-    default_controller: str = "smc"
-    sensor_timeout: float = 20e-3
-    request_timeout: float = 100e-3
-    overcurrent: float = 40.0
-    overcurrent_time: float = 20e-3
-    max_e2e_errors: int = 10
-    plausibility: bool = True
-    plausibility_window: float = 50e-3  # s
-    plausibility_duty: float = 0.5  # fraction
-    plausibility_angle: float = 0.01  # rad
-    plausibility_force: float = 2000.0  # N
-    plausibility_current: float = 0.05  # A
-    plausibility_speed: float = 5000.0  # rad/s: no motor here turns this fast (IEPB no-load ~1200 rad/s)
-    plausibility_samples: int = 3  # implausible angle steps in a row before FAULT
-    max_target: float = 2000.0  # rad: beyond this an angle target is refused
-    max_torque: float = 5000.0  # N m: beyond this a torque demand is refused
-    release_target: float = 0.0  # rad
 
 
 #: faults that only a restart clears (the rest: an OFF request with healthy inputs)
@@ -90,8 +68,10 @@ class Command:
 class EcuCore:
     """One brake ECU. `make_controller(name)` builds a fresh controller by registry name."""
 
-    def __init__(self, settings: EcuSettings, make_controller: Callable[[str], Controller]):
+    def __init__(self, settings: EcuSection, make_controller: Callable[[str], Controller], period: float):
+        """period: the control period (the plant's frame period), s."""
         self.s = settings
+        self.period = period
         self._make = make_controller
         self.state = "IDLE"
         self.fault = "NONE"
@@ -160,9 +140,9 @@ class EcuCore:
         if mode == "OFF":
             self._set_state("IDLE", now)
         elif mode == "APPLY":
-            name = CONTROLLER_OF_LABEL.get(controller_label, self.s.default_controller)
+            name = CONTROLLER_OF_LABEL.get(controller_label, self.s.controller)
             if controller_label in ("DEFAULT", "NONE"):
-                name = self.s.default_controller
+                name = self.s.controller
             if not self._target_ok(name, target_type, target):
                 self._enter_fault("TARGET_OUT_OF_RANGE", now)
                 return
@@ -234,7 +214,7 @@ class EcuCore:
         if self.s.plausibility:
             self._monitor_plausibility(meas, now)
         if self.state in ("APPLY", "RELEASE") and self.controller is not None:
-            out: ControlOutput = self.controller.step(meas, self.target, self.s.period * periods)
+            out: ControlOutput = self.controller.step(meas, self.target, self.period * periods)
             self.internals = dict(out.internals)
             if out.done:
                 self._set_state("HOLD" if self.state == "APPLY" else "IDLE", now)
@@ -269,7 +249,7 @@ class EcuCore:
         self._periods_since += max(1, periods)
         last = self._last_plausible
         if last is not None:
-            dt = max(now - last[0], self._periods_since * self.s.period)
+            dt = max(now - last[0], self._periods_since * self.period)
             if abs(angle - last[1]) > self.s.plausibility_speed * dt + self.s.plausibility_angle:
                 self.implausible_samples += 1
                 self._spike_run += 1
@@ -289,7 +269,7 @@ class EcuCore:
         w.append((now, meas.shaft_angle, meas.clamp_force, meas.motor_current, abs(c.duty) if c.enable else 0.0))
         while w and w[0][0] < now - s.plausibility_window - 1e-9:
             w.popleft()
-        if self.state == "FAULT" or len(w) < 2 or now - w[0][0] < s.plausibility_window - 0.5 * s.period:
+        if self.state == "FAULT" or len(w) < 2 or now - w[0][0] < s.plausibility_window - 0.5 * self.period:
             return
         angles = [x[1] for x in w]
         frozen = max(angles) - min(angles) < s.plausibility_angle

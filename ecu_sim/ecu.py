@@ -14,43 +14,33 @@ import time
 import can
 
 from ecu_sim.controllers import make_controller
-from ecu_sim.core import FAULTS, MODES, STATES, EcuCore, EcuSettings
+from ecu_sim.core import FAULTS, MODES, STATES, EcuCore
 from hil.can.codec import FrameCodec, enum_value
 from hil.can.e2e import AliveCounter
 from hil.can.remote import batch
 from hil.errors import ProfileError
 from hil.faults import lockstep_sync, sync_frame, sync_id, sync_party
 from hil.proc import StopFlag
-from hil.profile import Profile
-
-
-def settings_from_profile(p: Profile) -> EcuSettings:
-    e = p.ecu
-    return EcuSettings(period=p.plant.frame_period, default_controller=e.controller,
-                       sensor_timeout=e.sensor_timeout, request_timeout=e.request_timeout,
-                       overcurrent=e.overcurrent, overcurrent_time=e.overcurrent_time,
-                       max_e2e_errors=e.max_e2e_errors, plausibility=e.plausibility,
-                       plausibility_window=e.plausibility_window, plausibility_duty=e.plausibility_duty,
-                       plausibility_angle=e.plausibility_angle, plausibility_force=e.plausibility_force,
-                       plausibility_current=e.plausibility_current, plausibility_speed=e.plausibility_speed,
-                       plausibility_samples=e.plausibility_samples)
+from hil.sections import EcuSection, RunContext
 
 
 class EcuProcess:
-    def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec, lockstep: bool = False):
-        self.p = profile
+    def __init__(self, ecu: EcuSection, run: RunContext, bus: can.BusABC, codec: FrameCodec,
+                 lockstep: bool = False):
+        """ecu: the profile's [ecu] section; run: the frame period, the faults, the profile's path."""
+        self.ecu = ecu
+        self.ctx = run
         self.lockstep = lockstep
         self.bus = bus
         self.codec = codec
-        params = profile.ecu.controller_params
+        params = ecu.controller_params
         # the profile's controller settings are this program's to check: fail at start, not mid-run
-        for name in {profile.ecu.controller, "release", *params}:
+        for name in {ecu.controller, "release", *params}:
             try:
                 make_controller(name, params.get(name))
             except ProfileError as exc:
-                raise ProfileError(f"[ecu.{name}] {exc}", file=str(profile.path)) from None
-        self.core = EcuCore(settings_from_profile(profile),
-                            lambda name: make_controller(name, params.get(name)))
+                raise ProfileError(f"[ecu.{name}] {exc}", file=str(run.path)) from None
+        self.core = EcuCore(ecu, lambda name: make_controller(name, params.get(name)), run.frame_period)
         db = codec.db
         st = codec["status"].name
         self._state_num = {s: enum_value(db, st, codec["status"].spec.signals["state"], s) for s in STATES}
@@ -120,8 +110,8 @@ class EcuProcess:
     def run(self, stop: StopFlag) -> dict[str, float]:
         if self.lockstep:
             return self.run_lockstep(stop)
-        period = self.p.plant.frame_period
-        status_period = self.p.ecu.status_period
+        period = self.ctx.frame_period
+        status_period = self.ecu.status_period
         clock = time.monotonic
         next_status = clock()
         cpu0 = time.process_time()
@@ -168,10 +158,10 @@ class EcuProcess:
         are taken as they come (a mailbox), and the ECU answers with its command as in real
         time (after a control step, or in FAULT), else with its own sync frame.
         """
-        if lockstep_sync(self.p.faults).plant:
+        if lockstep_sync(self.ctx.faults).plant:
             return self._run_lockstep_synced(stop)
-        period = self.p.plant.frame_period
-        status_period = self.p.ecu.status_period
+        period = self.ctx.frame_period
+        status_period = self.ecu.status_period
         sensors = self.codec["sensors"]
         sid, sext = sensors.frame_id, sensors.is_extended
         k = 0
@@ -203,8 +193,8 @@ class EcuProcess:
 
 
     def _run_lockstep_synced(self, stop: StopFlag) -> dict[str, float]:
-        period = self.p.plant.frame_period
-        status_period = self.p.ecu.status_period
+        period = self.ctx.frame_period
+        status_period = self.ecu.status_period
         sid = sync_id(self.codec.db)
         k = 0
         next_status = 0.0
@@ -249,4 +239,4 @@ class EcuProcess:
                 "transitions": [[t, s, f] for t, s, f in core.transitions]}
 
 
-__all__ = ["EcuProcess", "settings_from_profile"]
+__all__ = ["EcuProcess"]

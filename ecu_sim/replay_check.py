@@ -336,7 +336,7 @@ def check(log: Path, *, profile_path: Path | None = None, tolerance: float = 1.0
             st = profile.station
             roles = st.role_map() if hasattr(st, "role_map") else RoleMap().with_e2e(st.e2e)
             codec = FrameCodec(load_dbc(st.dbc), roles, dbc_path=str(st.dbc))
-            ecu = EcuProcess(profile, None, codec)  # type: ignore[arg-type]  # handle() never sends
+            ecu = EcuProcess(profile.ecu, profile.run, None, codec)  # type: ignore[arg-type]  # handle() never sends
         except InputError as exc:  # name the log's attachment, not the temporary copy of it
             raise type(exc)(str(exc).replace(f"{tmp}/", f"{log.name}: attachment ")) from None
 

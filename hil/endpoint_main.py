@@ -1,6 +1,7 @@
 """The common entry of the bench's child programs (`python -m hil.plant`, `python -m ecu_sim`).
 
-Both read the same profile, open the bus the bench names on their command line, build
+Both read the same profile here (the plant and the ECU get only their section of it and the
+run's context, never the whole profile), open the bus the bench names on their command line, build
 their loop, say HIL-READY, run until SIGTERM (or their parent dies) and print one
 HIL-REPORT line with their statistics. Bad input exits 2 with one line naming the
 file and key, before HIL-READY, so the bench can report it as the user's to fix.
@@ -25,10 +26,11 @@ class Loop(Protocol):
     def run(self, stop: Any) -> dict[str, Any]: ...
 
 
-def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[..., Loop],
-                 ready_fields: Callable[[Any], dict[str, Any]] = lambda p: {},
+def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[..., Loop], *, section: str,
+                 ready_fields: Callable[[Any], dict[str, Any]] = lambda s: {},
                  argv: list[str] | None = None) -> int:
-    """make_loop(profile, bus, codec, lockstep=...) -> an object whose run(stop) returns its statistics."""
+    """make_loop(the profile's `section`, its RunContext, bus, codec, lockstep=...) -> an object whose
+    run(stop) returns its statistics; ready_fields(the section) -> extra fields of the HIL-READY line."""
     from hil.can.bus import (
         add_bus_arguments,
         bus_spec_from_args,
@@ -69,8 +71,9 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
         print(f"{name}: error: {exc}", file=sys.stderr)
         return exc.exit_code
     try:
-        loop = make_loop(profile, bus, codec, lockstep=args.lockstep)
-        announce(kind, bus=str(spec), **ready_fields(profile))
+        own = getattr(profile, section)
+        loop = make_loop(own, profile.run, bus, codec, lockstep=args.lockstep)
+        announce(kind, bus=str(spec), **ready_fields(own))
         sched = raise_priority(args.rt_priority)
         gc.collect()
         gc.freeze()  # start-up objects out of the collector's way: shorter pauses in the loop

@@ -26,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-from hil.profile import Profile, RequestStep
+from hil.sections import RequestStep, Schedule
 
 REQUEST_PERIOD = 0.01  # s, BENCH_BrakeRequest's cycle time
 _EPS = 1e-9
@@ -34,9 +34,9 @@ _EPS = 1e-9
 OFF_STEP = RequestStep(at=0.0, mode="off")
 
 
-def ticks(profile: Profile) -> int:
+def ticks(profile: Schedule) -> int:
     """Sensor frames (control periods) in a lockstep run of the profile."""
-    return max(1, round(profile.duration / profile.plant.frame_period))
+    return max(1, round(profile.duration / profile.frame_period))
 
 
 @dataclass(frozen=True)
@@ -47,9 +47,9 @@ class RequestTick:
     changed: bool  # the first tick of a request step (a profile step, not the leading OFF)
 
 
-def request_ticks(profile: Profile) -> Iterator[RequestTick]:
+def request_ticks(profile: Schedule) -> Iterator[RequestTick]:
     """The bench's requests of a lockstep run, in tick order: 10 ms and on change."""
-    dt = profile.plant.frame_period
+    dt = profile.frame_period
     steps = list(profile.requests)
     current: RequestStep = OFF_STEP
     next_send = 0.0

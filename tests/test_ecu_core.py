@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
-from ecu_sim.core import EcuCore, EcuSettings
+from ecu_sim.core import EcuCore
+from hil.sections import EcuSection
 
 
 class StepTo(Controller):
@@ -27,8 +28,8 @@ class StepTo(Controller):
 
 
 def make_core(**kw) -> EcuCore:
-    s = EcuSettings(**{"default_controller": "smc", **kw})
-    return EcuCore(s, lambda name: StepTo(-1.0 if name == "release" else 1.0))
+    s = EcuSection(**{"controller": "smc", **kw})
+    return EcuCore(s, lambda name: StepTo(-1.0 if name == "release" else 1.0), 1e-3)
 
 
 class Feed:
@@ -134,7 +135,7 @@ def test_request_timeout_is_armed_by_the_first_request():
 @pytest.mark.parametrize("label", ["DEFAULT", "BANGBANG", "NONLINEAR_P"])
 def test_controller_chosen_by_the_request(label):
     built = []
-    core = EcuCore(EcuSettings(default_controller="smc"), lambda n: built.append(n) or StepTo())
+    core = EcuCore(EcuSection(controller="smc"), lambda n: built.append(n) or StepTo(), 1e-3)
     f = Feed(core)
     f.request("APPLY", 10.0, label)
     assert built == [{"DEFAULT": "smc", "BANGBANG": "bangbang", "NONLINEAR_P": "np"}[label]]

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
-from ecu_sim.core import EcuCore, EcuSettings
+from ecu_sim.core import EcuCore
 from hil.bench.metrics import compute_metrics
 from hil.bench.record import RunRecord
 from hil.bench.verdicts import evaluate
@@ -40,6 +40,7 @@ from hil.plant.base import PlantInput
 from hil.plant.fixewb import FixewbPlant
 from hil.plant.iepb import IepbPlant
 from hil.profile import load_profile
+from hil.sections import EcuSection
 
 ROOT = Path(__file__).resolve().parents[1]
 CODEC = FrameCodec.from_file()
@@ -457,7 +458,7 @@ class Feed:
 
 
 def ecu(**kw) -> tuple[EcuCore, Feed]:
-    core = EcuCore(EcuSettings(**{"request_timeout": 100.0, **kw}), lambda name: Drive())
+    core = EcuCore(EcuSection(**{"request_timeout": 100.0, **kw}), lambda name: Drive(), 1e-3)
     f = Feed(core)
     f.request("APPLY")
     return core, f
@@ -708,7 +709,7 @@ def test_profile_and_fault_code_never_evaluate_or_import_what_a_profile_says():
     in the modules that read profiles: a profile's values select from fixed tables, they never run."""
     builtins_banned = {"eval", "exec", "compile", "__import__", "breakpoint", "input"}
     attrs_banned = {"import_module", "load_module", "exec_module", "system", "popen"}
-    for mod in ("hil/profile.py", "hil/faults.py"):
+    for mod in ("hil/profile.py", "hil/sections.py", "hil/overrides.py", "hil/toml_in.py", "hil/faults.py"):
         tree = ast.parse((ROOT / mod).read_text(), mod)
         for node in ast.walk(tree):
             if isinstance(node, ast.Call):

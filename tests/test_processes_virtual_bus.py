@@ -43,7 +43,7 @@ def test_plant_takes_valid_commands_rejects_stale_and_corrupt_and_times_out(buse
     plant_bus, ecu_bus = buses
     profile = load_profile(PROFILE)
     codec = FrameCodec.from_file()
-    proc = PlantProcess(profile, plant_bus, codec)
+    proc = PlantProcess(profile.plant, profile.run, plant_bus, codec)
     cmd = codec["command"]
     ecu_bus.send(cmd.encode({"duty": 50.0, "enable": 1}, 0))
     proc._poll(0.1)
@@ -77,7 +77,7 @@ def test_ecu_answers_each_accepted_sensor_frame_with_one_command(buses):
     ecu_bus, plant_bus = buses
     profile = load_profile(PROFILE)
     codec = FrameCodec.from_file()
-    ecu = EcuProcess(profile, ecu_bus, codec)
+    ecu = EcuProcess(profile.ecu, profile.run, ecu_bus, codec)
     req = codec["request"].encode({"mode": 1, "target": 492.0, "target_type": 0, "controller": 1}, 0)
     ecu.handle(req, 0.0)
     assert ecu.core.state == "APPLY" and ecu.core.controller_name == "SMC"

@@ -26,7 +26,8 @@ from hil.bench.suite import (
     value_text,
 )
 from hil.cli.main import main
-from hil.profile import load_profile, parse_override
+from hil.overrides import parse_override
+from hil.profile import load_profile
 from tests.hilrun import hil
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -77,7 +77,8 @@ from hil.lockstep import OFF_STEP, REQUEST_PERIOD, RequestTick, request_ticks
 from hil.lockstep import ticks as lockstep_ticks
 from hil.log.writer import RunLogWriter
 from hil.measures import METRICS
-from hil.profile import CONTROLLER_LABELS, Profile, RequestStep, value_labels
+from hil.profile import Profile, value_labels
+from hil.sections import CONTROLLER_LABELS, RequestStep
 
 MODE_LABEL = {"off": "OFF", "apply": "APPLY", "hold": "HOLD", "release": "RELEASE"}
 TTYPE_LABEL = {"motor_angle": "MOTOR_ANGLE", "shaft_angle": "SHAFT_ANGLE", "clamp_force": "CLAMP_FORCE",

@@ -65,7 +65,6 @@ import subprocess
 import sys
 import threading
 import time
-import tomllib
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -92,7 +91,9 @@ from hil.errors import (
     LogError,
     ProfileError,
 )
-from hil.profile import _key_line, load_profile, parse_override
+from hil.overrides import parse_override
+from hil.profile import load_profile
+from hil.toml_in import key_line, read_toml
 
 PASS, FAIL, ERROR, ABORTED, NOT_RUN = "PASS", "FAIL", "ERROR", "ABORTED", "NOT_RUN"
 EXIT_INTERRUPTED = 130
@@ -156,7 +157,7 @@ class _SuiteReader:
         self.path, self.text = path, text
 
     def err(self, key: str, message: str, expected: str | None = None) -> SuiteError:
-        return SuiteError(message, file=str(self.path), key=key, expected=expected, line=_key_line(self.text, key))
+        return SuiteError(message, file=str(self.path), key=key, expected=expected, line=key_line(self.text, key))
 
     def table(self, obj: Any, key: str, allowed: tuple[str, ...]) -> dict[str, Any]:
         if not isinstance(obj, dict):
@@ -204,18 +205,7 @@ def load_suite(path: str | Path, extra: Sequence[str] = (), *, check: bool = Tru
     InputError (exit 2) naming the suite file, the case and the key.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SuiteError("suite file not found", file=str(path), expected="a TOML suite file, e.g. "
-                         "suites/example.toml") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SuiteError(f"cannot read the suite file: {exc}", file=str(path)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        m = re.search(r"line (\d+)", str(exc))
-        raise SuiteError(f"not valid TOML: {exc}", file=str(path), line=int(m.group(1)) if m else None) from None
+    text, data = read_toml(path, SuiteError, what="suite file", example="suites/example.toml")
     path = path.resolve()
     r = _SuiteReader(path, text)
     r.table(data, "", ("suite", "cases", "grids"))

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
 from hil.measures import METRICS
-from hil.profile import VerdictSpec
+from hil.sections import VerdictSpec
 
 PASS, FAIL, ERROR, ABORTED = "PASS", "FAIL", "ERROR", "ABORTED"
 

@@ -9,8 +9,8 @@ def main(argv: list[str] | None = None) -> int:
     from hil.endpoint_main import run_endpoint
     from hil.plant.process import PlantProcess
 
-    return run_endpoint("plant", "python -m hil.plant", __doc__, PlantProcess,
-                        ready_fields=lambda p: {"actuator": p.plant.actuator}, argv=argv)
+    return run_endpoint("plant", "python -m hil.plant", __doc__, PlantProcess, section="plant",
+                        ready_fields=lambda s: {"actuator": s.actuator}, argv=argv)
 
 
 if __name__ == "__main__":

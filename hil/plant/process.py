@@ -29,27 +29,30 @@ from hil.can.e2e import AliveCounter, E2EReceiver
 from hil.can.remote import batch
 from hil.clock import PeriodicClock
 from hil.faults import PlantFaults, sync_frame, sync_id, sync_party
+from hil.lockstep import request_ticks, ticks
 from hil.plant.base import Plant, PlantInput
 from hil.plant.registry import make_plant
 from hil.plant.sensors import build_sensors
 from hil.proc import StopFlag
-from hil.profile import Profile
+from hil.sections import PlantSection, RunContext
 
 SAFE_INPUT = PlantInput(duty=0.0, enable=False)
 MAX_CUTS_REPORTED = 100
 
 
 class PlantProcess:
-    def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec, plant: Plant | None = None,
-                 lockstep: bool = False):
-        self.p = profile
+    def __init__(self, section: PlantSection, run: RunContext, bus: can.BusABC, codec: FrameCodec,
+                 plant: Plant | None = None, lockstep: bool = False):
+        """section: the profile's plant section; run: duration, seed, faults, the lockstep request schedule."""
+        self.s = section
+        self.ctx = run
         self.lockstep = lockstep
         self.bus = bus
         self.codec = codec
-        self.plant = plant or make_plant(profile.plant.actuator, profile.plant.params)
-        rng = np.random.default_rng(profile.seed)
-        self.sensors = build_sensors(profile.plant.actuator, profile.plant.sensors, rng)
-        self.cmd_rx = E2EReceiver("command", profile.plant.command_timeout)
+        self.plant = plant or make_plant(section.actuator, section.params)
+        rng = np.random.default_rng(run.seed)
+        self.sensors = build_sensors(section.actuator, section.sensors, rng)
+        self.cmd_rx = E2EReceiver("command", section.command_timeout)
         self.u = SAFE_INPUT
         self.last_cmd: float | None = None
         self._sensor_counter = AliveCounter()
@@ -66,8 +69,8 @@ class PlantProcess:
         self.loop_closed = False
         self._req = codec["request"]
         self.requests = 0
-        self.faults = PlantFaults(profile.faults, profile.plant.actuator, codec.__getitem__, profile.seed,
-                                  profile.plant.frame_period)
+        self.faults = PlantFaults(run.faults, section.actuator, codec.__getitem__, run.seed,
+                                  section.frame_period)
         #: real time: perf_counter at the bench's first request frame, the run's t0 (None before it)
         self.t0: float | None = None
         #: (run time, seconds since the last accepted command) of every duty cut for lack of commands
@@ -135,7 +138,7 @@ class PlantProcess:
 
     def _input(self, now: float, last: float | None, t_run: float | None) -> PlantInput:
         """The command in force, or duty 0 with the bridge open once none came for `command_timeout`."""
-        if last is None or now - last > self.p.plant.command_timeout + 1e-9:
+        if last is None or now - last > self.s.command_timeout + 1e-9:
             if not self._timed_out and last is not None:
                 self.timeouts += 1
                 if len(self.cuts) < MAX_CUTS_REPORTED:
@@ -146,7 +149,7 @@ class PlantProcess:
         return self.u
 
     def step(self, periods: int, now: float) -> None:
-        dt = self.p.plant.frame_period
+        dt = self.s.frame_period
         t = self.run_time(now)
         u = self._input(now, self.last_cmd, t)
         if t is not None and self.faults.plant:
@@ -156,7 +159,7 @@ class PlantProcess:
         self._send_measurements(state, periods, t)
 
     def _send_measurements(self, state, periods: int = 1, t: float | None = None) -> None:
-        s, span = self.sensors, self.p.plant.frame_period * periods
+        s, span = self.sensors, self.s.frame_period * periods
         force = s["clamp_force"].measure(state.clamp_force, span)
         angle = s["shaft_angle"].measure(state.shaft_angle, span)
         current = s["motor_current"].measure(state.current, span)
@@ -185,9 +188,9 @@ class PlantProcess:
     def run(self, stop: StopFlag) -> dict[str, float]:
         if self.lockstep:
             return self.run_lockstep(stop)
-        period = self.p.plant.frame_period
-        truth_every = max(1, round(self.p.plant.truth_period / period))
-        clock = PeriodicClock(period, max_catch_up=self.p.plant.max_catch_up)
+        period = self.s.frame_period
+        truth_every = max(1, round(self.s.truth_period / period))
+        clock = PeriodicClock(period, max_catch_up=self.s.max_catch_up)
         cpu0 = time.process_time()
         n = 0
         startup_missed = None
@@ -283,16 +286,14 @@ class PlantProcess:
         A rejected command counts and is waited past: the ECU answers every sensor frame, so
         a missing one is a broken ECU, and the bench reports the stall.
         """
-        from hil.lockstep import request_ticks, ticks
-
-        dt = self.p.plant.frame_period
-        truth_every = max(1, round(self.p.plant.truth_period / dt))
-        n = ticks(self.p)
+        dt = self.s.frame_period
+        truth_every = max(1, round(self.s.truth_period / dt))
+        n = ticks(self.ctx)
         self.requests = 0
         self.bench_turns = 0
         sync = self.faults.sync
         # the bench's turns: its request ticks, or every tick where it ends them with a sync frame
-        due = list(range(n)) if sync.bench else [rt.tick for rt in request_ticks(self.p)]
+        due = list(range(n)) if sync.bench else [rt.tick for rt in request_ticks(self.ctx)]
         wall0, cpu0 = time.perf_counter(), time.process_time()
         self.u = SAFE_INPUT
         self.last_cmd = None

@@ -37,7 +37,7 @@ import numpy as np
 
 from hil.can.roles import DEFAULT_ROLES
 from hil.log.reader import RunLogReader
-from hil.profile import CONTROLLER_LABELS
+from hil.sections import CONTROLLER_LABELS
 
 EVENTS_TOPIC = "/bench/events"
 VERDICT_TOPIC = "/bench/verdict"

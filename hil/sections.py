@@ -1,0 +1,270 @@
+"""The profile's sections as frozen types, each key declared once with its unit, limits and reader.
+
+A low module: the plant process and the ECU get their own section from here without
+importing the loader (`hil.profile`, which sits above the plants it checks parameters
+against). Every key of a section is a dataclass field made by :func:`key`, in the
+style of the plants' `param(...)`: the loader reads the fields, the unknown-key errors
+list them, and `hil.profile_reference` writes `docs/profile-reference.md` from them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from hil.can.codec import DEFAULT_DBC
+from hil.can.roles import DEFAULT_ROLES, MessageRole, RoleMap
+from hil.demand import DemandSignal
+from hil.faults import FaultSpec
+
+MODES = ("off", "apply", "hold", "release")
+#: largest |demand| accepted per target type (SI): beyond it a profile is refused, and the ECU too
+TARGET_LIMITS = {"motor_angle": 2000.0, "shaft_angle": 2000.0, "clamp_force": 100e3, "brake_torque": 5000.0}
+TARGET_TYPES = {"motor_angle": "angle", "shaft_angle": "angle", "clamp_force": "force", "brake_torque": "torque"}
+#: controllers a brake request can name -> the label in the DBC's Controller value table.
+#: Their gains are the ECU's business: `[ecu.<name>]` tables go to the ECU program, which
+#: checks them when it starts (a virtual ECU exits 2 naming the key).
+CONTROLLER_LABELS = {"smc": "SMC", "bangbang": "BANGBANG", "np": "NONLINEAR_P", "cascade": "CASCADE_PID",
+                     "position": "POSITION_PID", "relay": "RELAY_TUNE"}
+#: [ecu.<name>] tables the virtual ECU also reads (controllers no request names)
+ECU_ONLY_CONTROLLERS = ("release",)
+#: who reads a key (the reference's "read by" column)
+READERS = ("bench", "station", "plant", "ecu", "requests", "faults", "verdicts", "roles")
+#: key kinds that are not a quantity's dimension
+PLAIN_KINDS = ("str", "int", "bool", "number", "path", "table", "tables", "list")
+
+
+@dataclass(frozen=True)
+class Key:
+    """One profile key: its kind (a dimension of hil.units, or one of PLAIN_KINDS), default, limits, doc.
+
+    lo/hi may name a key read before this one ("plant.frame_period"): the limit is its value.
+    """
+
+    name: str
+    kind: str
+    default: Any
+    doc: str
+    readers: tuple[str, ...]
+    lo: float | str | None = None
+    hi: float | str | None = None
+    choices: tuple[str, ...] | None = None
+    required: bool = False
+    #: what the error says is expected when an integer is out of range
+    expected: str | None = None
+
+
+def key(default: Any, kind: str, doc: str, *, readers: tuple[str, ...], lo: float | str | None = None,
+        hi: float | str | None = None, choices: tuple[str, ...] | None = None, required: bool = False,
+        expected: str | None = None, factory: Any = None) -> Any:
+    """A section field that is a profile key (read by `declared`)."""
+    for r in readers:
+        if r not in READERS:
+            raise ValueError(f"unknown reader {r!r}")
+    meta = {"key": Key("", kind, default if factory is None else factory(), doc, readers, lo, hi, choices,
+                       required, expected)}
+    if factory is not None:
+        return field(default_factory=factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def declared(section: type) -> tuple[Key, ...]:
+    """The profile keys of a section type, in declaration order (the order the loader reads them)."""
+    return tuple(dataclasses.replace(f.metadata["key"], name=f.name)
+                 for f in dataclasses.fields(section) if "key" in f.metadata)
+
+
+@dataclass(frozen=True)
+class ProfileHead:
+    """[profile]: what the run is."""
+
+    name: str = key("", "str", "the run's name (default: the file's stem)", readers=("bench",))
+    description: str = key("", "str", "one line for reports", readers=("bench",))
+    actuator: str = key("iepb", "str", "the plant model (hil/plant/registry.py)", readers=("plant", "bench"))
+    duration: float = key(0.0, "time", "length of the run", readers=("bench", "plant", "ecu"), lo=1e-3,
+                          hi=3600.0, required=True)
+    seed: int = key(0, "int", "seed of the sensor noise and random faults", readers=("plant",))
+
+
+@dataclass(frozen=True)
+class StationSection:
+    """[station] (and [roles]): the bus and the frames, apart from the test flow."""
+
+    dbc: Path = key(DEFAULT_DBC, "path", "the DBC, relative to the profile's folder (default: the bench's)",
+                    readers=("station", "plant", "ecu"))
+    bitrate: float = key(1_000_000.0, "bitrate", "nominal bitrate (bus-load warning)", readers=("station",),
+                         lo=10e3, hi=8e6)
+    e2e: bool = key(True, "bool", "alive counters and CRCs on the safety frames", readers=("station",))
+    #: role -> message map; the bench's defaults with the profile's [roles.*] over them
+    roles: Mapping[str, MessageRole] = field(default_factory=lambda: dict(DEFAULT_ROLES))
+
+    def role_map(self, e2e: bool | None = None) -> RoleMap:
+        """The role map this station's frames are found by (E2E as the station says, or as asked)."""
+        return RoleMap(dict(self.roles)).with_e2e(self.e2e if e2e is None else e2e)
+
+
+@dataclass(frozen=True)
+class SensorSection:
+    """[sensors.<name>]: one sensor's quality on the bench (SI units; the dimension is the sensor's)."""
+
+    resolution: float | None = key(None, "@sensor", "quantisation step (default: the model's)",
+                                   readers=("plant",), lo=1e-12)
+    range: tuple[float, float] | None = key(None, "list", "[min, max] with units: the output saturates there "
+                                            "(default: the model's)", readers=("plant",))
+    noise: float = key(0.0, "@sensor", "white noise, standard deviation", readers=("plant",), lo=0.0)
+    lag: float = key(0.0, "time", "first-order lag time constant", readers=("plant",), lo=0.0, hi=1.0)
+
+    @property
+    def noise_std(self) -> float:
+        return self.noise
+
+    @property
+    def range_min(self) -> float | None:
+        return None if self.range is None else self.range[0]
+
+    @property
+    def range_max(self) -> float | None:
+        return None if self.range is None else self.range[1]
+
+
+@dataclass(frozen=True)
+class PlantSection:
+    """[plant] (with [profile] actuator and [sensors]): what the plant process runs."""
+
+    actuator: str = "iepb"
+    #: overrides of the model's parameters (SI), declared by the model (hil/plant/*.py param(...))
+    params: Mapping[str, Any] = field(default_factory=dict)
+    sensors: Mapping[str, SensorSection] = field(default_factory=dict)
+    frame_period: float = key(1e-3, "time", "period of the sensor/command frames (the control period)",
+                              readers=("plant", "ecu", "bench"), lo=1e-4, hi=0.1)
+    truth_period: float = key(10e-3, "time", "period of PLANT_Truth", readers=("plant",),
+                              lo="plant.frame_period", hi=1.0)
+    command_timeout: float = key(20e-3, "time", "no valid command for this long: duty 0", readers=("plant",),
+                                 lo="plant.frame_period", hi=10.0)
+    max_catch_up: int = key(5, "int", "after a stall, periods stepped at once at most (the rest is dropped)",
+                            readers=("plant",), lo=1, expected="at least 1 period")
+
+
+@dataclass(frozen=True)
+class EcuSection:
+    """[ecu]: the virtual ECU's settings, the one definition (ecu_sim/core.py runs on it)."""
+
+    controller: str = key("smc", "str", "default controller (a request may name another)", readers=("ecu",),
+                          choices=tuple(CONTROLLER_LABELS))
+    #: [ecu.<controller>] gains, plain numbers in SI units, checked by the ECU program
+    controller_params: Mapping[str, Mapping[str, Any]] = key(
+        None, "tables", "[ecu.<controller>] gains, plain SI numbers (docs/parameters.md)", readers=("ecu",),
+        choices=(*CONTROLLER_LABELS, *ECU_ONLY_CONTROLLERS), factory=dict)
+    sensor_timeout: float = key(20e-3, "time", "no valid sensor/force frame for this long: FAULT",
+                                readers=("ecu",), lo="plant.frame_period", hi=10.0)
+    request_timeout: float = key(100e-3, "time", "no valid request for this long: FAULT", readers=("ecu",),
+                                 lo=1e-3, hi=60.0)
+    status_period: float = key(10e-3, "time", "period of ECU_Status and ECU_Internals", readers=("ecu",),
+                               lo=1e-3, hi=1.0)
+    overcurrent: float = key(40.0, "current", "over-current limit", readers=("ecu",), lo=0.1)
+    overcurrent_time: float = key(20e-3, "time", "time above the limit before FAULT", readers=("ecu",),
+                                  lo=0.0, hi=10.0)
+    max_e2e_errors: int = key(10, "int", "rejected frames in a row on one input stream before FAULT",
+                              readers=("ecu",))
+    plausibility: bool = key(True, "bool", "the sensor plausibility monitor (ecu_sim/core.py)", readers=("ecu",))
+    plausibility_window: float = key(50e-3, "time", "how far the plausibility rules look back", readers=("ecu",),
+                                     lo="plant.frame_period", hi=10.0)
+    plausibility_duty: float = key(0.5, "ratio", "duty magnitude at or above which the motor counts as driven",
+                                   readers=("ecu",), lo=0.01, hi=1.0)
+    plausibility_angle: float = key(0.01, "angle", "an angle span below this counts as not moving",
+                                    readers=("ecu",), lo=0.0)
+    plausibility_force: float = key(2000.0, "force", "a force change beyond this needs the angle to move",
+                                    readers=("ecu",), lo=0.0)
+    plausibility_current: float = key(0.05, "current", "a driven motor draws more than this", readers=("ecu",),
+                                      lo=0.0)
+    plausibility_speed: float = key(5000.0, "speed", "an angle step faster than this is a spike, not motion",
+                                    readers=("ecu",), lo=1.0)
+    plausibility_samples: int = key(3, "int", "spikes in a row before FAULT", readers=("ecu",), lo=0,
+                                    expected="0 or more frames")
+    #: beyond these a target is refused (TARGET_OUT_OF_RANGE): the profile's own limits
+    max_target: float = TARGET_LIMITS["motor_angle"]  # rad
+    max_torque: float = TARGET_LIMITS["brake_torque"]  # N m
+    release_target: float = 0.0  # rad
+
+
+@dataclass(frozen=True)
+class RequestStep:
+    """[[requests]]: a brake request the bench sends from time `at` on (until the next one)."""
+
+    at: float = key(0.0, "time", "when the request starts, after the run's start", readers=("requests",),
+                    lo=0.0, required=True)
+    mode: str = key("off", "str", "what the brake does", readers=("requests", "ecu"), choices=MODES,
+                    required=True)
+    target: float = key(0.0, "@target_type", "the demand, in the target type's unit (required for apply)",
+                        readers=("requests", "ecu"))
+    target_type: str = key("motor_angle", "str", "what the target is", readers=("requests", "ecu"),
+                           choices=tuple(TARGET_TYPES))
+    controller: str | None = key(None, "str", "the controller (default: [ecu] controller)",
+                                 readers=("requests", "ecu"), choices=tuple(CONTROLLER_LABELS))
+    signal: DemandSignal | None = key(None, "table", "a demand waveform instead of the constant target "
+                                      "([requests.signal], below)", readers=("requests",))
+
+    def target_at(self, t: float) -> float:
+        """The demand t seconds after the run started (this request in force)."""
+        return self.signal.value(t - self.at) if self.signal is not None else self.target
+
+
+#: [requests.signal] keys (hil/demand.py DemandSignal); "@target_type" is the request's dimension
+SIGNAL_KEYS = (
+    Key("shape", "str", None, "the waveform (hil/demand.py SHAPES)", ("requests",), required=True),
+    Key("amplitude", "@target_type", None, "peak of the waveform (not multistep)", ("requests",)),
+    Key("offset", "@target_type", 0.0, "added to the waveform (not multistep)", ("requests",)),
+    Key("period", "time", None, "period of a periodic shape", ("requests",), lo=1e-2, hi=3600.0),
+    Key("phase", "angle", 0.0, "phase of a periodic shape", ("requests",)),
+    Key("levels", "list", None, "multistep: the levels, with units", ("requests",)),
+    Key("step_time", "time", None, "multistep: time per level", ("requests",), lo=1e-3),
+    Key("duration", "time", None, "the waveform ends after this (default: with the request)", ("requests",),
+        lo=1e-3),
+    Key("end_value", "@target_type", 0.0, "the demand after the waveform ends", ("requests",)),
+)
+
+
+@dataclass(frozen=True)
+class VerdictSpec:
+    """[[verdicts]]: a metric's limits (or the value it must equal); the run passes when every verdict holds."""
+
+    metric: str = key("", "str", "a metric of hil/measures.py", readers=("verdicts",), required=True)
+    min: float | None = key(None, "@metric", "lower limit, in the metric's unit", readers=("verdicts",))
+    max: float | None = key(None, "@metric", "upper limit, in the metric's unit", readers=("verdicts",))
+    description: str = key("", "str", "what the verdict checks, for reports", readers=("verdicts",))
+    #: the value(s) the metric must have, any one of them (a DBC label's number for a labelled metric)
+    equals: tuple[float, ...] | None = key(None, "list", "a value, a DBC label, or a list of them (instead of "
+                                           "limits)", readers=("verdicts",))
+    #: the DBC labels `equals` was given as (e.g. ("SENSOR_TIMEOUT",)), for messages
+    equals_labels: tuple[str, ...] = ()
+
+
+class Schedule(Protocol):
+    """What the lockstep schedule of a run is made of (a Profile or a RunContext)."""
+
+    @property
+    def duration(self) -> float: ...
+    @property
+    def frame_period(self) -> float: ...
+    @property
+    def requests(self) -> tuple[RequestStep, ...]: ...
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What the plant and the ECU need of the run beyond their own section."""
+
+    path: Path  # the profile, for messages
+    duration: float
+    seed: int
+    frame_period: float
+    requests: tuple[RequestStep, ...] = ()  # the lockstep request schedule
+    faults: tuple[FaultSpec, ...] = ()
+
+
+__all__ = ["CONTROLLER_LABELS", "ECU_ONLY_CONTROLLERS", "MODES", "READERS", "SIGNAL_KEYS", "TARGET_LIMITS",
+           "TARGET_TYPES", "EcuSection", "Key", "PlantSection", "ProfileHead", "RequestStep", "RunContext",
+           "Schedule", "SensorSection", "StationSection", "VerdictSpec", "declared", "key"]
