@@ -439,8 +439,7 @@ def _request(rr: _Reader, ld: _Loader, i: int) -> RequestStep:
 
 
 def _signal(r: _Reader, dimension: str, limit: float) -> DemandSignal:
-    K = _SIGNAL_KEYS
-    r.known.update(K)
+    K = _SIGNAL_KEYS  # the keys a shape does not take are unknown to it: known = what was read
     shape = r.str_("shape", None, SHAPES)
     kw: dict[str, Any] = {"shape": shape}
     if shape == "multistep":
