@@ -19,7 +19,11 @@ import threading
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from hil.can.bus import add_bus_arguments, bus_spec_from_args, default_bus_spec, open_bus
+from hil.can.codec import FrameCodec, load_dbc
 from hil.errors import EXIT_BENCH, HilError
+from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report
+from hil.profile import load_profile
 
 
 class Loop(Protocol):
@@ -31,16 +35,6 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
                  argv: list[str] | None = None) -> int:
     """make_loop(the profile's `section`, its RunContext, bus, codec, lockstep=...) -> an object whose
     run(stop) returns its statistics; ready_fields(the section) -> extra fields of the HIL-READY line."""
-    from hil.can.bus import (
-        add_bus_arguments,
-        bus_spec_from_args,
-        default_bus_spec,
-        open_bus,
-    )
-    from hil.can.codec import FrameCodec, load_dbc
-    from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report
-    from hil.profile import load_profile
-
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument("--profile", required=True, help="bench profile (TOML)")
     add_bus_arguments(parser)
