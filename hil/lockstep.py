@@ -38,6 +38,7 @@ from typing import Any, Protocol
 import can
 
 from hil.faults import unused_ids
+from hil.sections import RequestStep
 
 REQUEST_PERIOD = 0.01  # s, BENCH_BrakeRequest's cycle time
 _EPS = 1e-9
@@ -45,38 +46,7 @@ _EPS = 1e-9
 
 # ------------------------------------------------------------------ the schedules
 
-class Step(Protocol):
-    """A request step as the schedule reads it (the profile's RequestStep, by its shape)."""
-
-    @property
-    def at(self) -> float: ...
-
-    @property
-    def mode(self) -> str: ...
-
-    def target_at(self, t: float) -> float: ...
-
-
-@dataclass(frozen=True)
-class OffStep:
-    """The OFF request the bench sends from t0 until the profile's first step.
-
-    The fields of a RequestStep the bench encodes, at their defaults, without importing
-    the profile's types (a low module of section types will hold RequestStep).
-    """
-
-    at: float = 0.0
-    mode: str = "off"
-    target: float = 0.0
-    target_type: str = "motor_angle"
-    controller: str | None = None
-    signal: None = None
-
-    def target_at(self, t: float) -> float:
-        return self.target
-
-
-OFF_STEP = OffStep()
+OFF_STEP = RequestStep(at=0.0, mode="off")
 
 
 def ticks(duration: float, frame_period: float) -> int:
@@ -87,16 +57,16 @@ def ticks(duration: float, frame_period: float) -> int:
 @dataclass(frozen=True)
 class RequestTick:
     tick: int
-    step: Any  # a Step (OFF_STEP or one of the profile's steps)
+    step: RequestStep  # OFF_STEP or one of the profile's steps
     target: float
     changed: bool  # the first tick of a request step (a profile step, not the leading OFF)
 
 
-def request_ticks(steps: Iterable[Step], duration: float, frame_period: float) -> Iterator[RequestTick]:
+def request_ticks(steps: Iterable[RequestStep], duration: float, frame_period: float) -> Iterator[RequestTick]:
     """The bench's requests of a lockstep run, in tick order: 10 ms and on change."""
     dt = frame_period
     pending = list(steps)
-    current: Step = OFF_STEP
+    current: RequestStep = OFF_STEP
     next_send = 0.0
     first = True
     for k in range(ticks(duration, frame_period)):
@@ -330,7 +300,7 @@ class BenchTurns:
         return self.every_tick or bool(self.pending and self.pending[0].tick <= self.tick + 1)
 
 
-__all__ = ["REQUEST_PERIOD", "OFF_STEP", "OffStep", "Step", "RequestTick", "request_ticks", "ticks",
+__all__ = ["REQUEST_PERIOD", "OFF_STEP", "RequestTick", "request_ticks", "ticks",
            "LockstepSync", "lockstep_sync", "SYNC_PARTIES", "sync_id", "sync_frame", "sync_party",
            "REQUEST", "COMMAND", "SENSORS", "OTHER", "SYNC_BENCH", "SYNC_PLANT", "SYNC_ECU", "FrameKinds",
            "PlantTurns", "EcuTurn", "EcuTurns", "BenchTurns"]
