@@ -113,11 +113,18 @@ class _NotCompiled(Exception):
     """A message (or role) the compiler does not handle; the message says why."""
 
 
-def _numeric_conversion(sig: DbcSignal) -> BaseConversion:
-    """The conversion cantools applies to the signal with decode_choices=False (choices only label values)."""
+def _numeric_conversion_of(sig: DbcSignal) -> BaseConversion:
+    """The conversion cantools applies to the signal with decode_choices=False: a NamedSignalConversion
+    delegates to the one the factory makes without choices (choices only label values)."""
     conv = sig.conversion
-    if isinstance(conv, NamedSignalConversion):  # it delegates to the conversion the factory makes without choices
+    if isinstance(conv, NamedSignalConversion):
         conv = BaseConversion.factory(scale=conv.scale, offset=conv.offset, choices=None, is_float=conv.is_float)
+    return conv
+
+
+def _numeric_conversion(sig: DbcSignal) -> BaseConversion:
+    """`_numeric_conversion_of(sig)`, one of the three the compiler writes out."""
+    conv = _numeric_conversion_of(sig)
     if type(conv) not in (IdentityConversion, LinearIntegerConversion, LinearConversion):
         raise _NotCompiled(f"signal {sig.name}: conversion {type(conv).__name__}")
     return conv
@@ -313,7 +320,7 @@ def compile_signals_json(message: DbcMessage) -> Callable[[bytes | bytearray], b
 # scale), so the raw value is the same, not just close. A range check on the raw value follows where
 # the clip does not already bound it (bitstruct raises OverflowError outside the signal's bits); the
 # bits, shifted, go into the payload as one integer (little- or big-endian, as the signal's byte
-# order), with the fields not given, the unmapped signals, and the CRC signal at their value for 0 (a
+# order), with the fields not given, the unmapped signals, and the CRC signal at their start value (a
 # constant); the alive counter as given (not clipped); last, the CRC over the bytes, its data ID part
 # worked out once. The Message is built as its __init__ builds it, by setting its slots (_plain_message).
 # Anything else goes to the generic path, which gives the bytes or raises: a mapping that is not a
@@ -349,10 +356,21 @@ def _fits(sig: DbcSignal, raw: object) -> bool:
     return type(raw) is int and low <= raw <= high
 
 
-def _zero_bits(sig: DbcSignal, length: int) -> int | None:
-    """The signal's bits at 0, its value when not given, as cantools encodes it (None: cantools raises)."""
+def start_value(sig: DbcSignal) -> float:
+    """A signal's value when an encode is not given one: its DBC start value (`GenSigStartValue`, a raw
+    value) in physical units, else 0 (an int 0, as before start values were read)."""
+    raw = sig.raw_initial
+    if raw is None:
+        return 0
+    return _numeric_conversion_of(sig).raw_to_scaled(raw, False)
+
+
+def _zero_bits(sig: DbcSignal, length: int, value: float | None = None) -> int | None:
+    """The signal's bits at `value` (None: its value when not given, `start_value`: its start value or 0),
+    as cantools encodes it (None: cantools raises)."""
+    value = start_value(sig) if value is None else value
     try:
-        data = DbcMessage(0, "zero", length, [sig], strict=False).encode({sig.name: 0}, scaling=True,
+        data = DbcMessage(0, "zero", length, [sig], strict=False).encode({sig.name: value}, scaling=True,
                                                                          padding=False, strict=False)
     except Exception:  # the conversion's or bitstruct's error: such a 0 takes the generic path
         return None
@@ -428,6 +446,30 @@ def _plain_message() -> bool:
         and made.data is data
 
 
+def frame_format(message: DbcMessage) -> tuple[bool, bool]:
+    """(is_fd, bitrate_switch) of the frames of a DBC message: CAN FD where its `VFrameFormat` says so
+    (cantools' `is_fd`); the bit-rate switch as its `CANFD_BRS` attribute says (Vector's definition,
+    "0" or "1"), default on for an FD frame as in Vector's template."""
+    if not message.is_fd:
+        return False, False
+    dbc = message.dbc
+    attr = dbc.attributes.get("CANFD_BRS") if dbc is not None else None
+    if attr is None:
+        return True, True
+    return True, str(attr.value) not in ("0", "False")
+
+
+def _whole_byte(sig: DbcSignal) -> int | None:
+    """The byte an 8-bit signal fills exactly (Intel from bit 8k, Motorola from its MSB 8k+7), or None."""
+    if sig.length != 8 or sig.is_float:
+        return None
+    if sig.byte_order == "little_endian" and sig.start % 8 == 0:
+        return sig.start // 8
+    if sig.byte_order == "big_endian" and sig.start % 8 == 7:
+        return sig.start // 8
+    return None
+
+
 def _renamed(exc: Exception, text: str) -> Exception:
     """An exception of exc's type with `text` for its message; exc itself where that type is not made so."""
     try:
@@ -461,15 +503,19 @@ class RoleCodec:
             sig = msg.get_signal_by_name(sig_name)
             self._limits[sig_name] = (sig.minimum, sig.maximum)
         self._signal_names = [s.name for s in msg.signals]
+        #: signal -> its value when an encode is not given one: the DBC start value or 0 (`start_value`)
+        self._start_values = {s.name: start_value(s) for s in msg.signals}
+        self.is_fd, self.bitrate_switch = frame_format(msg)
         self.e2e = spec.e2e
         self.crc_byte = -1
         self.data_id = 0
         if spec.e2e:
             crc_sig = msg.get_signal_by_name(spec.signals["crc"])
-            if crc_sig.length != 8 or crc_sig.start % 8 != 0 or crc_sig.byte_order != "little_endian":
+            self.crc_byte = _whole_byte(crc_sig)
+            if self.crc_byte is None:
                 raise DbcError(f"E2E CRC signal {msg.name}.{crc_sig.name} must be one whole byte",
-                               expected="8-bit little-endian signal starting on a byte boundary")
-            self.crc_byte = crc_sig.start // 8
+                               expected="an 8-bit signal on one byte: Intel starting at bit 8k, "
+                                        "or Motorola starting at bit 8k+7")
             if spec.data_id is not None:
                 self.data_id = int(spec.data_id)
             else:
@@ -495,11 +541,13 @@ class RoleCodec:
 
     def encode(self, values: Mapping[str, float], counter: int | None = None,
                timestamp: float = 0.0) -> can.Message:
-        """Physical field values -> a python-can Message (unlisted signals are 0).
+        """Physical field values -> a python-can Message (unlisted signals at their DBC start value, or 0).
 
         Each value is divided by the role's scale and clipped to its signal's DBC [min, max]; a field not
-        given, and a signal the role does not map, is 0 (not clipped); with E2E, `counter` (None: 0) is the
-        alive counter and the CRC is made last. For a compiled role (`encode_not_compiled` None) the
+        given, and a signal the role does not map, is at its start value (`start_value`: GenSigStartValue,
+        else 0; not clipped); with E2E, `counter` (None: 0) is the alive counter and the CRC is made last.
+        The frame is 29-bit, CAN FD and bit-rate switched as the DBC message says (`frame_format`).
+        For a compiled role (`encode_not_compiled` None) the
         instance's `encode` is the function compiled for its message, giving the same Message as this one;
         this is the generic path, cantools' Message.encode. An error names the role, field, signal and value.
         """
@@ -511,7 +559,7 @@ class RoleCodec:
 
         What `_compile_encode` gives for the calls it handles; the encode of the others, and of the roles
         it does not compile."""
-        sigs: dict[str, float] = dict.fromkeys(self._signal_names, 0)
+        sigs: dict[str, float] = dict(self._start_values)
         signals = self.spec.signals
         scale = self.spec.scale
         for f, v in values.items():
@@ -530,7 +578,7 @@ class RoleCodec:
         if self.e2e:
             data[self.crc_byte] = e2e_crc(self.data_id, data, self.crc_byte)
         return can.Message(arbitration_id=self.frame_id, is_extended_id=self.is_extended, data=data,
-                           timestamp=timestamp)
+                           timestamp=timestamp, is_fd=self.is_fd, bitrate_switch=self.bitrate_switch)
 
     def _encode_checked(self, values: Mapping[str, float], counter: int | None = None,
                         timestamp: float = 0.0) -> can.Message:
@@ -552,7 +600,7 @@ class RoleCodec:
             items = list(values.items())
         except Exception:
             return f"values of type {type(values).__name__}, not a mapping of field to value"
-        sigs: dict[str, object] = dict.fromkeys(self._signal_names, 0)
+        sigs: dict[str, object] = dict(self._start_values)
         for f, v in items:
             try:
                 sig = signals[f]
@@ -591,7 +639,7 @@ class RoleCodec:
         """`_encode_checked`, compiled: the same Message (the same payload bytes) for a dict of the role's
         fields, each a float or an int; any other call goes to `_encode_checked` (see "compiled encoding").
 
-        The fields are read with dict.get; one left out takes its 0's bits, and counts, so that the dict's
+        The fields are read with dict.get; one left out takes its start value's bits, and counts, so that the dict's
         length then says whether it held a key that is not one of them."""
         msg = self.dbc_message
         reason = not_compiled_encode_reason(msg)
@@ -617,13 +665,14 @@ class RoleCodec:
         for i, sig in enumerate(msg.signals):
             word, shift = _layout(sig, self.length)
             conv = _numeric_conversion(sig)
-            zero = _zero_bits(sig, self.length)  # 0, as the generic path gives it: converted, not clipped
-            if sig.name == counter_signal:
-                x, lines = "c", self._encode_counter(src, sig, conv, zero)
+            zero = _zero_bits(sig, self.length)  # its start value or 0, as the generic path gives it: not clipped
+            if sig.name == counter_signal:  # the counter None is 0, not its start value
+                x, lines = "c", self._encode_counter(src, sig, conv, _zero_bits(sig, self.length, 0))
             elif sig.name in fields:
                 x, lines = f"x{i}", self._encode_field(src, sig, conv, zero, fields[sig.name], f"x{i}")
             elif zero is None:
-                raise _NotCompiled(f"signal {sig.name}: 0, its value when not given, does not encode")
+                raise _NotCompiled(f"signal {sig.name}: {self._start_values[sig.name]!r}, its value when not given, "
+                                   "does not encode")
             else:
                 base[word] |= zero << shift
                 continue
@@ -651,19 +700,20 @@ class RoleCodec:
                "    return _slow(values, counter, timestamp)"]
         if _plain_message():
             given = {"timestamp": "timestamp", "arbitration_id": repr(self.frame_id),
-                     "is_extended_id": repr(self.is_extended), "data": "d", "dlc": repr(n)}
+                     "is_extended_id": repr(self.is_extended), "data": "d", "dlc": repr(n),
+                     "is_fd": repr(self.is_fd), "bitrate_switch": repr(self.bitrate_switch)}
             defaults = {"is_remote_frame": "False", "is_error_frame": "False", "channel": "None", "is_fd": "False",
                         "is_rx": "True", "bitrate_switch": "False", "error_state_indicator": "False"}
             out += ["m = _new(_Message)", *(f"m.{k} = {given.get(k) or defaults[k]}" for k in _MESSAGE_FIELDS),
                     "return m"]
         else:  # can.Message has changed: its own __init__
             out.append(f"return _Message(arbitration_id={self.frame_id!r}, is_extended_id={self.is_extended!r}, "
-                       "data=d, timestamp=timestamp)")
+                       f"data=d, timestamp=timestamp, is_fd={self.is_fd!r}, bitrate_switch={self.bitrate_switch!r})")
         return src.build(f"encode_{_identifier(self.role)}", out, "values, counter=None, timestamp=0.0")
 
     def _encode_field(self, src: _Source, sig: DbcSignal, conv: BaseConversion, zero: int | None,
                       field: str, x: str) -> list[str]:
-        """Lines putting the bits of `field`'s value (or of its 0 when it is not given) in `x`."""
+        """Lines putting the bits of `field`'s value (or of its start value when it is not given) in `x`."""
         lines = [f"{x} = values.get({field!r}, _M)", f"if {x} is _M:", "    n += 1",
                  f"    {x} = {zero:#x}" if zero is not None else "    raise _Generic", "else:"]
         code = [f"if (t := type({x})) is not float and t is not int:", "    raise _Generic"]

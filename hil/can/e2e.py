@@ -5,6 +5,13 @@ byte, then high byte) followed by every payload byte except the CRC byte itself,
 with CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, xor-out 0xFF; check("123456789") = 0x4B).
 The alive counter runs 0..14 and wraps (15 is reserved, as in profile 1).
 
+A CAN FD frame (up to 64 bytes) is protected the same way, unchanged: the CRC covers the
+data ID and then every byte of the frame as long as its DBC message is (bytes after the
+last signal included), in byte order, all but the CRC byte, which may lie anywhere in the
+frame (an 8-bit signal on one byte, Intel or Motorola). Profile 1 was written for short
+frames; over 64 bytes an 8-bit CRC still catches every single-bit error and every burst of
+up to 8 bits, but fewer errors of several scattered bits than over 8 bytes.
+
 `E2EReceiver` is the receiving side's checker: it classifies each frame as OK,
 REPEATED (same counter again), WRONG_SEQUENCE (a jump beyond `max_delta`, i.e. a
 stale or replayed frame) or CRC_ERROR, counts each, and says whether the stream
