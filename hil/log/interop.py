@@ -6,6 +6,13 @@ asammdf is installed), so a bench log opens where a real bench's would. `import_
 goes the other way: any log python-can reads (a candump, a Vector ASC/BLF of a real
 bench) becomes an MCAP run log decoded with the DBC, which `hil info` and the rest of
 the tools take. A truncated MCAP exports what can be read and says what was not.
+
+CAN FD frames keep their FD, bit-rate switch (BRS) and error state (ESI) flags through
+ASC, BLF and candump `.log` (python-can's writers and readers carry them), and through
+TRC: python-can's TRC writer skips FD frames, so the export writes them itself as TRC 2.1
+has them (types FD, FB, FE, BI; the L column the DLC code), which python-can's reader reads.
+CSV (python-can's columns) has no place for the flags: those frames read back as classic
+ones, and the export says so in its problems.
 """
 
 from __future__ import annotations
@@ -25,6 +32,40 @@ EXPORT_FORMATS = {"asc": ".asc", "blf": ".blf", "csv": ".csv", "log": ".log", "t
 IMPORT_SUFFIXES = (".asc", ".blf", ".csv", ".log", ".trc", ".mf4")
 
 
+class _TrcWriter(can.TRCWriter):
+    """python-can's TRC 2.1 writer, with the CAN FD frames it skips written as TRC 2.1 types FD (no flag),
+    FB (BRS), FE (BRS and ESI), BI (ESI), the L column their DLC code."""
+
+    _FD_TYPES = {(False, False): "FD", (True, False): "FB", (True, True): "FE", (False, True): "BI"}
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if not msg.is_fd or msg.is_error_frame or msg.is_remote_frame:
+            super().on_message_received(msg)
+            return
+        if self.first_timestamp is None:
+            self.first_timestamp = msg.timestamp
+        channel = can.util.channel2int(msg.channel)
+        channel = self.channel if channel is None else channel + 1  # as python-can's writer numbers them
+        line = self.FORMAT_MESSAGE.replace(" DT ", " {kind} ").format(
+            msgnr=self.msgnr, time=(msg.timestamp - self.first_timestamp) * 1000,
+            kind=self._FD_TYPES[(bool(msg.bitrate_switch), bool(msg.error_state_indicator))], channel=channel,
+            id=f"{msg.arbitration_id:07X}" if msg.is_extended_id else f"{msg.arbitration_id:04X}",
+            dir="Rx" if msg.is_rx else "Tx", dlc=can.util.len2dlc(len(msg.data)),
+            data=" ".join(f"{b:02X}" for b in msg.data))
+        self.msgnr += 1
+        self.log_event(line, msg.timestamp)
+
+
+def _writer(out: Path, fmt: str) -> can.Listener:
+    if fmt == "trc":
+        return _TrcWriter(str(out))
+    try:
+        return can.Logger(str(out))
+    except ImportError as exc:  # MF4 needs asammdf
+        raise InputError(f"python-can cannot write {fmt} here: {exc}",
+                         expected="pip install asammdf, for MF4") from exc
+
+
 @dataclass
 class Transfer:
     frames: int = 0
@@ -40,18 +81,18 @@ def export_log(src: Path, fmt: str, out: Path | None = None) -> tuple[Path, Tran
         raise InputError(f"output file {out} does not end in {EXPORT_FORMATS[fmt]}",
                          expected=f"a {EXPORT_FORMATS[fmt]} file for --format {fmt}")
     stats = Transfer()
+    fd_frames = 0
     with RunLogReader(src) as reader:
-        try:
-            writer = can.Logger(str(out))
-        except ImportError as exc:  # MF4 needs asammdf
-            raise InputError(f"python-can cannot write {fmt} here: {exc}",
-                             expected="pip install asammdf, for MF4") from exc
-        with writer:
+        with _writer(out, fmt) as writer:
             for frame, _sender in reader.iter_frames():
                 writer.on_message_received(frame)
                 stats.frames += 1
+                fd_frames += frame.is_fd
         stats.source_complete = reader.complete
         stats.problems = list(reader.problems)
+    if fd_frames and fmt == "csv":
+        stats.problems.append(f"CSV (python-can's columns) has no FD, BRS or ESI flag: {fd_frames} CAN FD frames "
+                              "read back as classic ones (asc, blf, log and trc keep them)")
     return out, stats
 
 
@@ -83,6 +124,8 @@ def import_log(src: Path, out: Path | None = None, dbc: Path = DEFAULT_DBC) -> t
                                      if n in {m.name for m in db.messages}}) as writer:
         try:
             for msg in reader:
+                if msg.is_fd and not msg.is_remote_frame:
+                    msg.dlc = len(msg.data)  # the length, as python-can's FD frames have it (TRC gives the DLC code)
                 writer.write_frame(msg, senders.get(msg.arbitration_id))
                 stats.frames += 1
         except (ValueError, OSError, EOFError) as exc:  # a log cut short: keep what was read

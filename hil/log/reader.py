@@ -153,13 +153,16 @@ class RunLogReader:
             yield log_time, obj
 
     def iter_frames(self) -> Iterator[tuple[can.Message, str | None]]:
-        """(frame, sender) of each /can/frames message; frame.timestamp = log_time in s."""
+        """(frame, sender) of each /can/frames message; frame.timestamp = log_time in s; the FD flags
+        (`bitrate_switch`, `error_state_indicator`: false where a record has none, as a classic frame's)."""
         for log_time, obj in self.iter_json(_FRAMES_TOPIC):
             try:
                 data = base64.b64decode(obj["data"], validate=True)
                 frame = can.Message(timestamp=log_time / 1e9, arbitration_id=int(obj["id"]),
                                     is_extended_id=bool(obj["is_extended"]), is_remote_frame=bool(obj["is_rtr"]),
                                     is_error_frame=bool(obj["is_error"]), is_fd=bool(obj["is_fd"]),
+                                    bitrate_switch=bool(obj.get("bitrate_switch", False)),
+                                    error_state_indicator=bool(obj.get("error_state_indicator", False)),
                                     dlc=int(obj["dlc"]), data=data)
             except (KeyError, TypeError, ValueError, binascii.Error) as exc:
                 self._problem(f"{_FRAMES_TOPIC} message at {log_time} ns is not a frame ({exc!r}); skipped")

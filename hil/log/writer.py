@@ -4,6 +4,8 @@ Topics (all `json` messages with `jsonschema` schemas, so Foxglove plots them as
 
 - `/can/frames`: every frame on the bus, raw (`data` base64, `contentEncoding: base64`
   in the schema, the Foxglove convention), `log_time` = the frame's bus timestamp in ns.
+  A CAN FD frame also has `bitrate_switch` and `error_state_indicator` (added to the
+  schema later, so a classic frame's record is as it always was: they are false there).
 - `/can/<MessageName>`: one channel per DBC message, its signals in physical units
   (enums as numbers; the labels are in each signal's schema `description`): the JSON
   of cantools' `decode(data, decode_choices=False)`, byte for byte, made by a function
@@ -75,6 +77,11 @@ FRAME_SCHEMA: dict[str, Any] = {
         "is_rtr": {"type": "boolean", "description": "remote transmission request"},
         "is_error": {"type": "boolean", "description": "error frame"},
         "is_fd": {"type": "boolean", "description": "CAN FD frame"},
+        "bitrate_switch": {"type": "boolean", "default": False,
+                           "description": "CAN FD: data phase at the data bit rate (BRS); written for FD frames only"},
+        "error_state_indicator": {"type": "boolean", "default": False,
+                                  "description": "CAN FD: sent by an error-passive node (ESI); written for FD frames "
+                                                 "only"},
         "dlc": {"type": "integer", "description": "data length in bytes"},
         "data": {"type": "string", "contentEncoding": "base64", "description": "payload bytes"},
         "sender": {"type": ["string", "null"], "description": "node that sent the frame, when known"},
@@ -305,6 +312,8 @@ class RunLogWriter:
                 channel_meta = {"dbc_message": message.name, "frame_id": f"0x{message.frame_id:X}",
                                 "is_extended": _JSON_BOOL[bool(message.is_extended_frame)],
                                 "length": str(message.length)}
+                if message.is_fd:  # (only then: the channels of a classic DBC stay as they were)
+                    channel_meta["is_fd"] = "true"
                 if message.cycle_time:
                     channel_meta["cycle_time_ms"] = str(message.cycle_time)
                 ids = [self._mcap.register_channel(MESSAGE_TOPIC_PREFIX + message.name, MessageEncoding.JSON,
@@ -352,7 +361,9 @@ class RunLogWriter:
         raw = (f'{{"id":{msg.arbitration_id},"is_extended":{_JSON_BOOL[msg.is_extended_id]},'
                f'"is_rtr":{_JSON_BOOL[msg.is_remote_frame]},"is_error":{_JSON_BOOL[msg.is_error_frame]},'
                f'"is_fd":{_JSON_BOOL[msg.is_fd]},"dlc":{msg.dlc},'
-               f'"data":"{base64.b64encode(data).decode()}","sender":{sender_json}}}').encode()
+               f'"data":"{base64.b64encode(data).decode()}","sender":{sender_json}'
+               + (f',"bitrate_switch":{_JSON_BOOL[msg.bitrate_switch]},'
+                  f'"error_state_indicator":{_JSON_BOOL[msg.error_state_indicator]}}}' if msg.is_fd else "}")).encode()
         decoded_json = None
         reason = None  # why a data frame was not decoded
         entry = None
