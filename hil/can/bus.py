@@ -51,12 +51,17 @@ class BusSpec:
 
     ``kwargs`` are the interface's keyword arguments (``fd``, ``data_bitrate``,
     ``timing``, vendor options); treat the dict as read-only.
+
+    ``fd=True`` opens the bus for CAN FD (``can.Bus(..., fd=True)``, as python-can's
+    ``--fd`` flag does); it is the same spec as ``kwargs={"fd": True}``, and both give
+    ``spec.fd`` True and ``spec.kwargs["fd"]`` True.
     """
 
     interface: str
     channel: str
     bitrate: int | None = None
     kwargs: dict[str, Any] = field(default_factory=dict, hash=False)
+    fd: bool = False
 
     def __post_init__(self) -> None:
         if self.interface not in can.VALID_INTERFACES:
@@ -75,7 +80,13 @@ class BusSpec:
             raise InputError(f"bus kwargs may not set {', '.join(reserved)}", key="kwargs",
                              expected="interface/channel/bitrate as their own fields; receive_own_messages "
                                       "is chosen by the program opening the bus")
-        object.__setattr__(self, "kwargs", dict(self.kwargs))  # own copy: the spec stays as it was made
+        if not isinstance(self.fd, bool):
+            raise InputError(f"bad fd {self.fd!r}", key="fd", expected="true or false (CAN FD on the bus)")
+        kwargs = dict(self.kwargs)  # own copy: the spec stays as it was made
+        if self.fd:
+            kwargs["fd"] = True
+        object.__setattr__(self, "fd", kwargs.get("fd") is True)
+        object.__setattr__(self, "kwargs", kwargs)
 
     @classmethod
     def parse(cls, text: str) -> BusSpec:
@@ -107,7 +118,11 @@ class BusSpec:
         if self.bitrate is not None:
             argv += ["--bitrate", str(self.bitrate)]
         items = []
+        if self.fd:
+            argv.append("--fd")
         for key, value in self.kwargs.items():
+            if key == "fd" and self.fd:
+                continue
             if key == "timing" and isinstance(value, (can.BitTiming, can.BitTimingFd)):
                 argv += ["--timing", *(f"{k}={v}" for k, v in value.items())]
                 continue
@@ -271,6 +286,8 @@ def _down_socketcan(channel: str) -> BusNotFoundError:
 
 def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC:
     """Open the bus with ``can.Bus(...)``; close it with ``with`` (or ``.shutdown()``).
+
+    ``spec.fd``: CAN FD (``fd=True`` to the interface; the embedded bus carries FD frames either way).
 
     Raises BusNotFoundError (exit 2) for a SocketCAN channel that does not exist
     here, BusError from the vendor's error for any other failure.

@@ -187,8 +187,7 @@ class _Protocol(RemoteServerProtocol):
             while self.running:
                 batch: list[bytearray] = []
                 for opcode, payload in reader.frames():
-                    if (opcode == BINARY and BINARY_HEADER <= len(payload) <= 125
-                            and payload[0] == BINARY_MESSAGE_TYPE):
+                    if opcode == BINARY and len(payload) >= BINARY_HEADER and payload[0] == BINARY_MESSAGE_TYPE:
                         batch.append(payload)
                         continue
                     if batch:  # what came before this message goes first
@@ -244,7 +243,7 @@ class _Protocol(RemoteServerProtocol):
             wire = bytearray()
             for frame in frames:
                 _TIMESTAMP.pack_into(frame, 1, time.time())
-                wire += bytes((0x80 | BINARY, len(frame)))
+                wire += _server_frame_head(len(frame))
                 wire += frame
             wire = bytes(wire)
             for peer in tuple(self.peers):
@@ -291,6 +290,17 @@ class _Protocol(RemoteServerProtocol):
         finally:
             self.running = False
             self.bus.shutdown()  # idempotent
+
+
+def _server_frame_head(n: int) -> bytes:
+    """The head of one final, unmasked binary websocket frame of n payload bytes (RFC 6455). A CAN frame
+    of python-can-remote's binary protocol is 15 bytes and its data: 23 classic, 79 for 64 bytes of CAN FD,
+    both in the one-byte form; the longer forms are for what else a client may send."""
+    if n <= 125:
+        return bytes((0x80 | BINARY, n))
+    if n <= 0xFFFF:
+        return bytes((0x80 | BINARY, 126)) + struct.pack(">H", n)
+    return bytes((0x80 | BINARY, 127)) + struct.pack(">Q", n)
 
 
 class _Handler(ClientRequestHandler):

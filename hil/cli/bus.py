@@ -33,7 +33,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     actions.required = True
     serve = actions.add_parser("serve", help="serve the embedded bus until Ctrl-C",
                                description="Serve the embedded bus until Ctrl-C (or SIGTERM). Other tools join it "
-                                           "with --bus remote:ws://HOST:PORT/ (python-can: -i remote -c URL).")
+                                           "with --bus remote:ws://HOST:PORT/ (python-can: -i remote -c URL). It "
+                                           "carries classic and CAN FD frames (up to 64 bytes, BRS and ESI "
+                                           "flags kept) alike.")
     serve.add_argument("--host", default=DEFAULT_HOST,
                        help="address to listen on (default %(default)s: this machine only; python-can-remote "
                             "has no authentication)")
