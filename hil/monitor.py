@@ -10,7 +10,8 @@ a corrupt, repeated or stale frame exactly as they reject it.
 - rate: frames of the message within the sliding window ending at ``now``, over the
   window (or over the time since the first frame, while that is shorter);
 - bus load: the exact bits on the wire of those frames (stuff bits included,
-  :func:`hil.can.busload.frame_bits`) over the same span, at the bitrate;
+  :func:`hil.can.busload.wire_bits`; a CAN FD frame's data phase at the data bit rate when it
+  is bit-rate switched) over the same span, at the bitrate;
 - last signals: decoded with the DBC on demand (physical values with units, enums by
   label), so a fast bus costs one E2E check per frame, not one full decode.
 """
@@ -25,7 +26,7 @@ import can
 from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
 
-from hil.can.busload import frame_bits
+from hil.can.busload import wire_bits
 from hil.can.codec import FrameCodec, RoleCodec
 from hil.can.e2e import E2EReceiver
 from hil.can.roles import DEFAULT_ROLES, RoleMap
@@ -65,6 +66,7 @@ class MessageStats:
     e2e: E2EReceiver | None = None
     last_time: float | None = None
     last_data: bytes = b""
+    is_fd: bool = False  # CAN FD frames of this ID seen
     _times: deque[float] = field(default_factory=deque, repr=False)
 
     @property
@@ -106,24 +108,31 @@ class Row:
     counter_errors: int | None
     lost: int | None
     signals: str  # last decoded signals, or the raw bytes / the decode problem
+    is_fd: bool = False
 
     @property
     def id_text(self) -> str:
-        return f"0x{self.frame_id:08X}" if self.is_extended else f"0x{self.frame_id:03X}"
+        text = f"0x{self.frame_id:08X}" if self.is_extended else f"0x{self.frame_id:03X}"
+        return text + " FD" if self.is_fd else text
 
 
 class BusMonitor:
     """Per-message statistics of a stream of frames (see the module's docstring)."""
 
     def __init__(self, codec: FrameCodec, *, bitrate: float = DEFAULT_BITRATE, window: float = DEFAULT_WINDOW,
-                 e2e_max_delta: int = 3):
+                 e2e_max_delta: int = 3, data_bitrate: float | None = None):
         if window <= 0:
             raise ValueError(f"window must be > 0 s, not {window}")
         if bitrate <= 0:
             raise ValueError(f"bitrate must be > 0 bit/s, not {bitrate}")
+        if data_bitrate is not None and data_bitrate <= 0:
+            raise ValueError(f"data bitrate must be > 0 bit/s, not {data_bitrate}")
         self.codec = codec
         self.db: Database = codec.db
         self.bitrate = float(bitrate)
+        #: the CAN FD data phase's bit rate (None: not known, taken as the nominal one)
+        self.data_bitrate = float(data_bitrate) if data_bitrate else None
+        self._data_ratio = self.bitrate / self.data_bitrate if self.data_bitrate else 1.0
         self.window = float(window)
         self.e2e_max_delta = e2e_max_delta
         self.messages: dict[tuple[int, bool], MessageStats] = {}
@@ -153,12 +162,10 @@ class BusMonitor:
         st.last_time = t
         st._times.append(t)
         _prune(st._times, t - self.window)
+        st.is_fd = st.is_fd or bool(msg.is_fd)
         if msg.is_remote_frame:  # a DLC but no data on the wire: nothing to decode or check
             st.remote_frames += 1
-            bits = frame_bits(msg.arbitration_id, bytes(msg.dlc), msg.is_extended_id, True)
-        else:
-            bits = frame_bits(msg.arbitration_id, bytes(msg.data), msg.is_extended_id)
-        self._bits.append((t, bits))
+        self._bits.append((t, wire_bits(msg, self._data_ratio)))
         _prune(self._bits, t - self.window, key=0)
         if msg.is_remote_frame:
             return
@@ -207,8 +214,8 @@ class BusMonitor:
         return sum(1 for x in st._times if start < x <= now) / self._span(now)
 
     def bus_load(self, now: float | None = None) -> float:
-        """Fraction of the bitrate the window's frames occupied on the wire (stuff bits and interframe space
-        included)."""
+        """Fraction of the time the window's frames occupied the wire (stuff bits and interframe space
+        included; CAN FD data phases at the data bit rate)."""
         now = self._now(now)
         start = now - self.window
         return sum(b for t, b in self._bits if start < t <= now) / (self._span(now) * self.bitrate)
@@ -263,7 +270,7 @@ class BusMonitor:
                            (st.dbc.senders[0] if st.dbc is not None and st.dbc.senders else None),
                            st.count, self.rate(key, now), st.dlc_errors,
                            st.crc_errors if e2e else None, st.counter_errors if e2e else None,
-                           st.lost if e2e else None, self._signals_text(st)))
+                           st.lost if e2e else None, self._signals_text(st), st.is_fd))
         return out
 
     def _signals_text(self, st: MessageStats) -> str:

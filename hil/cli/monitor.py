@@ -1,6 +1,7 @@
 """`hil monitor`: a live view of the bus, like `cantools monitor`, but knowing the bench's roles.
 
-One row per arbitration ID seen: name, role, sender, count, rate over a sliding window,
+One row per arbitration ID seen (29-bit IDs in 8 hex digits, "FD" after a CAN FD one): name, role,
+sender, count, rate over a sliding window,
 DLC / CRC / alive-counter errors (checked as the ECU and the plant check them), the last
 decoded signals (physical values, enums by label); a header with the bus load (exact
 bits on the wire) and the ECU's state. `--no-live` (or a stdout that is not a terminal)
@@ -91,7 +92,9 @@ def run(args: argparse.Namespace) -> int:
         raise _no_bus_error()
     if spec.bitrate:
         bitrate = spec.bitrate
-    mon = BusMonitor(codec, bitrate=bitrate, window=args.window)
+    data_bitrate = spec.kwargs.get("data_bitrate")  # python-can's --data-bitrate (CAN FD)
+    mon = BusMonitor(codec, bitrate=bitrate, window=args.window,
+                     data_bitrate=data_bitrate if isinstance(data_bitrate, (int, float)) and data_bitrate > 0 else None)
     console = Console()
     live = not args.no_live and console.is_terminal
     if not live:  # one line per row, however long, for a file or a pipe (no colour there either)
@@ -187,8 +190,9 @@ class _View:
         now = self.now()
         load = mon.bus_load(now) if now is not None else 0.0
         head = Text()
+        data_rate = f", data {mon.data_bitrate / 1e6:g} Mbit/s" if mon.data_bitrate else ""
         head.append(f"bus {self.bus_text}  ·  {time.monotonic() - self.started:.1f} s  ·  {mon.total} frames  ·  "
-                    f"load {load * 100:.1f} % of {mon.bitrate / 1e6:g} Mbit/s (last {mon.window:g} s)\n")
+                    f"load {load * 100:.1f} % of {mon.bitrate / 1e6:g} Mbit/s{data_rate} (last {mon.window:g} s)\n")
         st = mon.ecu_state()
         if st is None:
             head.append("ECU: no status frame seen\n", style="dim")
