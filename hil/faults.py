@@ -267,7 +267,7 @@ def sync_party(msg: can.Message, arbitration_id: int) -> str | None:
 def _copy(msg: can.Message, data: bytes | bytearray | None = None) -> can.Message:
     return can.Message(arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
                        data=bytearray(msg.data if data is None else data), timestamp=msg.timestamp,
-                       is_fd=msg.is_fd)
+                       is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch)
 
 
 def frame_counter(rc: RoleCodec, data: bytes | bytearray) -> int | None:

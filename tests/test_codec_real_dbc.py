@@ -166,3 +166,17 @@ def test_compiled_and_generic_encode_agree_on_fields_left_out(role):
         a, b = rc.encode(values, 2 if rc.e2e else None), rc._encode_generic(values, 2 if rc.e2e else None)
         assert (a.data, a.is_fd, a.bitrate_switch, a.is_extended_id, a.dlc) == \
             (b.data, b.is_fd, b.bitrate_switch, b.is_extended_id, b.dlc)
+
+
+@pytest.mark.parametrize("kind", ["CorruptCrc", "Duplicate", "FreezeCounter"])
+def test_a_frame_fault_keeps_the_fd_frames_kind(kind):
+    import numpy as np
+
+    import hil.faults as faults
+
+    rc = CODEC["feedback"]
+    fault = getattr(faults, kind)(faults.FaultSpec(index=0, kind=kind, target="feedback", start=0.0, stop=None,
+                                                   params={}), rc, np.random.default_rng(1))
+    out = [m for m, _ in fault.apply(rc.encode({"speed": 1.0}, 3), 0.0)]
+    assert out and all((m.is_fd, m.bitrate_switch, m.is_extended_id, len(m.data)) == (True, True, True, 64)
+                       for m in out)
