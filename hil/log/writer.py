@@ -305,25 +305,7 @@ class RunLogWriter:
             frame_schema = self._mcap.register_schema("hil.CanFrame", SchemaEncoding.JSONSchema,
                                                       json.dumps(FRAME_SCHEMA).encode())
             self._frames_channel = self._mcap.register_channel(FRAMES_TOPIC, MessageEncoding.JSON, frame_schema)
-            self._by_id: dict[tuple[int, bool], _Decoded] = {}
-            for message in db.messages:
-                schema_id = self._mcap.register_schema(f"hil.dbc.{message.name}", SchemaEncoding.JSONSchema,
-                                                       json.dumps(message_schema(message)).encode())
-                channel_meta = {"dbc_message": message.name, "frame_id": f"0x{message.frame_id:X}",
-                                "is_extended": _JSON_BOOL[bool(message.is_extended_frame)],
-                                "length": str(message.length)}
-                if message.is_fd:  # (only then: the channels of a classic DBC stay as they were)
-                    channel_meta["is_fd"] = "true"
-                if message.cycle_time:
-                    channel_meta["cycle_time_ms"] = str(message.cycle_time)
-                ids = [self._mcap.register_channel(MESSAGE_TOPIC_PREFIX + message.name, MessageEncoding.JSON,
-                                                   schema_id, channel_meta)]
-                if message.name in aliases:
-                    topic = aliases[message.name]
-                    alias_id = self._mcap.register_channel(topic, MessageEncoding.JSON, schema_id, channel_meta)
-                    self._json_channels[topic] = alias_id
-                    ids.append(alias_id)
-                self._by_id[(message.frame_id, bool(message.is_extended_frame))] = _Decoded(message, tuple(ids))
+            self._by_id: dict[tuple[int, bool], _Decoded] = dict(self._message_channels(db, aliases))
             self._mcap.flush()  # header, metadata and attachments are on disk before the first frame
         except BaseException:
             self._file.close()
@@ -331,6 +313,30 @@ class RunLogWriter:
         self._flusher = threading.Thread(target=self._flusher_loop, name=f"mcap-flush:{self.path.name}",
                                          daemon=True)
         self._flusher.start()
+
+    def _message_channels(self, db: cantools.database.can.Database,
+                          aliases: dict[str, str]) -> list[tuple[tuple[int, bool], _Decoded]]:
+        """Register each DBC message's schema and channel (and its alias topic); ((ID, extended), _Decoded) each."""
+        out = []
+        for message in db.messages:
+            schema_id = self._mcap.register_schema(f"hil.dbc.{message.name}", SchemaEncoding.JSONSchema,
+                                                   json.dumps(message_schema(message)).encode())
+            channel_meta = {"dbc_message": message.name, "frame_id": f"0x{message.frame_id:X}",
+                            "is_extended": _JSON_BOOL[bool(message.is_extended_frame)],
+                            "length": str(message.length)}
+            if message.is_fd:  # (only then: the channels of a classic DBC stay as they were)
+                channel_meta["is_fd"] = "true"
+            if message.cycle_time:
+                channel_meta["cycle_time_ms"] = str(message.cycle_time)
+            ids = [self._mcap.register_channel(MESSAGE_TOPIC_PREFIX + message.name, MessageEncoding.JSON,
+                                               schema_id, channel_meta)]
+            if message.name in aliases:
+                topic = aliases[message.name]
+                alias_id = self._mcap.register_channel(topic, MessageEncoding.JSON, schema_id, channel_meta)
+                self._json_channels[topic] = alias_id
+                ids.append(alias_id)
+            out.append(((message.frame_id, bool(message.is_extended_frame)), _Decoded(message, tuple(ids))))
+        return out
 
     # -- context manager -------------------------------------------------------------
     def __enter__(self) -> RunLogWriter:
