@@ -180,3 +180,23 @@ def test_a_frame_fault_keeps_the_fd_frames_kind(kind):
     out = [m for m, _ in fault.apply(rc.encode({"speed": 1.0}, 3), 0.0)]
     assert out and all((m.is_fd, m.bitrate_switch, m.is_extended_id, len(m.data)) == (True, True, True, 64)
                        for m in out)
+
+
+@SETTINGS
+@given(name=st.sampled_from(["VCU_BrakeDemand", "BRK_Feedback", "VCU_Info"]), data=st.data())
+def test_the_logs_compiled_decoders_are_cantools_decode(name, data):
+    """What the log writer decodes each frame with (`compile_signals`, `compile_signals_json`)."""
+    import json
+
+    from hil.can.codec import compile_signals, compile_signals_json
+
+    msg = DB.get_message_by_name(name)
+    payload = data.draw(st.binary(min_size=msg.length, max_size=msg.length))
+    want = msg.decode(payload, decode_choices=False)
+    got = compile_signals(msg)(payload)
+    assert list(got) == list(want) and all(_same(got[k], want[k]) and type(got[k]) is type(want[k]) for k in want)
+    to_json = compile_signals_json(msg)
+    if any(s.is_float for s in msg.signals):
+        assert to_json is None  # a float signal may be NaN: the writer takes the JSON encoder's path
+    else:
+        assert to_json(payload) == json.dumps(want, separators=(",", ":")).encode()

@@ -82,3 +82,38 @@ def test_the_monitor_counts_a_corrupt_fd_frame_as_a_crc_error():
     bad.data[63] ^= 1
     mon.add_all([good, bad])
     assert mon.counts("BRK_Feedback").crc_errors == 1
+
+
+def test_hil_monitor_shows_fd_rows_and_the_data_bit_rate(capsys):
+    """`hil monitor --fd --data-bitrate` on python-can's virtual bus, fed by another node until it ends."""
+    import re
+    import threading
+    import time
+    import uuid
+
+    from hil.cli.main import main
+
+    channel = f"fd-monitor-{uuid.uuid4().hex}"
+    stop = threading.Event()
+
+    def feed() -> None:
+        with can.Bus(interface="virtual", channel=channel) as bus:
+            frames = fd_frames(n=10)
+            while not stop.is_set():
+                for m in frames:
+                    bus.send(m)
+                time.sleep(0.005)  # a pace for the sender, not a wait for a state
+
+    th = threading.Thread(target=feed, daemon=True)
+    th.start()
+    try:
+        rc = main(["monitor", "--dbc", str(FD_DBC), "--bus", f"virtual:{channel}", "-b", "500000", "--fd",
+                   "--data-bitrate", "2000000", "--duration", "0.6", "--no-live"])
+    finally:
+        stop.set()
+        th.join(5)
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "of 0.5 Mbit/s, data 2 Mbit/s" in out
+    assert re.search(r"0x18FF20A0 FD\s+BRK_Feedback", out) and re.search(r"0x18FF10F1\s+VCU_BrakeDemand", out)
+    assert re.search(r"0x2A0 FD\s+VCU_Info", out) and re.search(r"0x321\s+BRK_Diag", out)
