@@ -22,6 +22,13 @@ message's signals, giving the very Message the generic path (the clip, then cant
 `Message.encode`, the counter and the CRC) gives, about 4x faster: see "Compiled encoding"
 below. A call it does not handle goes to the generic path; a role whose message it does not
 handle keeps it (`RoleCodec.encode_not_compiled` says why).
+
+Real DBCs: 29-bit IDs, Motorola and Intel, signed, float (16/32/64-bit) and CAN FD messages up
+to 64 bytes are compiled; a multiplexed message takes the generic path both ways. The frames
+`encode` builds are as the DBC message says: `is_extended_id` from its ID, `is_fd` from its
+`VFrameFormat`, `bitrate_switch` from `CANFD_BRS` (`frame_format`). A signal an encode is not
+given (a field left out, or a signal the role map does not name) goes at its `GenSigStartValue`
+(cantools' `raw_initial`), else 0 (`start_value`).
 """
 
 from __future__ import annotations
