@@ -1,7 +1,8 @@
 """One exception family for the bench; each class carries the `hil` exit code it maps to.
 
 Exit codes (DESIGN.md): 0 passed, 1 a verdict failed, 2 bad input or usage,
-3 the bench itself failed (bus gone, a process died).
+3 the bench itself failed (bus gone, a process died), 130 interrupted (Ctrl-C,
+the shell's 128 + SIGINT).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ EXIT_PASS = 0
 EXIT_FAIL = 1
 EXIT_USAGE = 2
 EXIT_BENCH = 3
+EXIT_INTERRUPTED = 130
 
 
 class HilError(Exception):

@@ -20,9 +20,10 @@ from closed_loop import run_closed_loop
 
 from benchmarks.plant_speed import FIXEWB_SCHEDULE, IEPB_SCHEDULE
 from ecu_sim.controllers import make_controller
+from hil.params import flat_ratio
 from hil.plant.base import PlantInput, PlantState
 from hil.plant.fixewb import FixewbParams, FixewbPlant
-from hil.plant.iepb import IepbParams, IepbPlant, _flat_ratio
+from hil.plant.iepb import IepbParams, IepbPlant
 from hil.plant.screw_nut import Stage
 from hil.plant.sensors import FIXEWB_DEFAULT_SENSORS
 
@@ -251,8 +252,8 @@ def test_fixewb_random_commands_frame_lengths_and_parameters(params):
 @pytest.mark.parametrize("tc, ts, dl", [(1e-3, 1.5e-3, 2.0), (1e-3, 1.5e-3, 1.5), (2e-4, 9e-3, 3.0),
                                         (1e-3, 1e-3, 2.0), (0.0, 1.5e-3, 2.0)])
 def test_the_friction_shortcut_is_exact_above_its_threshold(tc, ts, dl):
-    """Above _flat_ratio the Stribeck term no longer changes T_C by a bit, so skipping the exp is exact."""
-    x0 = _flat_ratio(tc, ts, dl)
+    """Above flat_ratio the Stribeck term no longer changes T_C by a bit, so skipping the exp is exact."""
+    x0 = flat_ratio(tc, ts, dl)
     if tc == 0.0:
         assert x0 == math.inf
         return

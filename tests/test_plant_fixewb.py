@@ -12,9 +12,9 @@ from closed_loop import run_closed_loop
 
 from ecu_sim.controllers.cascade import PositionController
 from hil.errors import ProfileError
+from hil.params import parameter_table
 from hil.plant.base import PlantInput
 from hil.plant.fixewb import ClampForceModel, FixewbParams, FixewbPlant
-from hil.plant.iepb import parameter_table
 from hil.plant.registry import PLANTS, make_plant, parameter_dimensions
 from hil.plant.screw_nut import Stage
 from hil.plant.sensors import DEFAULT_SENSORS, FIXEWB_DEFAULT_SENSORS, build_sensors

@@ -12,8 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.errors import ProfileError
+from hil.params import parameter_table
 from hil.plant.base import PlantInput
-from hil.plant.iepb import IepbParams, IepbPlant, parameter_table
+from hil.plant.iepb import IepbParams, IepbPlant
 from hil.plant.registry import PLANTS, make_plant, parameter_dimensions, register_plant
 from hil.plant.screw_nut import Stage
 

@@ -57,6 +57,7 @@ from hil.can.e2e import AliveCounter
 from hil.errors import (
     EXIT_BENCH,
     EXIT_FAIL,
+    EXIT_INTERRUPTED,
     EXIT_PASS,
     BusError,
     HilError,
@@ -143,11 +144,12 @@ def _versions() -> dict[str, str]:
 
 def _torque_per_newton(p: Profile) -> float | None:
     """2·mu·R_eff of a wedge-brake plant (its parameters as the profile sets them), else None."""
-    from hil.plant.registry import make_plant
+    from hil.params import build_params
+    from hil.plant.registry import PLANTS
 
-    params = getattr(make_plant(p.actuator, p.plant.params), "params", None)
-    mu, r = getattr(params, "pad_friction", None), getattr(params, "effective_radius", None)
-    return 2.0 * mu * r if mu is not None and r is not None else None
+    params_type = PLANTS.lookup(p.actuator, key="actuator").params_type  # type: ignore[attr-defined]
+    params = build_params(params_type, p.plant.params, what=f"{p.actuator} plant")
+    return params.brake_torque_per_newton  # type: ignore[attr-defined]
 
 
 @contextlib.contextmanager
@@ -646,7 +648,7 @@ class BenchRun:
                 result.sim_s = ls.tick * ls.dt
                 result.wall_s = (ls.wall_end or time.time()) - ls.wall_start
             if aborted:
-                result.outcome, result.exit_code, result.error = ABORTED, 130, error
+                result.outcome, result.exit_code, result.error = ABORTED, EXIT_INTERRUPTED, error
             elif error is not None:
                 result.outcome, result.exit_code, result.error = ERROR, EXIT_BENCH, error
             else:

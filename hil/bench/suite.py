@@ -87,6 +87,7 @@ from hil.affinity import plan
 from hil.errors import (
     EXIT_BENCH,
     EXIT_FAIL,
+    EXIT_INTERRUPTED,
     EXIT_PASS,
     InputError,
     LogError,
@@ -95,7 +96,6 @@ from hil.errors import (
 from hil.profile import _key_line, load_profile, parse_override
 
 PASS, FAIL, ERROR, ABORTED, NOT_RUN = "PASS", "FAIL", "ERROR", "ABORTED", "NOT_RUN"
-EXIT_INTERRUPTED = 130
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]*$")
 _SCALARS = (str, int, float, bool)
 

@@ -49,7 +49,7 @@ from cantools.database.conversion import (
     NamedSignalConversion,
 )
 
-from hil.can.e2e import _TABLE as _CRC_TABLE
+from hil.can.e2e import CRC8_TABLE as _CRC_TABLE
 from hil.can.e2e import e2e_crc
 from hil.can.roles import REQUIRED_ROLES, MessageRole, RoleMap
 from hil.errors import DbcError

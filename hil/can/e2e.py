@@ -29,12 +29,13 @@ def _make_table() -> tuple[int, ...]:
     return tuple(table)
 
 
-_TABLE = _make_table()
+#: CRC-8/SAE-J1850 lookup table (poly 0x1D), shared with the compiled codec's inline CRC
+CRC8_TABLE = _make_table()
 
 
 def crc8_j1850(data: bytes | bytearray, crc: int = 0xFF) -> int:
     """CRC-8/SAE-J1850 of data (init 0xFF, xor-out 0xFF)."""
-    table = _TABLE
+    table = CRC8_TABLE
     for b in data:
         crc = table[crc ^ b]
     return crc ^ 0xFF
@@ -42,7 +43,7 @@ def crc8_j1850(data: bytes | bytearray, crc: int = 0xFF) -> int:
 
 def e2e_crc(data_id: int, payload: bytes | bytearray, crc_byte: int = 0) -> int:
     """CRC of a frame: data ID (low, high) then the payload without its CRC byte."""
-    table = _TABLE
+    table = CRC8_TABLE
     crc = 0xFF
     crc = table[crc ^ (data_id & 0xFF)]
     crc = table[crc ^ ((data_id >> 8) & 0xFF)]

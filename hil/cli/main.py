@@ -8,7 +8,7 @@ import traceback
 from collections.abc import Sequence
 
 from hil import __version__
-from hil.errors import EXIT_BENCH, EXIT_USAGE, HilError
+from hil.errors import EXIT_BENCH, EXIT_INTERRUPTED, EXIT_USAGE, HilError
 
 # Each module has register(subparsers) which adds its parser and sets func(args) -> int.
 _SUBCOMMANDS = ("run", "suite", "tune", "info", "report", "export", "import_log", "bus", "replay", "monitor",
@@ -43,7 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.exit_code
     except KeyboardInterrupt:
         print(f"hil {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as exc:  # the bench itself failed: say so in one line, keep the traceback on --debug
         if args.debug:
             traceback.print_exc()

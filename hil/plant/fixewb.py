@@ -56,9 +56,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hil.params import check_params, flat_ratio, param
 from hil.plant import wedge
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
-from hil.plant.iepb import _flat_ratio, check_params, param
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import Stage
 
@@ -153,6 +153,11 @@ class FixewbParams:
     def force_per_degree(self) -> float:
         """Static gain of G(s), tf_gain / tf_a0 [N/deg] (2.013)."""
         return self.tf_gain / self.tf_a0
+
+    @property
+    def brake_torque_per_newton(self) -> float:
+        """Brake torque per newton of clamp force, 2 mu R_eff [m], as the plant computes it."""
+        return wedge.brake_torque(1.0, self.pad_friction, self.effective_radius)
 
 
 def _expm(m: np.ndarray) -> np.ndarray:
@@ -303,14 +308,14 @@ class FixewbPlant(Plant):
         self._eta = p.drive_efficiency
         #: motor torque per newton of clamp force (slider force 2 Fc (tan a - mu), lead, gear), no efficiency
         self._load_per_newton = wedge.slider_force(1.0, p.wedge_angle, p.pad_friction) * self._c
-        self._tb_per_newton = wedge.brake_torque(1.0, p.pad_friction, p.effective_radius)
+        self._tb_per_newton = p.brake_torque_per_newton
         self._km = p.torque_constant
         self._ke = p.emf_constant
         self._vs = p.supply_voltage
         self._vclamp = p.supply_voltage + 2.0 * p.diode_drop
         self._ts = p.motor_static
         self._tan_wedge = math.tan(p.wedge_angle)
-        self._x_flat = _flat_ratio(p.motor_coulomb, p.motor_static, p.stribeck_exponent)
+        self._x_flat = flat_ratio(p.motor_coulomb, p.motor_static, p.stribeck_exponent)
         self._extra_consts = (self._tb_per_newton, p.slider_travel_per_rad, self._gap, self._tan_wedge,
                               self._load_per_newton, self._c)
         self._frame: tuple | None = None  # (dt, params, n, h, zoh, G(s) coefficients) of the last frame length

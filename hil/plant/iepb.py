@@ -28,64 +28,13 @@ screw cannot be back-driven), so the generator path of an open bridge is not mod
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
+from hil.params import check_params, flat_ratio, param
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import ScrewNut, Stage
-
-#: sources of a parameter value (docs/parameters.md)
-SOURCES = ("paper", "derived", "calibrated", "assumed", "numerical")
-
-
-def param(default: float, unit: str, source: str, note: str, *, minimum: float = 0.0,
-          strict: bool = True) -> Any:
-    """A parameter field carrying its unit, source and why (read by `parameter_table`).
-
-    strict: the value must be > minimum (else >= minimum).
-    """
-    if source not in SOURCES:
-        raise ValueError(f"unknown parameter source {source!r}")
-    return field(default=default, metadata={"unit": unit, "source": source, "note": note,
-                                            "minimum": minimum, "strict": strict})
-
-
-def parameter_table(params_type: type) -> list[dict[str, object]]:
-    """One row per field of a params dataclass: name, default, unit, source, note."""
-    rows = []
-    for f in dataclasses.fields(params_type):
-        meta = f.metadata
-        rows.append({"name": f.name, "default": f.default, "unit": meta.get("unit", ""),
-                     "source": meta.get("source", ""), "note": meta.get("note", "")})
-    return rows
-
-
-def check_params(obj: object) -> None:
-    """Coerce numeric fields to float and check them against their metadata; ValueError names the field."""
-    for f in dataclasses.fields(obj):  # type: ignore[arg-type]
-        value = getattr(obj, f.name)
-        if isinstance(f.default, float):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{f.name} must be a number, got {type(value).__name__} {value!r}")
-            value = float(value)
-            object.__setattr__(obj, f.name, value)
-            if not math.isfinite(value):
-                raise ValueError(f"{f.name} must be finite, got {value!r}")
-            minimum = f.metadata.get("minimum")
-            if minimum is not None:
-                if f.metadata.get("strict", True) and not value > minimum:
-                    raise ValueError(f"{f.name} must be > {minimum}, got {value!r}")
-                if not f.metadata.get("strict", True) and not value >= minimum:
-                    raise ValueError(f"{f.name} must be >= {minimum}, got {value!r}")
-        elif isinstance(f.default, bool):
-            if not isinstance(value, bool):
-                raise ValueError(f"{f.name} must be true or false, got {value!r}")
-        elif isinstance(f.default, int):
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ValueError(f"{f.name} must be an integer, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -147,21 +96,10 @@ class IepbParams:
         if self.end_stop_angle >= self.gap_angle:
             raise ValueError(f"end_stop_angle must be below gap_angle, got {self.end_stop_angle} >= {self.gap_angle}")
 
-
-def _flat_ratio(tc: float, ts: float, dl: float) -> float:
-    """|w| / w_s above which tc + (ts - tc) exp(-(|w| / w_s)^dl) rounds to tc exactly (math.inf: never).
-
-    Above it the fast path skips the exp: the Stribeck term is below ulp(tc) / (4 e),
-    2 e below the half ulp that would change the sum, which covers the rounding of
-    exp and of the power.
-    """
-    dts = ts - tc
-    if dts == 0.0:
-        return 0.0
-    if tc == 0.0:
-        return math.inf
-    x = (math.log(4.0 * dts / math.ulp(tc)) + 1.0) ** (1.0 / dl)
-    return x if tc + dts * math.exp(-(x ** dl)) == tc else math.inf
+    @property
+    def brake_torque_per_newton(self) -> None:
+        """None: the IEPB's log has no brake torque (a wedge brake's is 2 mu R_eff per newton)."""
+        return None
 
 
 _CLAMPING, _RELEASING, _GAP_TRAVEL, _RETURN = (int(Stage.CLAMPING), int(Stage.RELEASING), int(Stage.GAP_TRAVEL),
@@ -212,7 +150,7 @@ class IepbPlant(Plant):
         self._ws = p.stribeck_speed
         self._gauss = p.stribeck_exponent == 2.0
         self._dl = p.stribeck_exponent
-        self._x_flat = _flat_ratio(p.motor_coulomb, p.motor_static, p.stribeck_exponent)
+        self._x_flat = flat_ratio(p.motor_coulomb, p.motor_static, p.stribeck_exponent)
         self._km = p.torque_constant
         self._ke = p.emf_constant
         self._stop = p.end_stop_angle

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 
-from hil.errors import ProfileError
+from hil.params import build_params
 from hil.plant.base import Plant
 from hil.plant.fixewb import FixewbPlant
 from hil.plant.iepb import IepbPlant
@@ -21,21 +21,6 @@ from hil.units import UNITS
 PLANTS = Registry("plant")
 #: add a plant class under its `name` (a taken name raises ValueError)
 register_plant = PLANTS.register
-
-
-def build_params(params_type: type, overrides: Mapping[str, object] | None, *, what: str) -> object:
-    """defaults + overrides -> params instance; ProfileError names the bad key and lists the valid ones."""
-    valid = [f.name for f in dataclasses.fields(params_type)]
-    overrides = dict(overrides or {})
-    for key in overrides:
-        if key not in valid:
-            raise ProfileError(f"unknown {what} parameter", key=str(key),
-                               expected="one of " + ", ".join(valid))
-    try:
-        return params_type(**overrides)
-    except (TypeError, ValueError) as exc:
-        bad = next((k for k in overrides if str(exc).startswith(k)), None)
-        raise ProfileError(f"invalid {what} parameter: {exc}", key=bad) from exc
 
 
 def _plant_class(name: str) -> type[Plant]:

@@ -37,7 +37,9 @@ import numpy as np
 
 from hil.can.roles import DEFAULT_ROLES
 from hil.log.reader import RunLogReader
+from hil.plant.fixewb import FixewbParams
 from hil.profile import CONTROLLER_LABELS
+from hil.units import UnitError, parse_quantity
 
 EVENTS_TOPIC = "/bench/events"
 VERDICT_TOPIC = "/bench/verdict"
@@ -548,9 +550,6 @@ def fallback_torque_per_newton(text: str | None, overrides: Sequence[str]) -> fl
     The profile's [plant] pad_friction / effective_radius and `plant.` overrides over the
     model's defaults; None if the profile does not read.
     """
-    from hil.plant.registry import make_plant
-    from hil.units import UnitError, parse_quantity
-
     plant: Any = {}
     if text:
         try:
@@ -562,17 +561,16 @@ def fallback_torque_per_newton(text: str | None, overrides: Sequence[str]) -> fl
         key, sep, value = str(item).partition("=")
         if sep and key.strip().startswith("plant."):
             values[key.strip()[len("plant."):]] = value.strip().strip("'\"")
+    changes: dict[str, float] = {}
     try:
-        params = make_plant("fixewb").params  # type: ignore[attr-defined]
-        mu, r = float(params.pad_friction), float(params.effective_radius)
         if "pad_friction" in values:
-            mu = float(values["pad_friction"])
+            changes["pad_friction"] = float(values["pad_friction"])
         if "effective_radius" in values:
             v = values["effective_radius"]
-            r = parse_quantity(v, "length") if isinstance(v, str) else float(v)
-    except (UnitError, ValueError, TypeError, AttributeError):
+            changes["effective_radius"] = parse_quantity(v, "length") if isinstance(v, str) else float(v)
+        return FixewbParams(**changes).brake_torque_per_newton
+    except (UnitError, ValueError, TypeError):
         return None
-    return 2.0 * mu * r
 
 
 def _overrides(meta: Mapping[str, str]) -> list[str]:
