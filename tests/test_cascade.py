@@ -44,16 +44,13 @@ class Scheduled(Controller):
 
     def __init__(self, inner: Controller, demand: Callable[[float], float]) -> None:
         self.inner, self.demand = inner, demand
-        self._t = 0.0
+        super().__init__()
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self.inner.reset()
-        self._t = 0.0
 
-    def step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
-        out = self.inner.step(meas, self.demand(self._t), dt)
-        self._t += dt
-        return out
+    def _step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
+        return self.inner.step(meas, self.demand(self.t), dt)
 
 
 def loop(controller: Controller, target: float, duration: float, **plant_params: float) -> LoopResult:
@@ -84,7 +81,7 @@ def test_registered_tracking_controllers():
     for name, cls in (("cascade", CascadeController), ("position", PositionController), ("relay", RelayController)):
         assert CONTROLLERS[name] is cls and cls.tracking is True
     for name in ("smc", "bangbang", "np", "release"):
-        assert not hasattr(CONTROLLERS[name], "tracking")
+        assert CONTROLLERS[name].tracking is False
     c = make_controller("cascade", PAPER_TABLE1_GAINS)
     assert c.params.torque_kp == pytest.approx(0.5411 * math.pi / 180.0)
     assert c.params.position_kp == 30.0 and c.params.torque_b == 1.0

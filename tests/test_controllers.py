@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -15,11 +16,12 @@ from ecu_sim.controllers import (
     make_controller,
     register_controller,
 )
-from ecu_sim.controllers.base import Measurement
+from ecu_sim.controllers.base import Controller, Measurement
 from ecu_sim.controllers.nonlinear_p import NonlinearPController, NonlinearPParams
 from ecu_sim.controllers.smc import SmcController, SmcParams
 from ecu_sim.controllers.speed import SpeedEstimator
 from hil.errors import ProfileError
+from hil.params import SOURCES, limits_text
 from hil.plant.base import PlantInput
 from hil.plant.iepb import IepbParams, IepbPlant
 from hil.plant.screw_nut import Stage
@@ -168,10 +170,60 @@ def test_registry_errors_list_the_valid_choices():
     assert "gain" in str(info.value) and "h1_clamp" in str(info.value)
     with pytest.raises(ProfileError, match="g"):
         make_controller("smc", {"g": "fast"})
-    with pytest.raises(ProfileError, match="g must be positive"):
+    with pytest.raises(ProfileError, match=r"key 'g': .*g must be > 0 s, got -1.0"):
         make_controller("smc", {"g": -1.0})
+    with pytest.raises(ProfileError, match=r"key 'duty': .*duty must be in \(0, 1\], got 1.5"):
+        make_controller("bangbang", {"duty": 1.5})
     with pytest.raises(ValueError, match="already registered"):
         register_controller(type("Dup", (SmcController,), {"name": "smc"}))
+
+
+# -- the base: declared parameters, step -> _step ---------------------------------------------------
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_every_parameter_is_declared_and_its_limits_are_enforced_by_name_unit_and_limits(name):
+    for f in dataclasses.fields(CONTROLLERS[name].params_type):
+        meta = f.metadata
+        assert meta.get("unit") and meta.get("source") in SOURCES and meta.get("note"), (name, f.name)
+        lo = meta["minimum"]
+        if lo == -math.inf:
+            continue
+        bad = lo if meta["strict"] else lo - 1.0
+        with pytest.raises(ProfileError) as info:
+            make_controller(name, {f.name: bad})
+        text = str(info.value)
+        assert info.value.key == f.name and limits_text(meta) in text, text
+        assert meta["unit"] == "1" or f" {meta['unit']}, got" in text, text
+
+
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_step_checks_dt_and_target_and_books_time(name):
+    c = make_controller(name, None)
+    m = meas(10.0, 1.0, 100.0)
+    for dt in (0.0, -DT, math.nan, math.inf):
+        with pytest.raises(ValueError, match="dt"):
+            c.step(m, 50.0, dt)
+    for target in (math.nan, math.inf, -math.inf):
+        with pytest.raises(ValueError, match="target"):
+            c.step(m, target, DT)
+    assert c.t == 0.0
+    c.step(m, 50.0, DT)
+    c.step(m, 50.0, 2 * DT)
+    assert c.t == pytest.approx(3 * DT)
+    c.reset()
+    assert c.t == 0.0
+
+
+def test_a_controller_needs_its_control_law_and_its_own_params():
+    class NoLaw(Controller):
+        name = "nolaw"
+
+        def _reset(self) -> None:
+            pass
+
+    with pytest.raises(TypeError, match="_step"):
+        NoLaw()  # type: ignore[abstract]
+    with pytest.raises(TypeError, match="SmcParams"):
+        SmcController(NonlinearPParams())  # type: ignore[arg-type]
 
 
 def test_every_controller_parameter_is_documented():

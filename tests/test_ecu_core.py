@@ -15,12 +15,12 @@ class StepTo(Controller):
 
     def __init__(self, sign: float = 1.0):
         self.sign = sign
+        super().__init__()
+
+    def _reset(self) -> None:
         self.steps = 0
 
-    def reset(self) -> None:
-        self.steps = 0
-
-    def step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
+    def _step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
         self.steps += 1
         reached = meas.shaft_angle >= target if self.sign > 0 else meas.shaft_angle <= target
         return ControlOutput(duty=0.0 if reached else self.sign, done=reached, internals={"s1": target - meas.shaft_angle})

@@ -430,10 +430,10 @@ class Drive(Controller):
 
     name = "drive"
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         pass
 
-    def step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
+    def _step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
         return ControlOutput(duty=1.0)
 
 

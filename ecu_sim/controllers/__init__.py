@@ -1,7 +1,8 @@
 """Controllers by name: `CONTROLLERS` and `make_controller(name, overrides)`.
 
-Each controller class has a `name`, a frozen `params_type` dataclass whose defaults
-are the calibrated gains (docs/parameters.md), and a constructor taking `params`.
+Each controller class has a `name` and a frozen `params_type` dataclass whose fields
+are declared with `hil.params.param` (defaults: the calibrated gains, docs/parameters.md);
+`Controller.__init__` takes an instance of it.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from ecu_sim.controllers.nonlinear_p import NonlinearPController, NonlinearPPara
 from ecu_sim.controllers.release import ReleaseController, ReleaseParams
 from ecu_sim.controllers.smc import SmcController, SmcParams
 from ecu_sim.controllers.speed import SpeedEstimator
-from hil.errors import ProfileError
+from hil.params import build_params
 from hil.registry import Registry
 
 __all__ = [
@@ -47,32 +48,17 @@ def _controller_class(name: str) -> type[Controller]:
 
 def controller_param_names(name: str) -> tuple[str, ...]:
     """The parameter names controller `name` accepts (all plain numbers in SI units)."""
-    return tuple(f.name for f in dataclasses.fields(_controller_class(name).params_type))  # type: ignore[attr-defined]
+    return tuple(f.name for f in dataclasses.fields(_controller_class(name).params_type))
 
 
 def make_controller(name: str, overrides: Mapping[str, object] | None = None) -> Controller:
     """A controller by registry name with its default gains plus `overrides`.
 
-    Unknown names, unknown keys and values of the wrong type raise ProfileError.
+    Unknown names, unknown keys and values of the wrong type or out of their declared
+    limits raise ProfileError naming the key.
     """
     cls = _controller_class(name)
-    params_type = cls.params_type  # type: ignore[attr-defined]
-    fields = {f.name: f for f in dataclasses.fields(params_type)}
-    values = dict(overrides or {})
-    for key, value in values.items():
-        if key not in fields:
-            raise ProfileError(f"unknown {name} controller parameter", key=str(key),
-                               expected="one of " + ", ".join(fields))
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ProfileError(f"{name} controller parameter must be a number, got {value!r}",
-                               key=key, expected="a number")
-        values[key] = float(value)
-    try:
-        params = params_type(**values)
-    except ValueError as exc:
-        bad = next((k for k in values if str(exc).startswith(k)), None)
-        raise ProfileError(f"invalid {name} controller parameter: {exc}", key=bad) from exc
-    return cls(params)  # type: ignore[call-arg]
+    return cls(build_params(cls.params_type, overrides, what=f"{name} controller"))  # type: ignore[call-arg]
 
 
 for _cls in (SmcController, BangBangController, NonlinearPController, ReleaseController,

@@ -7,25 +7,23 @@ at 492 rad, +13.6 at 300); an open bridge would coast much further.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.speed import SpeedEstimator
+from hil.params import check_params, param
 
 
 @dataclass(frozen=True)
 class BangBangParams:
-    """duty: apply duty before the target [fraction, 0..1]; speed_tau: speed-estimate filter [s] (log only)."""
+    """Bang-bang gains (docs/parameters.md)."""
 
-    duty: float = 1.0
-    speed_tau: float = 1.0e-3
+    duty: float = param(1.0, "1", "paper", "full duty until the measured angle reaches the target, then duty 0 latched",
+                        maximum=1.0)
+    speed_tau: float = param(1.0e-3, "s", "assumed", "speed estimate for the log only", strict=False)
 
     def __post_init__(self) -> None:
-        if not (0.0 < self.duty <= 1.0):
-            raise ValueError(f"duty must be in (0, 1], got {self.duty!r}")
-        if not (self.speed_tau >= 0.0 and math.isfinite(self.speed_tau)):
-            raise ValueError(f"speed_tau must be >= 0, got {self.speed_tau!r}")
+        check_params(self)
 
 
 class BangBangController(Controller):
@@ -33,17 +31,16 @@ class BangBangController(Controller):
 
     name = "bangbang"
     params_type = BangBangParams
+    params: BangBangParams
 
-    def __init__(self, params: BangBangParams | None = None) -> None:
-        self.params = params if params is not None else BangBangParams()
+    def _build(self) -> None:
         self._speed = SpeedEstimator(self.params.speed_tau)
-        self.reset()
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._done = False
         self._speed.reset()
 
-    def step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
+    def _step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
         speed = self._speed.update(meas.shaft_angle, dt)
         error = target - meas.shaft_angle
         if not self._done and error <= 0.0:

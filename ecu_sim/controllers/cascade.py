@@ -30,131 +30,91 @@ them across target changes and only updates the target.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.pid import Pid
 from ecu_sim.controllers.speed import SpeedEstimator
+from hil.params import check_params, param
 
 DEG = math.pi / 180.0
 
 
-def _check(obj: object, *, nonnegative: tuple[str, ...] = (), anysign: tuple[str, ...] = ()) -> None:
-    """Every float field finite; > 0 unless listed as >= 0 or any sign. ValueError names the field."""
-    for f in dataclasses.fields(obj):  # type: ignore[arg-type]
-        value = getattr(obj, f.name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{f.name} must be a number, got {value!r}")
-        object.__setattr__(obj, f.name, float(value))
-        if not math.isfinite(value):
-            raise ValueError(f"{f.name} must be finite, got {value!r}")
-        if f.name in anysign:
-            continue
-        if f.name in nonnegative:
-            if not value >= 0.0:
-                raise ValueError(f"{f.name} must be >= 0, got {value!r}")
-        elif not value > 0.0:
-            raise ValueError(f"{f.name} must be positive, got {value!r}")
-
-
 # -- parameters -----------------------------------------------------------------------------------
-_INNER_NONNEG = ("position_ki", "position_kd", "position_tau", "speed_tau")
-_INNER_ANY = ("angle_min",)
+ANY = -math.inf  # `minimum` of a parameter of either sign
 
 
 @dataclass(frozen=True)
 class PositionParams:
-    """Inner loops (bench-tuned on FixewbPlant, docs/fixewb.md).
+    """Inner loops: position PID -> shaft speed reference -> speed P -> duty (bench-tuned on FixewbPlant,
+    docs/fixewb.md)."""
 
-    position_kp [1/s], position_ki [1/s^2], position_kd [1]: position PID, shaft angle error [rad]
-    -> shaft speed reference [rad/s]; position_tau: its derivative filter [s];
-    speed_limit: |speed reference| limit [rad/s]; speed_kp: speed P, duty per rad/s of shaft
-    speed error [s/rad]; duty_limit: |duty| limit [1]; speed_tau: speed-estimate filter [s];
-    angle_min / angle_max: the angle reference is clipped to these [rad].
-    """
-
-    position_kp: float = 60.0
-    position_ki: float = 5.0
-    position_kd: float = 0.0
-    position_tau: float = 0.005
-    speed_limit: float = 220.0
-    speed_kp: float = 0.03
-    duty_limit: float = 1.0
-    speed_tau: float = 0.002
-    angle_min: float = 0.0
-    angle_max: float = 280.0
+    position_kp: float = param(60.0, "1/s", "calibrated", "position PID P: shaft angle error -> speed reference")
+    position_ki: float = param(5.0, "1/s^2", "calibrated", "position PID I: removes the speed P's and the wedge "
+                               "load's offset", strict=False)
+    position_kd: float = param(0.0, "1", "calibrated", "position PID D: not needed with the speed loop inside",
+                               strict=False)
+    position_tau: float = param(0.005, "s", "assumed", "derivative filter of the position PID", strict=False)
+    speed_limit: float = param(220.0, "rad/s", "derived", "|speed reference| limit, 91 % of the no-load shaft speed")
+    speed_kp: float = param(0.03, "1/(rad/s)", "calibrated", "speed P: duty per rad/s of shaft speed error")
+    duty_limit: float = param(1.0, "1", "assumed", "|duty| limit; 1 = full bridge", maximum=1.0)
+    speed_tau: float = param(0.002, "s", "assumed", "speed-estimate filter", strict=False)
+    angle_min: float = param(0.0, "rad", "assumed", "lowest angle reference (A0, the gap fully open)", minimum=ANY)
+    angle_max: float = param(280.0, "rad", "assumed", "highest angle reference, inside the stroke")
 
     def __post_init__(self) -> None:
-        _check(self, nonnegative=_INNER_NONNEG, anysign=_INNER_ANY)
-        _check_inner(self)
-
-
-def _check_inner(p: PositionParams) -> None:
-    if p.duty_limit > 1.0:
-        raise ValueError(f"duty_limit must be <= 1, got {p.duty_limit!r}")
-    if not p.angle_min < p.angle_max:
-        raise ValueError(f"angle_min must be < angle_max, got {p.angle_min!r} >= {p.angle_max!r}")
+        check_params(self)
+        if not self.angle_min < self.angle_max:
+            raise ValueError(f"angle_min must be < angle_max, got {self.angle_min!r} >= {self.angle_max!r}")
 
 
 @dataclass(frozen=True)
 class CascadeParams(PositionParams):
-    """Torque loop on top of the inner loops (bench-tuned defaults, docs/fixewb.md).
+    """Torque PID on top of the inner loops (bench-tuned defaults, docs/fixewb.md).
 
-    torque_kp [rad/(N m)], torque_ki [rad/(N m s)], torque_kd [rad s/(N m)]: torque PID,
-    brake torque error -> drive-shaft angle reference (derivative on the measured torque);
-    torque_tau: its derivative filter [s]; torque_b: its setpoint weight on P [1];
-    demand_rate: slew-rate limit on the demand [N m/s], 0 = off; pad_friction [1],
-    effective_radius [m]: what the ECU assumes to turn the measured clamp force into brake
-    torque (Tb = 2 mu Fc R_eff); gap_hold_angle: the retracted shaft angle the position loop
-    holds at zero demand [rad]; hold_demand: demands at or below it count as zero [N m].
-    The torque loop's output is limited to [gap_hold_angle, angle_max].
+    The torque PID turns the brake torque error into a drive-shaft angle reference
+    (derivative on the measured torque), limited to [gap_hold_angle, angle_max].
     """
 
-    torque_kp: float = 0.32
-    torque_ki: float = 0.21
-    torque_kd: float = 0.23
-    torque_tau: float = 0.075
-    torque_b: float = 0.68
-    demand_rate: float = 0.0
-    pad_friction: float = 0.25
-    effective_radius: float = 0.15
-    gap_hold_angle: float = 0.0
-    hold_demand: float = 1.0
+    torque_kp: float = param(0.32, "rad/(N m)", "calibrated", "torque PID P (relay + ZN, then refined bus-free)")
+    torque_ki: float = param(0.21, "rad/(N m s)", "calibrated", "torque PID I", strict=False)
+    torque_kd: float = param(0.23, "rad s/(N m)", "calibrated", "torque PID D on the measured torque: damps G(s)'s "
+                             "resonance", strict=False)
+    torque_tau: float = param(0.075, "s", "calibrated", "torque derivative filter; keeps force-sensor noise harmless",
+                              strict=False)
+    torque_b: float = param(0.68, "1", "calibrated", "setpoint weight of the torque P: takes the step kick off")
+    demand_rate: float = param(0.0, "N m/s", "assumed", "slew-rate limit on the demand; 0 = off", strict=False)
+    pad_friction: float = param(0.25, "1", "paper", "mu the ECU assumes for Tb = 2 mu Fc R_eff")
+    effective_radius: float = param(0.15, "m", "paper", "R_eff the ECU assumes")
+    gap_hold_angle: float = param(0.0, "rad", "paper", "shaft angle the position loop holds at zero demand",
+                                  minimum=ANY)
+    hold_demand: float = param(1.0, "N m", "assumed", "demands at or below it count as zero (position hold)",
+                               strict=False)
 
     def __post_init__(self) -> None:
-        _check(self, nonnegative=_INNER_NONNEG + ("torque_ki", "torque_kd", "torque_tau", "hold_demand",
-                                                  "demand_rate"),
-               anysign=_INNER_ANY + ("gap_hold_angle",))
-        _check_inner(self)
+        super().__post_init__()
         if not self.angle_min <= self.gap_hold_angle < self.angle_max:
             raise ValueError(f"gap_hold_angle must be within [angle_min, angle_max), got {self.gap_hold_angle!r}")
 
 
 @dataclass(frozen=True)
 class RelayParams(PositionParams):
-    """Relay feedback on the torque loop (Astrom-Hagglund), inner loops active.
+    """Relay feedback on the torque loop (Astrom-Hagglund), inner loops active (docs/fixewb.md).
 
-    amplitude: relay output d, in rad of drive-shaft angle reference (the torque loop's output),
-    around the bias; hysteresis: relay switches when the torque error leaves +-hysteresis [N m];
-    contact_angle [rad], force_gain [N/rad]: the ECU's static model for the bias angle
-    (contact + demand / (2 mu R_eff force_gain)); bias_ki: slow integral trim of the bias
-    [rad/(N m s)] that centres the oscillation on the demand; pad_friction, effective_radius: as
-    in CascadeParams.
+    The bias angle is the ECU's static model, contact + demand / (2 mu R_eff force_gain),
+    trimmed slowly by bias_ki so the oscillation centres on the demand.
     """
 
-    amplitude: float = 2.0
-    hysteresis: float = 0.2
-    contact_angle: float = 5.862
-    force_gain: float = 115.3
-    bias_ki: float = 0.005
-    pad_friction: float = 0.25
-    effective_radius: float = 0.15
-
-    def __post_init__(self) -> None:
-        _check(self, nonnegative=_INNER_NONNEG + ("hysteresis", "bias_ki", "contact_angle"), anysign=_INNER_ANY)
-        _check_inner(self)
+    amplitude: float = param(2.0, "rad", "calibrated", "relay output d in rad of drive-shaft angle reference, "
+                             "around the bias")
+    hysteresis: float = param(0.2, "N m", "assumed", "the relay switches when the torque error leaves "
+                              "+-hysteresis", strict=False)
+    contact_angle: float = param(5.862, "rad", "derived", "the ECU's idea of where the pads touch", strict=False)
+    force_gain: float = param(115.3, "N/rad", "paper", "G(s)'s DC gain, for the bias angle")
+    bias_ki: float = param(0.005, "rad/(N m s)", "assumed", "slow integral trim of the bias", strict=False)
+    pad_friction: float = param(0.25, "1", "paper", "mu the ECU assumes, as in CascadeParams")
+    effective_radius: float = param(0.15, "m", "paper", "R_eff the ECU assumes, as in CascadeParams")
 
 
 #: The paper's Table 1 as CascadeParams overrides, read in the paper's units: the torque PID
@@ -204,17 +164,16 @@ class PositionController(Controller):
 
     name = "position"
     params_type = PositionParams
+    params: PositionParams
     tracking = True
 
-    def __init__(self, params: PositionParams | None = None) -> None:
-        self.params = params if params is not None else PositionParams()
+    def _build(self) -> None:
         self._inner = _InnerLoops(self.params)
-        self.reset()
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._inner.reset()
 
-    def step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
+    def _step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
         p = self.params
         ref = min(p.angle_max, max(p.angle_min, target))
         duty, speed_ref, speed = self._inner.step(ref, meas.shaft_angle, dt)
@@ -228,17 +187,17 @@ class CascadeController(Controller):
 
     name = "cascade"
     params_type = CascadeParams
+    params: CascadeParams
     tracking = True
 
-    def __init__(self, params: CascadeParams | None = None) -> None:
-        self.params = p = params if params is not None else CascadeParams()
+    def _build(self) -> None:
+        p = self.params
         self._inner = _InnerLoops(p)
         self._torque = Pid(p.torque_kp, p.torque_ki, p.torque_kd, tau=p.torque_tau,
                            output_limits=(p.gap_hold_angle, p.angle_max), setpoint_weight=p.torque_b)
         self._tb_per_newton = 2.0 * p.pad_friction * p.effective_radius
-        self.reset()
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._inner.reset()
         self._torque.reset()
         self._braking = False
@@ -249,7 +208,7 @@ class CascadeController(Controller):
         """The ECU's brake torque from a measured clamp force, 2 mu Fc R_eff [N m] (Fc < 0 counts as 0)."""
         return self._tb_per_newton * (clamp_force if clamp_force > 0.0 else 0.0)
 
-    def step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
+    def _step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
         p = self.params
         tb = self.brake_torque(meas.clamp_force)
         if p.demand_rate > 0.0:      # slew-rate limit on the demand (0: off)
@@ -285,20 +244,19 @@ class RelayController(Controller):
 
     name = "relay"
     params_type = RelayParams
+    params: RelayParams
     tracking = True
 
-    def __init__(self, params: RelayParams | None = None) -> None:
-        self.params = p = params if params is not None else RelayParams()
-        self._inner = _InnerLoops(p)
-        self._tb_per_newton = 2.0 * p.pad_friction * p.effective_radius
-        self.reset()
+    def _build(self) -> None:
+        self._inner = _InnerLoops(self.params)
+        self._tb_per_newton = 2.0 * self.params.pad_friction * self.params.effective_radius
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._inner.reset()
         self._trim = 0.0
         self._side = 1.0
 
-    def step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
+    def _step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
         p = self.params
         tb = self._tb_per_newton * max(0.0, meas.clamp_force)
         error = target - tb

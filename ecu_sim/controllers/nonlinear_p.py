@@ -10,35 +10,27 @@ self-locks. Those stalls are the paper's negative NP errors (-2 rad at 492 rad).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.speed import SpeedEstimator
+from hil.params import check_params, param
 
 
 @dataclass(frozen=True)
 class NonlinearPParams:
-    """kp [1/rad^alpha]; alpha [1]; u_min minimum duty while e > 0 [fraction];
-    stall_speed [rad/s] and stall_time [s]: below that speed for that long (after
-    having moved) counts as a stall; speed_tau: speed-estimate filter [s]."""
+    """Nonlinear P gains (docs/parameters.md)."""
 
-    kp: float = 0.08
-    alpha: float = 0.9
-    u_min: float = 0.1
-    stall_speed: float = 2.0
-    stall_time: float = 0.02
-    speed_tau: float = 1.0e-3
+    kp: float = param(0.08, "1/rad^alpha", "calibrated", "gain of u = Kp e^alpha")
+    alpha: float = param(0.9, "1", "calibrated", "exponent < 1: high gain for small errors (Appendix 2)")
+    u_min: float = param(0.1, "1", "calibrated", "minimum duty while e > 0; small: the stall then cuts the power",
+                         strict=False, maximum=1.0)
+    stall_speed: float = param(2.0, "rad/s", "calibrated", "below this speed (after having moved) counts toward a stall")
+    stall_time: float = param(0.02, "s", "calibrated", "that long below stall_speed is a stall")
+    speed_tau: float = param(1.0e-3, "s", "assumed", "speed-estimate filter", strict=False)
 
     def __post_init__(self) -> None:
-        for label in ("kp", "alpha", "stall_speed", "stall_time"):
-            value = getattr(self, label)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f"{label} must be positive and finite, got {value!r}")
-        if not (0.0 <= self.u_min <= 1.0):
-            raise ValueError(f"u_min must be in [0, 1], got {self.u_min!r}")
-        if not (self.speed_tau >= 0.0 and math.isfinite(self.speed_tau)):
-            raise ValueError(f"speed_tau must be >= 0, got {self.speed_tau!r}")
+        check_params(self)
 
 
 class NonlinearPController(Controller):
@@ -46,19 +38,18 @@ class NonlinearPController(Controller):
 
     name = "np"
     params_type = NonlinearPParams
+    params: NonlinearPParams
 
-    def __init__(self, params: NonlinearPParams | None = None) -> None:
-        self.params = params if params is not None else NonlinearPParams()
+    def _build(self) -> None:
         self._speed = SpeedEstimator(self.params.speed_tau)
-        self.reset()
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._done = False
         self._moved = False
         self._slow_for = 0.0
         self._speed.reset()
 
-    def step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
+    def _step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
         p = self.params
         speed = self._speed.update(meas.shaft_angle, dt)
         error = target - meas.shaft_angle

@@ -29,12 +29,24 @@ dt is always given: the controller never reads a clock.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+
+from hil.params import check_params, param
 
 
-def _check_gain(label: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{label} must be a finite number, got {value!r}")
-    return float(value)
+@dataclass(frozen=True)
+class PidGains:
+    """A Pid's gains, declared so the one parameter checker validates them (any sign but tau)."""
+
+    kp: float = param(1.0, "1", "assumed", "proportional gain (the caller always gives it)", minimum=-math.inf)
+    ki: float = param(0.0, "1/s", "assumed", "integral gain, per second of error", minimum=-math.inf)
+    kd: float = param(0.0, "s", "assumed", "derivative gain on the measurement", minimum=-math.inf)
+    tau: float = param(0.0, "s", "assumed", "derivative filter time constant; 0 = raw backward difference",
+                       strict=False)
+    setpoint_weight: float = param(1.0, "1", "assumed", "b of the 2-DOF P term kp (b r - y)", minimum=-math.inf)
+
+    def __post_init__(self) -> None:
+        check_params(self)
 
 
 class Pid:
@@ -43,14 +55,8 @@ class Pid:
     def __init__(self, kp: float, ki: float = 0.0, kd: float = 0.0, *, tau: float = 0.0,
                  output_limits: tuple[float | None, float | None] = (None, None),
                  setpoint_weight: float = 1.0) -> None:
-        self.kp = _check_gain("kp", kp)
-        self.setpoint_weight = _check_gain("setpoint_weight", setpoint_weight)
-        self.ki = _check_gain("ki", ki)
-        self.kd = _check_gain("kd", kd)
-        tau = _check_gain("tau", tau)
-        if tau < 0.0:
-            raise ValueError(f"tau must be >= 0, got {tau!r}")
-        self.tau = tau
+        g = PidGains(kp, ki, kd, tau, setpoint_weight)
+        self.kp, self.ki, self.kd, self.tau, self.setpoint_weight = g.kp, g.ki, g.kd, g.tau, g.setpoint_weight
         self.output_limits = output_limits
         self._auto = True
         self.reset()

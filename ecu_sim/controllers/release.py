@@ -15,42 +15,31 @@ coast on. If it stops short by more than `retry_error`, it drives again, slowly
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.speed import SpeedEstimator
+from hil.params import check_params, param
 
 
 @dataclass(frozen=True)
 class ReleaseParams:
-    """speed_max: reverse speed commanded while driving [rad/s], reduced to k_pos * remaining
-    [1/s] close to the target; k_speed: speed feedback
-    [duty per rad/s] on top of the feed-forward w_ref / no_load_speed [rad/s];
-    coast_time: predicted coasting distance per rad/s when shorted [s]; tolerance: aim
-    this far above the target [rad]; stop_speed: standing still below this [rad/s];
-    retry_error: stopped farther than this above the target drives again [rad];
-    speed_tau: speed-estimate filter [s]."""
+    """Release gains (docs/parameters.md)."""
 
-    speed_max: float = 1100.0
-    k_pos: float = 25.0
-    k_speed: float = 0.01
-    no_load_speed: float = 1180.0
-    coast_time: float = 0.035
-    tolerance: float = 0.5
-    stop_speed: float = 1.0
-    retry_error: float = 2.0
-    speed_tau: float = 1.0e-3
+    speed_max: float = param(1100.0, "rad/s", "assumed", "reverse speed commanded while driving far from the target")
+    k_pos: float = param(25.0, "1/s", "calibrated", "near the target the speed reference is -k_pos * remaining")
+    k_speed: float = param(0.01, "1/(rad/s)", "calibrated", "speed feedback on top of the feed-forward "
+                           "w_ref / no_load_speed")
+    no_load_speed: float = param(1180.0, "rad/s", "derived", "feed-forward: speed at full duty without load")
+    coast_time: float = param(0.035, "s", "calibrated", "predicted coasting distance per rad/s when shorted, "
+                              "with the frame latency", strict=False)
+    tolerance: float = param(0.5, "rad", "calibrated", "aim this far above the target", strict=False)
+    stop_speed: float = param(1.0, "rad/s", "assumed", "standing still below this")
+    retry_error: float = param(2.0, "rad", "assumed", "stopped farther than this above the target drives again")
+    speed_tau: float = param(1.0e-3, "s", "assumed", "speed-estimate filter", strict=False)
 
     def __post_init__(self) -> None:
-        for label in ("speed_max", "k_pos", "k_speed", "no_load_speed", "stop_speed", "retry_error"):
-            value = getattr(self, label)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f"{label} must be positive and finite, got {value!r}")
-        for label in ("coast_time", "tolerance", "speed_tau"):
-            value = getattr(self, label)
-            if not (value >= 0.0 and math.isfinite(value)):
-                raise ValueError(f"{label} must be >= 0 and finite, got {value!r}")
+        check_params(self)
 
 
 class ReleaseController(Controller):
@@ -58,18 +47,17 @@ class ReleaseController(Controller):
 
     name = "release"
     params_type = ReleaseParams
+    params: ReleaseParams
 
-    def __init__(self, params: ReleaseParams | None = None) -> None:
-        self.params = params if params is not None else ReleaseParams()
+    def _build(self) -> None:
         self._speed = SpeedEstimator(self.params.speed_tau)
-        self.reset()
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._done = False
         self._braking = False
         self._speed.reset()
 
-    def step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
+    def _step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
         p = self.params
         speed = self._speed.update(meas.shaft_angle, dt)
         remaining = meas.shaft_angle - target

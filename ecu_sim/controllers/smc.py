@@ -19,44 +19,33 @@ the power is cut (duty 0, the bridge brakes, the screw self-locks), latched.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.speed import SpeedEstimator
+from hil.params import check_params, param
 
 
 @dataclass(frozen=True)
 class SmcParams:
-    """g: angle-surface slope [s]; h1_gap / h1_clamp: switching current gain H1_1 in I1 / I2 [A];
-    h2_gap / h2_clamp: H2_1, the inverse linear gain of s1 in I1 / I2 [rad/A];
-    h1_voltage: switching voltage gain H1_2 [V]; h2_voltage: H2_2 [A/V];
-    supply_voltage: the bridge supply the duty scales [V]; contact_force: measured force
-    above which the stage counts as I2 [N]; done_error: cut the power once e <= this [rad];
-    speed_tau: speed-estimate filter [s]."""
+    """Two-surface SMC gains (docs/parameters.md: the eq. 37/38/54 bounds they meet)."""
 
-    g: float = 0.03
-    h1_gap: float = 3.0
-    h1_clamp: float = 25.0
-    h2_gap: float = 0.05
-    h2_clamp: float = 0.05
-    h1_voltage: float = 24.0
-    h2_voltage: float = 0.1
-    supply_voltage: float = 12.0
-    contact_force: float = 50.0
-    done_error: float = 0.02
-    speed_tau: float = 1.0e-3
+    g: float = param(0.03, "s", "calibrated", "angle-surface slope: on s1 = 0 the angle slides as e' = -e/g")
+    h1_gap: float = param(3.0, "A", "derived", "switching current gain H1_1 in I1: above the gap-travel load current, "
+                          "eq. 37")
+    h1_clamp: float = param(25.0, "A", "derived", "H1_1 in I2: above the load current near 500 rad, below the stall, "
+                            "eq. 38")
+    h2_gap: float = param(0.05, "rad/A", "calibrated", "H2_1 in I1, the inverse linear gain of s1")
+    h2_clamp: float = param(0.05, "rad/A", "calibrated", "H2_1 in I2")
+    h1_voltage: float = param(24.0, "V", "derived", "switching voltage gain H1_2 > Ra i + Kemf w, eq. 54")
+    h2_voltage: float = param(0.1, "A/V", "calibrated", "H2_2: 10 V per A of s2")
+    supply_voltage: float = param(12.0, "V", "paper", "the bridge supply the duty scales: duty = U / supply")
+    contact_force: float = param(50.0, "N", "assumed", "measured force above which the stage counts as I2")
+    done_error: float = param(0.02, "rad", "calibrated", "cut the power once e <= this", strict=False)
+    speed_tau: float = param(1.0e-3, "s", "assumed", "speed-estimate filter", strict=False)
 
     def __post_init__(self) -> None:
-        for label in ("g", "h1_gap", "h1_clamp", "h2_gap", "h2_clamp", "h1_voltage", "h2_voltage",
-                      "supply_voltage", "contact_force"):
-            value = getattr(self, label)
-            if not (value > 0.0 and math.isfinite(value)):
-                raise ValueError(f"{label} must be positive and finite, got {value!r}")
-        for label in ("done_error", "speed_tau"):
-            value = getattr(self, label)
-            if not (value >= 0.0 and math.isfinite(value)):
-                raise ValueError(f"{label} must be >= 0 and finite, got {value!r}")
+        check_params(self)
 
 
 def _sgn(x: float) -> float:
@@ -68,17 +57,16 @@ class SmcController(Controller):
 
     name = "smc"
     params_type = SmcParams
+    params: SmcParams
 
-    def __init__(self, params: SmcParams | None = None) -> None:
-        self.params = params if params is not None else SmcParams()
+    def _build(self) -> None:
         self._speed = SpeedEstimator(self.params.speed_tau)
-        self.reset()
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._done = False
         self._speed.reset()
 
-    def step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
+    def _step(self, meas: Measurement, target: float, dt: float) -> ControlOutput:
         p = self.params
         speed = self._speed.update(meas.shaft_angle, dt)
         error = target - meas.shaft_angle
