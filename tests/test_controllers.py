@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -226,13 +227,29 @@ def test_a_controller_needs_its_control_law_and_its_own_params():
         SmcController(NonlinearPParams())  # type: ignore[arg-type]
 
 
-def test_every_controller_parameter_is_documented():
+def _doc_rows(params_type: type) -> dict[str, tuple[str, str, str]]:
+    """field -> (default, unit, source) from the docs' table under the heading that names the class (or a base)."""
     docs = Path(__file__).resolve().parents[1] / "docs"
-    doc = (docs / "parameters.md").read_text() + (docs / "fixewb.md").read_text()
-    for name, cls in CONTROLLERS.items():
-        assert f"`{name}`" in doc
-        for f in dataclasses.fields(cls.params_type):
-            assert f"`{f.name}`" in doc, (name, f.name)
+    text = (docs / "parameters.md").read_text() + "\n" + (docs / "fixewb.md").read_text()
+    sections = re.split(r"^#+ ", text, flags=re.M)
+    rows: dict[str, tuple[str, str, str]] = {}
+    for cls in reversed(params_type.__mro__):
+        for section in sections:
+            if dataclasses.is_dataclass(cls) and f"`{cls.__name__}`" in section.split("\n", 1)[0]:
+                for m in re.finditer(r"^\| `(\w+)` \| ([^|]+) \| ([^|]+) \| ([^|]+) \|", section, flags=re.M):
+                    rows[m.group(1)] = (m.group(2).strip(), m.group(3).strip(), m.group(4).strip())
+    return rows
+
+
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_every_controller_parameter_is_documented_as_declared(name):
+    params_type = CONTROLLERS[name].params_type
+    rows = _doc_rows(params_type)
+    for f in dataclasses.fields(params_type):
+        assert f.name in rows, (name, f.name)
+        default, unit, source = rows[f.name]
+        assert (float(default.split()[0]), unit, source) == (f.default, f.metadata["unit"], f.metadata["source"]), \
+            (name, f.name)
 
 
 # -- closed loop: the paper's Figures 6, 9, 12, 13 -------------------------------------------------------
