@@ -4,11 +4,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
+from hil.bench.runner import _torque_per_newton
 from hil.errors import ProfileError
 from hil.params import build_params, check_params, limits_text, param, parameter_table
+from hil.plant.base import PlantInput
+from hil.plant.fixewb import FixewbParams, FixewbPlant
+from hil.plant.iepb import IepbParams
+from hil.profile import load_profile
 
 
 @dataclass(frozen=True)
@@ -70,3 +76,18 @@ def test_an_unknown_source_is_refused_and_the_table_lists_every_field():
     rows = parameter_table(Gains)
     assert [r["name"] for r in rows] == ["k", "tau", "duty", "ratio", "offset", "below"]
     assert rows[0] == {"name": "k", "default": 2.0, "unit": "1/s", "source": "calibrated", "note": "strictly positive"}
+
+
+# -- plant constants read from the parameters, not from a built model -------------------------------------
+def test_brake_torque_per_newton_is_a_property_of_the_plant_parameters():
+    p = FixewbParams(pad_friction=0.3)
+    assert p.brake_torque_per_newton == 2 * 0.3 * 0.15
+    plant = FixewbPlant(p)
+    for _ in range(200):
+        plant.step(PlantInput(1.0, True), 1e-3)
+    assert plant.clamp_force > 1.0 and plant.brake_torque() == plant.clamp_force * p.brake_torque_per_newton
+    assert IepbParams().brake_torque_per_newton is None
+    profiles = Path(__file__).resolve().parents[1] / "bench_profiles"
+    assert _torque_per_newton(load_profile(profiles / "fixewb_step_400.toml")) == 2 * 0.25 * 0.15
+    assert _torque_per_newton(load_profile(profiles / "fixewb_step_400.toml", ["plant.pad_friction=0.3"])) == 0.09
+    assert _torque_per_newton(load_profile(profiles / "iepb_smc_492.toml")) is None
