@@ -1,9 +1,9 @@
 """Declared model parameters: each field says its default, unit, source, why, and its limits.
 
 Plants (`hil/plant/`) and the virtual ECU's controllers (`ecu_sim/controllers/`)
-declare their parameter dataclasses with `param(...)`; one checker (`check_params`)
-then validates every instance against the declaration, and `parameter_table` lists
-them for the docs. A low module: it imports nothing of the bench but its errors.
+declare their parameter dataclasses (subclasses of `Params`) with `param(...)`; one
+checker (`check_params`) validates every instance against the declaration, and
+`parameter_table` lists them for the docs. A low module: it imports nothing of the bench but its errors.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import field
+from dataclasses import dataclass, field
 from typing import Any
 
 from hil.errors import ProfileError
@@ -91,6 +91,18 @@ def check_params(obj: object) -> None:
                 raise ValueError(f"{f.name} must be an integer, got {value!r}")
 
 
+@dataclass(frozen=True)
+class Params:
+    """Base of a declared parameter set: construction runs `check_params`, then `_check`."""
+
+    def __post_init__(self) -> None:
+        check_params(self)
+        self._check()
+
+    def _check(self) -> None:
+        """Rules between fields (e.g. angle_min < angle_max); a ValueError starts with the field's name."""
+
+
 def build_params(params_type: type, overrides: Mapping[str, object] | None, *, what: str) -> object:
     """defaults + overrides -> params instance; ProfileError names the bad key and lists the valid ones."""
     valid = [f.name for f in dataclasses.fields(params_type)]
@@ -122,4 +134,4 @@ def flat_ratio(tc: float, ts: float, dl: float) -> float:
     return x if tc + dts * math.exp(-(x ** dl)) == tc else math.inf
 
 
-__all__ = ["SOURCES", "param", "parameter_table", "limits_text", "check_params", "build_params", "flat_ratio"]
+__all__ = ["SOURCES", "param", "parameter_table", "limits_text", "check_params", "Params", "build_params", "flat_ratio"]

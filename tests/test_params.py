@@ -10,7 +10,7 @@ import pytest
 
 from hil.bench.runner import _torque_per_newton
 from hil.errors import ProfileError
-from hil.params import build_params, check_params, limits_text, param, parameter_table
+from hil.params import Params, build_params, limits_text, param, parameter_table
 from hil.plant.base import PlantInput
 from hil.plant.fixewb import FixewbParams, FixewbPlant
 from hil.plant.iepb import IepbParams
@@ -18,8 +18,8 @@ from hil.profile import load_profile
 
 
 @dataclass(frozen=True)
-class Gains:
-    """A parameter set with one of each kind of limit."""
+class Gains(Params):
+    """A parameter set with one of each kind of limit, and a rule between two fields."""
 
     k: float = param(2.0, "1/s", "calibrated", "strictly positive")
     tau: float = param(0.0, "s", "assumed", "zero allowed", strict=False)
@@ -28,8 +28,9 @@ class Gains:
     offset: float = param(0.0, "rad", "assumed", "any sign", minimum=-math.inf)
     below: float = param(-1.0, "N", "assumed", "at most zero", minimum=-math.inf, maximum=0.0)
 
-    def __post_init__(self) -> None:
-        check_params(self)
+    def _check(self) -> None:
+        if not self.tau < self.k:
+            raise ValueError(f"tau must be below k, got {self.tau!r} >= {self.k!r}")
 
 
 @pytest.mark.parametrize("key, limits", [("k", "> 0"), ("tau", ">= 0"), ("duty", "in (0, 1]"), ("ratio", "in (0, 1)"),
@@ -48,6 +49,7 @@ def test_limits_read_as_words(key, limits):
     ({"offset": math.nan}, "offset must be finite, got nan"),
     ({"k": True}, "k must be a number, got bool True"),
     ({"k": "2"}, "k must be a number, got str '2'"),
+    ({"tau": 3.0}, "tau must be below k, got 3.0 >= 2.0"),
 ])
 def test_the_checker_names_the_parameter_its_limits_and_unit(changes, message):
     with pytest.raises(ValueError) as info:

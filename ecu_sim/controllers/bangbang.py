@@ -11,19 +11,16 @@ from dataclasses import dataclass
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.speed import SpeedEstimator
-from hil.params import check_params, param
+from hil.params import Params, param
 
 
 @dataclass(frozen=True)
-class BangBangParams:
+class BangBangParams(Params):
     """Bang-bang gains (docs/parameters.md)."""
 
     duty: float = param(1.0, "1", "paper", "full duty until the measured angle reaches the target, then duty 0 latched",
                         maximum=1.0)
     speed_tau: float = param(1.0e-3, "s", "assumed", "speed estimate for the log only", strict=False)
-
-    def __post_init__(self) -> None:
-        check_params(self)
 
 
 class BangBangController(Controller):

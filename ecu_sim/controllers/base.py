@@ -12,6 +12,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any
 
+from hil.params import Params
+
 
 @dataclass(frozen=True)
 class Measurement:
@@ -40,7 +42,7 @@ class ControlOutput:
 
 
 @dataclass(frozen=True)
-class NoParams:
+class NoParams(Params):
     """The parameters of a controller that has none."""
 
 
@@ -49,8 +51,8 @@ class Controller(ABC):
 
     Template methods, as `hil.plant.base.Plant`: `step` checks dt and the target and
     books time, `_step` is the control law; `reset` clears the time, `_reset` the
-    law's state. Parameters are a frozen `params_type` dataclass declared with
-    `hil.params.param` and validated by `hil.params.check_params`.
+    law's state. Parameters are a frozen `params_type` dataclass (a `hil.params.Params`)
+    whose fields are declared with `hil.params.param`, so one checker validates them.
     """
 
     #: registry name ("smc", "bangbang", "np", ...)

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.pid import Pid
 from ecu_sim.controllers.speed import SpeedEstimator
-from hil.params import check_params, param
+from hil.params import Params, param
 
 DEG = math.pi / 180.0
 
@@ -46,7 +46,7 @@ ANY = -math.inf  # `minimum` of a parameter of either sign
 
 
 @dataclass(frozen=True)
-class PositionParams:
+class PositionParams(Params):
     """Inner loops: position PID -> shaft speed reference -> speed P -> duty (bench-tuned on FixewbPlant,
     docs/fixewb.md)."""
 
@@ -63,8 +63,7 @@ class PositionParams:
     angle_min: float = param(0.0, "rad", "assumed", "lowest angle reference (A0, the gap fully open)", minimum=ANY)
     angle_max: float = param(280.0, "rad", "assumed", "highest angle reference, inside the stroke")
 
-    def __post_init__(self) -> None:
-        check_params(self)
+    def _check(self) -> None:
         if not self.angle_min < self.angle_max:
             raise ValueError(f"angle_min must be < angle_max, got {self.angle_min!r} >= {self.angle_max!r}")
 
@@ -92,8 +91,8 @@ class CascadeParams(PositionParams):
     hold_demand: float = param(1.0, "N m", "assumed", "demands at or below it count as zero (position hold)",
                                strict=False)
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
+    def _check(self) -> None:
+        super()._check()
         if not self.angle_min <= self.gap_hold_angle < self.angle_max:
             raise ValueError(f"gap_hold_angle must be within [angle_min, angle_max), got {self.gap_hold_angle!r}")
 

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.speed import SpeedEstimator
-from hil.params import check_params, param
+from hil.params import Params, param
 
 
 @dataclass(frozen=True)
-class NonlinearPParams:
+class NonlinearPParams(Params):
     """Nonlinear P gains (docs/parameters.md)."""
 
     kp: float = param(0.08, "1/rad^alpha", "calibrated", "gain of u = Kp e^alpha")
@@ -28,9 +28,6 @@ class NonlinearPParams:
     stall_speed: float = param(2.0, "rad/s", "calibrated", "below this speed (after having moved) counts toward a stall")
     stall_time: float = param(0.02, "s", "calibrated", "that long below stall_speed is a stall")
     speed_tau: float = param(1.0e-3, "s", "assumed", "speed-estimate filter", strict=False)
-
-    def __post_init__(self) -> None:
-        check_params(self)
 
 
 class NonlinearPController(Controller):

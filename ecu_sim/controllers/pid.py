@@ -31,11 +31,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil.params import check_params, param
+from hil.params import Params, param
 
 
 @dataclass(frozen=True)
-class PidGains:
+class PidGains(Params):
     """A Pid's gains, declared so the one parameter checker validates them (any sign but tau)."""
 
     kp: float = param(1.0, "1", "assumed", "proportional gain (the caller always gives it)", minimum=-math.inf)
@@ -44,9 +44,6 @@ class PidGains:
     tau: float = param(0.0, "s", "assumed", "derivative filter time constant; 0 = raw backward difference",
                        strict=False)
     setpoint_weight: float = param(1.0, "1", "assumed", "b of the 2-DOF P term kp (b r - y)", minimum=-math.inf)
-
-    def __post_init__(self) -> None:
-        check_params(self)
 
 
 class Pid:

@@ -19,11 +19,11 @@ from dataclasses import dataclass
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.speed import SpeedEstimator
-from hil.params import check_params, param
+from hil.params import Params, param
 
 
 @dataclass(frozen=True)
-class ReleaseParams:
+class ReleaseParams(Params):
     """Release gains (docs/parameters.md)."""
 
     speed_max: float = param(1100.0, "rad/s", "assumed", "reverse speed commanded while driving far from the target")
@@ -37,9 +37,6 @@ class ReleaseParams:
     stop_speed: float = param(1.0, "rad/s", "assumed", "standing still below this")
     retry_error: float = param(2.0, "rad", "assumed", "stopped farther than this above the target drives again")
     speed_tau: float = param(1.0e-3, "s", "assumed", "speed-estimate filter", strict=False)
-
-    def __post_init__(self) -> None:
-        check_params(self)
 
 
 class ReleaseController(Controller):

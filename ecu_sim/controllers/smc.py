@@ -23,11 +23,11 @@ from dataclasses import dataclass
 
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.speed import SpeedEstimator
-from hil.params import check_params, param
+from hil.params import Params, param
 
 
 @dataclass(frozen=True)
-class SmcParams:
+class SmcParams(Params):
     """Two-surface SMC gains (docs/parameters.md: the eq. 37/38/54 bounds they meet)."""
 
     g: float = param(0.03, "s", "calibrated", "angle-surface slope: on s1 = 0 the angle slides as e' = -e/g")
@@ -43,9 +43,6 @@ class SmcParams:
     contact_force: float = param(50.0, "N", "assumed", "measured force above which the stage counts as I2")
     done_error: float = param(0.02, "rad", "calibrated", "cut the power once e <= this", strict=False)
     speed_tau: float = param(1.0e-3, "s", "assumed", "speed-estimate filter", strict=False)
-
-    def __post_init__(self) -> None:
-        check_params(self)
 
 
 def _sgn(x: float) -> float:

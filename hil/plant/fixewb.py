@@ -56,7 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.params import check_params, flat_ratio, param
+from hil.params import Params, flat_ratio, param
 from hil.plant import wedge
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
@@ -66,7 +66,7 @@ DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
-class FixewbParams:
+class FixewbParams(Params):
     """Every parameter of the FIXEWB plant, SI units (G(s) in the paper's deg). Sources: docs/fixewb.md."""
 
     # supply and H-bridge
@@ -121,8 +121,7 @@ class FixewbParams:
                                 "stops a self-reinforcing wedge that runs away")
     max_substep: float = param(2.5e-4, "s", "numerical", "longest internal substep: 4 per 1 ms frame")
 
-    def __post_init__(self) -> None:
-        check_params(self)
+    def _check(self) -> None:
         if self.motor_static < self.motor_coulomb:
             raise ValueError(f"motor_static must be >= motor_coulomb, got {self.motor_static} < {self.motor_coulomb}")
         if not self.wedge_angle < 0.5 * math.pi:

@@ -31,14 +31,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil.params import check_params, flat_ratio, param
+from hil.params import Params, flat_ratio, param
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import ScrewNut, Stage
 
 
 @dataclass(frozen=True)
-class IepbParams:
+class IepbParams(Params):
     """Every parameter of the IEPB plant, SI units. Sources: docs/parameters.md and field metadata."""
 
     # supply and H-bridge
@@ -89,8 +89,7 @@ class IepbParams:
     max_substep: float = param(2.5e-4, "s", "numerical",
                                "longest internal substep: 4 per 1 ms frame; 2e-5 rad from a 10 us reference")
 
-    def __post_init__(self) -> None:
-        check_params(self)
+    def _check(self) -> None:
         if self.motor_static < self.motor_coulomb:
             raise ValueError(f"motor_static must be >= motor_coulomb, got {self.motor_static} < {self.motor_coulomb}")
         if self.end_stop_angle >= self.gap_angle:
