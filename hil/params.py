@@ -18,6 +18,8 @@ from hil.errors import ProfileError
 
 #: sources of a parameter value (docs/parameters.md)
 SOURCES = ("paper", "derived", "calibrated", "assumed", "numerical")
+#: `minimum` of a parameter that may take either sign (it must still be finite)
+ANY_SIGN = -math.inf
 
 
 def param(default: float, unit: str, source: str, note: str, *, minimum: float = 0.0,
@@ -134,4 +136,5 @@ def flat_ratio(tc: float, ts: float, dl: float) -> float:
     return x if tc + dts * math.exp(-(x ** dl)) == tc else math.inf
 
 
-__all__ = ["SOURCES", "param", "parameter_table", "limits_text", "check_params", "Params", "build_params", "flat_ratio"]
+__all__ = ["SOURCES", "ANY_SIGN", "param", "parameter_table", "limits_text", "check_params", "Params", "build_params",
+           "flat_ratio"]

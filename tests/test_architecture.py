@@ -182,8 +182,7 @@ def test_the_function_scan_sees_methods_and_nested_functions():
     step = keys["ecu_sim/controllers/base.py::Controller.step"]
     assert step.line > 1 and 5 < step.length < MAX_LINES
     assert "hil/params.py::check_params" in keys
-    assert any("." in f.qualname and f.qualname.count(".") >= 1 and not f.qualname.split(".")[0][0].isupper()
-               for f in keys.values()), "no nested function found"
+    assert any("." in f.qualname and f.qualname[0].islower() for f in keys.values()), "no nested function found"
 
 
 # -- imports --------------------------------------------------------------------------------------------
@@ -274,5 +273,6 @@ def test_the_import_scan_resolves_relative_and_package_imports():
     assert ("hil.plant.iepb", "hil.params") in by_importer
     assert ("hil.report.figures", "matplotlib") in {(i.importer, _top(i.module)) for i in imports() if i.function}
     graph = _graph(packages=False)
-    assert _reaches(graph, "hil.plant.registry", "hil.params") and not _reaches(graph, "hil.params", "hil.plant.registry")
+    assert _reaches(graph, "hil.plant.registry", "hil.params")
+    assert not _reaches(graph, "hil.params", "hil.plant.registry")
     assert "hil.profile" in _graph(packages=True)["hil.plant"]          # hil.plant.process imports the profile

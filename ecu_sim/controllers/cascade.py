@@ -36,15 +36,12 @@ from dataclasses import dataclass
 from ecu_sim.controllers.base import Controller, ControlOutput, Measurement
 from ecu_sim.controllers.pid import Pid
 from ecu_sim.controllers.speed import SpeedEstimator
-from hil.params import Params, param
+from hil.params import ANY_SIGN, Params, param
 
 DEG = math.pi / 180.0
 
 
 # -- parameters -----------------------------------------------------------------------------------
-ANY = -math.inf  # `minimum` of a parameter of either sign
-
-
 @dataclass(frozen=True)
 class PositionParams(Params):
     """Inner loops: position PID -> shaft speed reference -> speed P -> duty (bench-tuned on FixewbPlant,
@@ -60,7 +57,8 @@ class PositionParams(Params):
     speed_kp: float = param(0.03, "1/(rad/s)", "calibrated", "speed P: duty per rad/s of shaft speed error")
     duty_limit: float = param(1.0, "1", "assumed", "|duty| limit; 1 = full bridge", maximum=1.0)
     speed_tau: float = param(0.002, "s", "assumed", "speed-estimate filter", strict=False)
-    angle_min: float = param(0.0, "rad", "assumed", "lowest angle reference (A0, the gap fully open)", minimum=ANY)
+    angle_min: float = param(0.0, "rad", "assumed", "lowest angle reference (A0, the gap fully open)",
+                             minimum=ANY_SIGN)
     angle_max: float = param(280.0, "rad", "assumed", "highest angle reference, inside the stroke")
 
     def _check(self) -> None:
@@ -87,7 +85,7 @@ class CascadeParams(PositionParams):
     pad_friction: float = param(0.25, "1", "paper", "mu the ECU assumes for Tb = 2 mu Fc R_eff")
     effective_radius: float = param(0.15, "m", "paper", "R_eff the ECU assumes")
     gap_hold_angle: float = param(0.0, "rad", "paper", "shaft angle the position loop holds at zero demand",
-                                  minimum=ANY)
+                                  minimum=ANY_SIGN)
     hold_demand: float = param(1.0, "N m", "assumed", "demands at or below it count as zero (position hold)",
                                strict=False)
 

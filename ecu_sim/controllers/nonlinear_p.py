@@ -25,7 +25,8 @@ class NonlinearPParams(Params):
     alpha: float = param(0.9, "1", "calibrated", "exponent < 1: high gain for small errors (Appendix 2)")
     u_min: float = param(0.1, "1", "calibrated", "minimum duty while e > 0; small: the stall then cuts the power",
                          strict=False, maximum=1.0)
-    stall_speed: float = param(2.0, "rad/s", "calibrated", "below this speed (after having moved) counts toward a stall")
+    stall_speed: float = param(2.0, "rad/s", "calibrated",
+                               "below this speed (after having moved) counts toward a stall")
     stall_time: float = param(0.02, "s", "calibrated", "that long below stall_speed is a stall")
     speed_tau: float = param(1.0e-3, "s", "assumed", "speed-estimate filter", strict=False)
 

@@ -31,19 +31,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil.params import Params, param
+from hil.params import ANY_SIGN, Params, param
 
 
 @dataclass(frozen=True)
 class PidGains(Params):
     """A Pid's gains, declared so the one parameter checker validates them (any sign but tau)."""
 
-    kp: float = param(1.0, "1", "assumed", "proportional gain (the caller always gives it)", minimum=-math.inf)
-    ki: float = param(0.0, "1/s", "assumed", "integral gain, per second of error", minimum=-math.inf)
-    kd: float = param(0.0, "s", "assumed", "derivative gain on the measurement", minimum=-math.inf)
+    kp: float = param(1.0, "1", "assumed", "proportional gain (the caller always gives it)", minimum=ANY_SIGN)
+    ki: float = param(0.0, "1/s", "assumed", "integral gain, per second of error", minimum=ANY_SIGN)
+    kd: float = param(0.0, "s", "assumed", "derivative gain on the measurement", minimum=ANY_SIGN)
     tau: float = param(0.0, "s", "assumed", "derivative filter time constant; 0 = raw backward difference",
                        strict=False)
-    setpoint_weight: float = param(1.0, "1", "assumed", "b of the 2-DOF P term kp (b r - y)", minimum=-math.inf)
+    setpoint_weight: float = param(1.0, "1", "assumed", "b of the 2-DOF P term kp (b r - y)", minimum=ANY_SIGN)
 
 
 class Pid:
