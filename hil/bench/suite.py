@@ -86,6 +86,7 @@ from hil.affinity import plan
 from hil.errors import (
     EXIT_BENCH,
     EXIT_FAIL,
+    EXIT_INTERRUPTED,
     EXIT_PASS,
     InputError,
     LogError,
@@ -96,7 +97,6 @@ from hil.profile import load_profile
 from hil.toml_in import key_line, read_toml
 
 PASS, FAIL, ERROR, ABORTED, NOT_RUN = "PASS", "FAIL", "ERROR", "ABORTED", "NOT_RUN"
-EXIT_INTERRUPTED = 130
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]*$")
 _SCALARS = (str, int, float, bool)
 
