@@ -275,4 +275,4 @@ def test_the_import_scan_resolves_relative_and_package_imports():
     graph = _graph(packages=False)
     assert _reaches(graph, "hil.plant.registry", "hil.params")
     assert not _reaches(graph, "hil.params", "hil.plant.registry")
-    assert "hil.profile" in _graph(packages=True)["hil.plant"]          # hil.plant.process imports the profile
+    assert "hil.sections" in _graph(packages=True)["hil.plant"]         # hil.plant.process imports its section type
