@@ -15,9 +15,11 @@ import can
 
 from ecu_sim.controllers import make_controller
 from ecu_sim.core import FAULTS, MODES, STATES, EcuCore, EcuSettings
+from ecu_sim.uds import REQUEST_ID, RESPONSE_ID, UdsServer
 from hil.can.codec import FrameCodec, enum_value
 from hil.can.e2e import AliveCounter
 from hil.can.remote import batch
+from hil.diag.transport import ServerPort
 from hil.errors import ProfileError
 from hil.faults import lockstep_sync, sync_frame, sync_id, sync_party
 from hil.proc import StopFlag
@@ -37,7 +39,8 @@ def settings_from_profile(p: Profile) -> EcuSettings:
 
 
 class EcuProcess:
-    def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec, lockstep: bool = False):
+    def __init__(self, profile: Profile, bus: can.BusABC, codec: FrameCodec, lockstep: bool = False,
+                 uds_request_id: int = REQUEST_ID, uds_response_id: int = RESPONSE_ID):
         self.p = profile
         self.lockstep = lockstep
         self.bus = bus
@@ -63,6 +66,8 @@ class EcuProcess:
         self._ttype_label = {int(v): str(n) for v, n in (sig.choices or {}).items()}
         sig = codec["status"].dbc_message.get_signal_by_name(codec["status"].spec.signals["active_controller"])
         self._active_num = {str(n): int(v) for v, n in (sig.choices or {}).items()}
+        # UDS on its own IDs: answered from this loop as request frames arrive (none: nothing sent)
+        self.uds = ServerPort(UdsServer(self.core).handle, uds_request_id, uds_response_id, bus.send)
         self._cmd_counter = AliveCounter()
         self._status_counter = AliveCounter()
         self.sent = 0
@@ -98,7 +103,8 @@ class EcuProcess:
     def handle(self, msg: can.Message, now: float) -> None:
         rc = self.codec.lookup(msg)
         if rc is None:
-            self.unknown += 1
+            if not self.uds.feed(msg):
+                self.unknown += 1
             return
         self.received += 1
         try:
@@ -141,6 +147,8 @@ class EcuProcess:
                 msg = bus.recv(0.0) if n < 64 else None
             if self.core.control(now) is not None:
                 self.send_command(now)
+            if self.uds.busy:  # consecutive frames paced by the tester's STmin
+                self.uds.poll()
             self.core.tick(now)
             if self.core.state == "FAULT" and now - self.last_cmd_time >= period:
                 self.send_command(now)
