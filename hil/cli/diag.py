@@ -68,6 +68,8 @@ def _no_bus_error() -> InputError:
 
 
 def run(args: argparse.Namespace) -> int:
+    # imported here, as in the other subcommands: `hil` builds every parser, and udsoncan,
+    # can-isotp and python-can cost ~0.2 s to import that no other subcommand should pay
     from rich.console import Console
 
     from hil.can.bus import bus_spec_from_args, default_bus_spec, open_bus
