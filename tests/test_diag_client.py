@@ -246,3 +246,27 @@ def test_bad_ids_and_padding_in_the_api():
         FedLink(0x7E0, 0x7E8, print, padding=256)
     with pytest.raises(InputError, match="timeout"):
         DiagClient(FedLink(0x7E0, 0x7E8, print), timeout=0)
+
+
+class _Stop:
+    set = False
+
+    def check_parent(self) -> bool:
+        return self.set
+
+
+def test_the_ecu_answers_in_its_lockstep_loop_too(buses):
+    """The lockstep loop hands every frame to handle(): a request is answered between ticks."""
+    tester, ecu_bus, _ = buses
+    ecu = EcuProcess(load_profile(PROFILE), ecu_bus, FrameCodec.from_file(), lockstep=True)
+    ecu.core._enter_fault("SENSOR_TIMEOUT", 0.0)
+    stop = _Stop()
+    loop = threading.Thread(target=ecu.run, args=(stop,))
+    loop.start()
+    try:
+        with DiagClient(BusLink(tester, REQUEST_ID, RESPONSE_ID), timeout=2.0) as client:
+            assert [r.code_str for r in client.read_dtcs()] == ["C1100-87"]
+    finally:
+        stop.set = True
+        loop.join(5.0)
+    assert not loop.is_alive() and ecu.unknown == 0
