@@ -102,13 +102,15 @@ def _table(records, where: str):
 
     from hil.diag.dtc import STATUS_BITS, decode_status
 
-    table = Table(title=f"DTCs (status mask 0xFF) on {where}: {len(records)}", title_justify="left")
-    for column in ("DTC", "code", "status", "failed/confirmed", "status bits set"):
-        table.add_column(column)
+    table = Table(title=f"DTCs (status mask 0xFF) on {where}: {len(records)}", title_justify="left",
+                  caption="failed: testFailed or confirmedDTC set (the dtcs metric)", caption_justify="left")
+    for column in ("DTC", "code", "status", "failed"):
+        table.add_column(column, no_wrap=True)
+    table.add_column("status bits set", overflow="fold")
     for r in records:
         bits = decode_status(r.status)
         table.add_row(r.code_str, f"0x{r.code:06X}", f"0x{r.status:02X}", "yes" if r.failed_or_confirmed else "no",
-                      " ".join(name for name in STATUS_BITS if bits[name]))
+                      "\n".join(name for name in STATUS_BITS if bits[name]))
     return table
 
 
