@@ -67,7 +67,7 @@ class EcuProcess:
         sig = codec["status"].dbc_message.get_signal_by_name(codec["status"].spec.signals["active_controller"])
         self._active_num = {str(n): int(v) for v, n in (sig.choices or {}).items()}
         # UDS on its own IDs: answered from this loop as request frames arrive (none: nothing sent)
-        self.uds = ServerPort(UdsServer(self.core).handle, uds_request_id, uds_response_id, bus.send)
+        self.uds = ServerPort(UdsServer(self.core).handle, uds_request_id, uds_response_id, self._send_uds)
         self._cmd_counter = AliveCounter()
         self._status_counter = AliveCounter()
         self.sent = 0
@@ -98,6 +98,10 @@ class EcuProcess:
                     and k in ic.spec.signals}
             self.bus.send(ic.encode(vals))
         self.sent += 2
+
+    def _send_uds(self, msg: can.Message) -> None:
+        if self.bus is not None:  # a re-run on a log (ecu_sim.replay_check) has no bus: it answers nobody
+            self.bus.send(msg)
 
     # -------------------------------------------------------------- frames in
     def handle(self, msg: can.Message, now: float) -> None:

@@ -110,6 +110,8 @@ class FedLink(_Ids):
             return None
 
     def open(self) -> None:
+        while not self._frames.empty():  # what came while it was closed (or before) is no answer to us
+            self._frames.get_nowait()
         self._open = True
 
     def close(self) -> None:
