@@ -270,3 +270,10 @@ def test_the_ecu_answers_in_its_lockstep_loop_too(buses):
         stop.set = True
         loop.join(5.0)
     assert not loop.is_alive() and ecu.unknown == 0
+
+
+def test_an_ecu_without_a_bus_takes_a_request_and_answers_nobody():
+    """ecu_sim.replay_check re-runs the ECU on a log with no bus: a logged UDS request must not break it."""
+    ecu = EcuProcess(load_profile(PROFILE), None, FrameCodec.from_file())  # type: ignore[arg-type]
+    ecu.handle(can.Message(arbitration_id=REQUEST_ID, data=b"\x02\x3e\x00"), 0.0)
+    assert ecu.unknown == 0 and not ecu.uds.busy
