@@ -15,9 +15,11 @@ import can
 
 from ecu_sim.controllers import make_controller
 from ecu_sim.core import FAULTS, MODES, STATES, EcuCore
+from ecu_sim.uds import REQUEST_ID, RESPONSE_ID, UdsServer
 from hil.can.codec import FrameCodec, enum_value
 from hil.can.e2e import AliveCounter
 from hil.can.remote import batch
+from hil.diag.transport import ServerPort
 from hil.errors import ProfileError
 from hil.lockstep import COMMAND, EcuTurn, EcuTurns, FrameKinds, lockstep_sync, sync_frame, sync_id
 from hil.proc import StopFlag
@@ -26,7 +28,7 @@ from hil.sections import EcuSection, RunContext
 
 class EcuProcess:
     def __init__(self, ecu: EcuSection, run: RunContext, bus: can.BusABC, codec: FrameCodec,
-                 lockstep: bool = False):
+                 lockstep: bool = False, uds_request_id: int = REQUEST_ID, uds_response_id: int = RESPONSE_ID):
         """ecu: the profile's [ecu] section; run: the frame period, the faults, the profile's path."""
         self.ecu = ecu
         self.ctx = run
@@ -53,6 +55,8 @@ class EcuProcess:
         self._ttype_label = {int(v): str(n) for v, n in (sig.choices or {}).items()}
         sig = codec["status"].dbc_message.get_signal_by_name(codec["status"].spec.signals["active_controller"])
         self._active_num = {str(n): int(v) for v, n in (sig.choices or {}).items()}
+        # UDS on its own IDs: answered from this loop as request frames arrive (none: nothing sent)
+        self.uds = ServerPort(UdsServer(self.core).handle, uds_request_id, uds_response_id, self._send_uds)
         self._cmd_counter = AliveCounter()
         self._status_counter = AliveCounter()
         self.sent = 0
@@ -84,11 +88,16 @@ class EcuProcess:
             self.bus.send(ic.encode(vals))
         self.sent += 2
 
+    def _send_uds(self, msg: can.Message) -> None:
+        if self.bus is not None:  # a re-run on a log (ecu_sim.replay_check) has no bus: it answers nobody
+            self.bus.send(msg)
+
     # -------------------------------------------------------------- frames in
     def handle(self, msg: can.Message, now: float) -> None:
         rc = self.codec.lookup(msg)
         if rc is None:
-            self.unknown += 1
+            if not self.uds.feed(msg):
+                self.unknown += 1
             return
         self.received += 1
         try:
@@ -131,6 +140,8 @@ class EcuProcess:
                 msg = bus.recv(0.0) if n < 64 else None
             if self.core.control(now) is not None:
                 self.send_command(now)
+            if self.uds.busy:  # consecutive frames paced by the tester's STmin
+                self.uds.poll()
             self.core.tick(now)
             if self.core.state == "FAULT" and now - self.last_cmd_time >= period:
                 self.send_command(now)
