@@ -9,15 +9,23 @@ positive error means beyond the target (more force than asked), as in the paper.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
 from hil.bench.record import RunRecord
+from hil.bench.states import EcuStates
+from hil.can.codec import FrameCodec
 from hil.measures import METRICS, MetricDef  # noqa: F401  (re-exported: the declarations)
 
-STATE_HOLD, STATE_IDLE, STATE_FAULT = 2, 0, 4  # ECU_Status.State values (the DBC's value table)
 CONTACT_FORCE = 50.0  # N
+
+
+@functools.cache
+def bench_states() -> EcuStates:
+    """The states as the bench's own DBC numbers them: for a record made without a run's codec."""
+    return EcuStates.of(FrameCodec.from_file())
 
 
 def _pct(x: np.ndarray, q: float) -> float:
@@ -37,7 +45,8 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
                     torque_per_newton: float | None = None,
                     faults: list[tuple[float, float | None]] | None = None,
                     timing_gaps: list[tuple[float, float]] | None = None,
-                    plant_cuts: list[tuple[float, float]] | None = None) -> dict[str, float]:
+                    plant_cuts: list[tuple[float, float]] | None = None,
+                    states: EcuStates | None = None) -> dict[str, float]:
     """requests: (t, mode, target, target_type) as the bench sent them, mode in off/apply/hold/release.
 
     demand: (t, target) of every request frame sent; torque_per_newton: 2·mu·R_eff of a wedge
@@ -45,12 +54,15 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
     faults: (start, stop or None) of each fault injected (a process fault: when it was signalled);
     timing_gaps: windows the faults cut into the plant's frames, left out of its period figures;
     plant_cuts: (t, seconds since the last accepted command) of the plant's duty cuts.
+    states: the ECU's state numbers by their DBC labels (default: the bench's own DBC's).
 
     All times are the record's (seconds after its t0); [start, end] is the timed run, the
     part the timing and load figures are taken over.
     """
     out: dict[str, float] = {}
     duration = end
+    states = bench_states() if states is None else states
+
     def window(role: str, *names: str) -> tuple[np.ndarray, ...]:
         arrays = rec.series[role].arrays(*names)
         keep = (arrays[0] >= start) & (arrays[0] <= end)
@@ -90,7 +102,7 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
             out["final_force"] = float(f[-1])
             contact = np.nonzero(f > CONTACT_FORCE)[0]
             out["time_to_contact"] = float(tf[fsel][contact[0]] - t_apply) if contact.size else math.nan
-        hsel = (tst >= t_apply) & (tst <= end_phase) & (state == STATE_HOLD)
+        hsel = (tst >= t_apply) & (tst <= end_phase) & states.mask(state, "HOLD")
         if hsel.any():
             t_cut = float(tst[hsel][0])
             out["power_cut_time"] = t_cut - t_apply
@@ -103,7 +115,7 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
         t_rel = releases[-1]
         out["release_final_angle"] = float(ang[-1]) if ang.size else math.nan
         out["release_final_force"] = float(force[-1]) if force.size else math.nan
-        isel = (tst > t_rel) & (state == STATE_IDLE)
+        isel = (tst > t_rel) & states.mask(state, "IDLE")
         out["release_time"] = float(tst[isel][0] - t_rel) if isel.any() else math.nan
     if torque_per_newton is not None and tf.size:
         torque = force * torque_per_newton
@@ -118,7 +130,7 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
             out.update(tracking_metrics(tf, torque, dt_, dv, "torque"))
     out["peak_current"] = float(np.abs(cur).max()) if cur.size else math.nan
     out["peak_speed"] = float(np.abs(tspeed).max()) if tspeed.size else math.nan
-    out["ecu_faults"] = float(np.count_nonzero(state == STATE_FAULT))
+    out["ecu_faults"] = float(np.count_nonzero(states.mask(state, "FAULT")))
     out["e2e_rejected_bench"] = float(rec.e2e_rejected)
     out["e2e_rejected_ecu"] = float(rejected[-1]) if rejected.size else 0.0
     out["frames_total"] = float(sum(rec.frame_counts.values()) + rec.unknown_frames)
@@ -128,7 +140,7 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
     out["command_frames"] = float(len(tc))
     out["bus_load"] = rec.bits_between(start, end) / (end - start) / bitrate if end > start else math.nan
     if faults:
-        out.update(fault_metrics(rec, faults, plant_cuts or [], start, end, window))
+        out.update(fault_metrics(rec, faults, plant_cuts or [], start, end, window, states))
     elif plant_cuts is not None:
         out["plant_duty_cuts"] = float(sum(1 for t, _ in plant_cuts if start <= t <= end))
     if ts.size > 2:
@@ -155,13 +167,13 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
 
 
 def fault_metrics(rec: RunRecord, faults: list[tuple[float, float | None]], plant_cuts: list[tuple[float, float]],
-                  start: float, end: float, window) -> dict[str, float]:
+                  start: float, end: float, window, states: EcuStates) -> dict[str, float]:
     """The reactions to injected faults, timed from the first fault's start (see hil.measures)."""
     out: dict[str, float] = {}
     t_f = min(s for s, _ in faults)
     out["faults_injected"] = float(len(faults))
     tst, state, code = window("status", "state", "fault_code")
-    fault = state == STATE_FAULT
+    fault = states.mask(state, "FAULT")
     out["ecu_fault_code"] = float(code[fault][0]) if fault.any() else math.nan
     sel = fault & (tst >= t_f - 1e-9)
     reaction = float(tst[sel][0] - t_f) if sel.any() else math.nan
