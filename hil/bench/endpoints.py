@@ -1,4 +1,4 @@
-"""ECU and plant endpoints: virtual (a child process the bench starts) or external.
+"""ECU and plant endpoints: internal (a child process the bench starts) or external.
 
 The runner asks for an ECU endpoint and a plant endpoint; which kind satisfies
 each is decided when the bench is assembled (`make_endpoint`), never by `if`
@@ -16,12 +16,20 @@ from pathlib import Path
 from hil.bench.children import ChildProcess
 from hil.can.bus import BusSpec
 
+#: the endpoint kinds, as `hil run --ecu/--plant` names them
+INTERNAL, EXTERNAL = "internal", "external"
+KINDS = (INTERNAL, EXTERNAL)
+
 
 class Endpoint(ABC):
     #: "ecu" or "plant"
     role: str
     #: the frame role that proves the endpoint is alive on the bus
     alive_role: str
+    #: INTERNAL or EXTERNAL
+    kind: str = EXTERNAL
+    #: how messages name it: "the virtual plant", "the external ecu"
+    adjective: str = "external"
 
     @abstractmethod
     def launch(self, profile_path: Path, spec: BusSpec) -> None:
@@ -46,25 +54,29 @@ class Endpoint(ABC):
     def pid(self) -> int | None:
         return None
 
-    @property
-    def kind(self) -> str:
-        return "external"
+    def __str__(self) -> str:
+        return f"{self.adjective} {self.role}"
 
     # process faults ([[faults]] kind kill / stall): only a process the bench started can take them
     def kill(self) -> float | None:
         """SIGKILL it (an injected fault: its death is not the bench's error); when it was sent."""
-        raise NotImplementedError(f"cannot kill an {self.kind} {self.role}")
+        raise NotImplementedError(f"cannot kill an {self}")
 
     def stall(self) -> float | None:
         """SIGSTOP it; when it was sent."""
-        raise NotImplementedError(f"cannot stall an {self.kind} {self.role}")
+        raise NotImplementedError(f"cannot stall an {self}")
 
     def resume(self) -> float | None:
         """SIGCONT it after a stall; when it was sent."""
-        raise NotImplementedError(f"cannot resume an {self.kind} {self.role}")
+        raise NotImplementedError(f"cannot resume an {self}")
 
 
 class VirtualEndpoint(Endpoint):
+    """The bench's own program for the role (the virtual ECU, the plant emulator), as a child process."""
+
+    kind = INTERNAL
+    adjective = "virtual"
+
     def __init__(self, role: str, module: str, alive_role: str, extra_args: list[str] | None = None):
         self.role = role
         self.module = module
@@ -74,10 +86,6 @@ class VirtualEndpoint(Endpoint):
         #: set by an injected kill: its exit is expected, not the bench's error
         self.killed = False
         self.stalled = False
-
-    @property
-    def kind(self) -> str:
-        return "virtual"
 
     @property
     def pid(self) -> int | None:
@@ -143,12 +151,15 @@ class ExternalEndpoint(Endpoint):
         return {}
 
 
+#: role -> (the internal program's module, the frame role that shows it alive)
+_ROLES = {"ecu": ("ecu_sim", "status"), "plant": ("hil.plant", "sensors")}
+
+
 def make_endpoint(role: str, kind: str, extra_args: list[str] | None = None) -> Endpoint:
-    """extra_args: more command-line flags for a virtual endpoint's program (e.g. --e2e off)."""
-    if role == "ecu":
-        return (VirtualEndpoint("ecu", "ecu_sim", "status", extra_args) if kind == "internal"
-                else ExternalEndpoint("ecu", "status"))
-    if role == "plant":
-        return (VirtualEndpoint("plant", "hil.plant", "sensors", extra_args) if kind == "internal"
-                else ExternalEndpoint("plant", "sensors"))
-    raise ValueError(f"unknown endpoint role {role!r}")
+    """kind: INTERNAL or EXTERNAL; extra_args: more command-line flags for an internal endpoint's program."""
+    if role not in _ROLES:
+        raise ValueError(f"unknown endpoint role {role!r}")
+    if kind not in KINDS:
+        raise ValueError(f"unknown endpoint kind {kind!r} (expected one of {', '.join(KINDS)})")
+    module, alive = _ROLES[role]
+    return VirtualEndpoint(role, module, alive, extra_args) if kind == INTERNAL else ExternalEndpoint(role, alive)

@@ -1,12 +1,13 @@
 """`hil run`: assemble the bench for one profile, run it in real time, judge it, log it.
 
 Assembly: the bus (given, or vcan0, or an embedded bus the bench starts in its
-own process), the ECU and plant endpoints (virtual child processes or external
+own process), the ECU and plant endpoints (internal child processes or external
 hardware), the MCAP writer. The run: a logger thread records every frame on the
-bus; the main thread sends the profile's brake requests (every 10 ms and on
-change), shows progress and a live line, and watches the children. At the end:
-children stopped by PID and reaped, metrics and verdicts computed, the verdict
-written to the log and the log finished, whatever happened before.
+bus (hil.bench.logger); the main thread sends the profile's brake requests (every 10 ms
+and on change, hil.bench.requests), shows progress and a live line, and watches the
+children. Everything started is stopped by one ExitStack, on every path: children
+stopped by PID and reaped, then metrics and verdicts computed (hil.bench.outcome), the
+verdict written to the log and the log finished, whatever happened before.
 
 Faults ([[faults]], hil/faults.py): the bench logs every fault as an event on
 `/bench/events` at its start (and its end), in run time; it applies the ones that are
@@ -19,16 +20,11 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import importlib.metadata
-import json
 import math
-import os
-import platform
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from dataclasses import dataclass
 from pathlib import Path
 
 import can
@@ -36,33 +32,24 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from hil import __version__
-from hil.affinity import Placement, place_process, place_this_thread, plan
-from hil.bench.endpoints import Endpoint, make_endpoint
+from hil.affinity import place_process
+from hil.bench.endpoints import INTERNAL, Endpoint, make_endpoint
+from hil.bench.flood import FloodThread
+from hil.bench.logger import LOGGER_POLL
+from hil.bench.logger import BusLogger as _Logger  # the name the lockstep code and the benchmarks use
 from hil.bench.metrics import compute_metrics
+from hil.bench.outcome import RealTimeFacts, RunResult, ecu_reported, loop_metrics, lost_real_time, timing_free, \
+    verdict_record
+from hil.bench.prepare import log_path_for, placement_for, run_metadata, torque_per_newton, warn_bus_load
 from hil.bench.record import RunRecord
-from hil.bench.verdicts import (
-    ABORTED,
-    ERROR,
-    FAIL,
-    PASS,
-    VerdictResult,
-    evaluate,
-    outcome,
-)
+from hil.bench.requests import RequestLoop
+from hil.bench.states import EcuStates
+from hil.bench.verdicts import ERROR, FAIL, PASS, evaluate
 from hil.can.bus import BusSpec, default_bus_spec, open_bus
-from hil.can.busload import nominal_load
 from hil.can.codec import FrameCodec, enum_value, load_dbc
 from hil.can.e2e import AliveCounter
-from hil.errors import (
-    EXIT_BENCH,
-    EXIT_FAIL,
-    EXIT_PASS,
-    BusError,
-    HilError,
-    HilTimeout,
-    InputError,
-)
+from hil.can.embedded import start_embedded_bus_process
+from hil.errors import EXIT_BENCH, BusError, HilError, HilTimeout, InputError
 from hil.faults import (
     FaultSpec,
     Flood,
@@ -71,9 +58,8 @@ from hil.faults import (
     realtime_only,
     sync_frame,
     sync_id,
-    sync_party,
 )
-from hil.lockstep import OFF_STEP, REQUEST_PERIOD, RequestTick, request_ticks
+from hil.lockstep import RequestTick, request_ticks
 from hil.lockstep import ticks as lockstep_ticks
 from hil.log.writer import RunLogWriter
 from hil.measures import METRICS
@@ -83,15 +69,14 @@ MODE_LABEL = {"off": "OFF", "apply": "APPLY", "hold": "HOLD", "release": "RELEAS
 TTYPE_LABEL = {"motor_angle": "MOTOR_ANGLE", "shaft_angle": "SHAFT_ANGLE", "clamp_force": "CLAMP_FORCE",
                "brake_torque": "BRAKE_TORQUE"}
 CTRL_LABEL = {None: "DEFAULT", **CONTROLLER_LABELS}
-STATE_NAMES = {0: "IDLE", 1: "APPLY", 2: "HOLD", 3: "RELEASE", 4: "FAULT"}
 
 
 @dataclass
 class RunOptions:
     out_dir: Path = Path("runs")
     bus: BusSpec | None = None
-    ecu: str = "internal"
-    plant: str = "internal"
+    ecu: str = INTERNAL
+    plant: str = INTERNAL
     ready_timeout: float = 20.0
     first_frames_timeout: float = 10.0
     live: bool = True
@@ -113,43 +98,6 @@ class RunOptions:
     cpu_slot: int = 0
 
 
-@dataclass
-class RunResult:
-    outcome: str
-    exit_code: int
-    log_path: Path
-    metrics: dict[str, float] = field(default_factory=dict)
-    verdicts: list[VerdictResult] = field(default_factory=list)
-    error: str | None = None
-    reports: dict[str, dict] = field(default_factory=dict)
-    mode: str = "realtime"
-    sim_s: float | None = None  # lockstep: simulated seconds run, and the wall time they took
-    wall_s: float | None = None
-
-    @property
-    def speedup(self) -> float | None:
-        return self.sim_s / self.wall_s if self.sim_s and self.wall_s else None
-
-
-def _versions() -> dict[str, str]:
-    out = {"hil": __version__, "python": platform.python_version()}
-    for dist in ("python-can", "cantools", "mcap", "numpy", "python-can-remote", "rich"):
-        try:
-            out[dist] = importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            out[dist] = "?"
-    return out
-
-
-def _torque_per_newton(p: Profile) -> float | None:
-    """2·mu·R_eff of a wedge-brake plant (its parameters as the profile sets them), else None."""
-    from hil.plant.registry import make_plant
-
-    params = getattr(make_plant(p.actuator, p.plant.params), "params", None)
-    mu, r = getattr(params, "pad_friction", None), getattr(params, "effective_radius", None)
-    return 2.0 * mu * r if mu is not None and r is not None else None
-
-
 @contextlib.contextmanager
 def _start_up_frozen() -> Iterator[None]:
     """The objects made so far (modules, the DBC, the codec) out of the collector's way during the run.
@@ -165,131 +113,6 @@ def _start_up_frozen() -> Iterator[None]:
         yield
     finally:
         gc.unfreeze()
-
-
-#: a placed run (hil.affinity): the logger drains the bus this often instead of being woken by every frame
-LOGGER_POLL = 0.0003  # s
-
-
-class _Logger(threading.Thread):
-    """Receives every frame on the bench's bus connection: to the MCAP log and the run record."""
-
-    def __init__(self, bus: can.BusABC, codec: FrameCodec, writer: RunLogWriter, record: RunRecord,
-                 senders: dict[int, str], lock: threading.Lock):
-        super().__init__(name="hil-logger", daemon=True)
-        self.bus, self.codec, self.writer, self.record = bus, codec, writer, record
-        self.senders, self.lock = senders, lock
-        self.running = True
-        self.error: BaseException | None = None
-        self.first_seen: dict[str, float] = {}
-        self.last_seen: dict[str, float] = {}  # bus time of each role's latest frame from the bus
-        self.latest_bus_time = 0.0  # bus time of the latest frame from the bus
-        self.last_rx_wall = time.time()  # wall time the logger last received anything
-        self.latest: dict[str, dict[str, float]] = {}
-        self.state_changes: list[tuple[float, int, int]] = []
-        self.t0: float | None = None  # the run's start (bus time), once it has started
-        self._last_state: tuple[int, int] | None = None
-        self.lockstep: _LockstepDriver | None = None
-        self.sync_id = sync_id(codec.db)  # lockstep sync frames (hil.faults.LockstepSync): who sent them
-        #: a placed run: drain the bus every `poll` s instead of a wake-up per frame, on these CPUs (hil.affinity)
-        self.poll: float | None = None
-        self.cpus: frozenset[int] | None = None
-
-    def run(self) -> None:
-        # not niced: a niced thread holding the GIL while the kernel keeps it off a contended CPU
-        # stalls every thread of the bench (its requests for 100-340 ms here, frames lost on a
-        # SIGKILL of the bench: docs/robustness.md)
-        if self.cpus is not None:
-            place_this_thread(self.cpus)
-        try:
-            poll = self.poll
-            while self.running:
-                if poll is None:
-                    msg = self.bus.recv(0.05)
-                    if msg is not None:
-                        self.handle(msg)
-                    continue
-                msg = self.bus.recv(0)
-                if msg is None:  # drained: the others go on without waking this thread for every frame
-                    ls = self.lockstep
-                    if ls is not None and ls.turn_next():  # they will wait for the bench: it spins, yielding
-                        os.sched_yield()  # its CPU to anything else that wants it (a suite's other job)
-                    else:
-                        time.sleep(poll)
-                    continue
-                self.handle(msg)
-        except Exception as exc:  # the bus went away under us (python-can-remote raises its own WebsocketClosed)
-            if self.running:
-                self.error = exc
-
-    def handle(self, msg: can.Message, sender: str | None = None) -> None:
-        ls = self.lockstep
-        if ls is not None:  # simulated time: the tick the frame belongs to (exact, the same every run)
-            t = ls.tick * ls.dt
-            msg.timestamp = ls.base + t
-        else:
-            t = msg.timestamp
-        rc = self.codec.lookup(msg)
-        decoded = self.codec.decode(msg) if rc is not None else None
-        if rc is None and sender is None and ls is not None:
-            party = sync_party(msg, self.sync_id)
-            if party is not None:
-                sender = party
-                if party == "ecu":  # the ECU ended its turn without a command (no sensor frame to answer)
-                    with self.lock:
-                        self.writer.write_frame(msg, sender)
-                        self.record.add(t, msg.arbitration_id, bytes(msg.data), msg.is_extended_id, None, None)
-                    ls.command_seen()
-                    return
-        with self.lock:
-            self.writer.write_frame(msg, sender or self.senders.get(msg.arbitration_id))
-            self.record.add(t, msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
-                            rc.name if rc else None, decoded)
-        if decoded is None:
-            return
-        role = decoded.role
-        if role not in self.first_seen:
-            self.first_seen[role] = t
-        if sender != "bench":  # what the others sent, in bus time: a lagging logger lags for all alike
-            self.last_seen[role] = t
-            if t > self.latest_bus_time:
-                self.latest_bus_time = t
-            self.last_rx_wall = time.time()
-        self.latest[role] = decoded.values
-        if role == "status":
-            key = (int(decoded.values.get("state", 0)), int(decoded.values.get("fault_code", 0)))
-            if key != self._last_state:
-                self._last_state = key
-                self.state_changes.append((t, *key))
-                t_run = t - self.t0 if self.t0 is not None else None
-                self.writer.write_json("/bench/events", int(msg.timestamp * 1e9),
-                                       {"kind": "ecu_state", "t": t_run,
-                                        "state": STATE_NAMES.get(key[0], str(key[0])), "fault_code": key[1]})
-        elif role == "command" and ls is not None and sender is None:
-            ls.command_seen()
-
-
-class _FloodThread(threading.Thread):
-    """The bus-load attack of a [[faults]] flood: its frames on their schedule (hil.faults.Flood), by the wall clock."""
-
-    def __init__(self, flood: Flood, t0: float, send: Callable[[can.Message], None]):
-        super().__init__(name="hil-flood", daemon=True)
-        self.flood, self.t0, self.send = flood, t0, send
-        self.running = True
-        self.error: BaseException | None = None
-
-    def run(self) -> None:
-        try:
-            while self.running:
-                t = time.time() - self.t0
-                for m in self.flood.due(t):
-                    self.send(m)
-                if self.flood.finished(t):
-                    return
-                wait = self.flood.spec.start - t if t < self.flood.spec.start else 1.0 / self.flood.rate
-                time.sleep(min(0.05, max(0.0005, wait)))
-        except Exception as exc:  # the bus went away: the logger reports that
-            self.error = exc
 
 
 class _LockstepDriver:
@@ -342,6 +165,7 @@ class _LockstepDriver:
             self.turn(t, False)
 
 
+
 class BenchRun:
     def __init__(self, profile: Profile, opts: RunOptions):
         self.p = profile
@@ -349,17 +173,13 @@ class BenchRun:
         self.console = opts.console or Console(stderr=True)
         self.db = load_dbc(profile.station.dbc)
         self.codec = FrameCodec(self.db, profile.station.role_map(opts.e2e), dbc_path=str(profile.station.dbc))
-        extra = [] if opts.e2e is None else ["--e2e", "on" if opts.e2e else "off"]
-        for item in profile.overrides:
-            extra += ["--set", item]
-        if opts.lockstep:
-            extra.append("--lockstep")
-        if opts.allow_outside_paths:
-            extra.append("--allow-outside-paths")
-        if opts.lockstep and (opts.ecu != "internal" or opts.plant != "internal"):
-            which = "ECU" if opts.ecu != "internal" else "plant"
+        self.states = EcuStates.of(self.codec)
+        self._fault_labels = value_labels(self.db, profile.station, "status", "fault_code")
+        if opts.lockstep and (opts.ecu != INTERNAL or opts.plant != INTERNAL):
+            which = "ECU" if opts.ecu != INTERNAL else "plant"
             raise InputError(f"--lockstep needs the virtual ECU and plant: an external {which} keeps its own "
                              "clock and cannot wait for the bench's frames; run it in real time (no --lockstep)")
+        extra = self._child_args()
         self.ecu: Endpoint = make_endpoint("ecu", opts.ecu, extra)
         self.plant: Endpoint = make_endpoint("plant", opts.plant, extra)
         self._check_faults(profile, opts)
@@ -369,14 +189,20 @@ class BenchRun:
         self._fault_state = {f.index: "pending" for f in profile.faults}
         self.fault_starts: dict[int, float] = {}  # run time each fault started (a process fault: when signalled)
         self._faulted: set[str] = set()  # endpoints killed or stalled on purpose: their silence is expected
-        self._floods: list[_FloodThread] = []
         self._t0_wall = 0.0  # wall time of run time 0 (the log's time base for events)
+        self.run_offset = 0.0  # run time 0 in the record's time (seconds after record.t0)
         self._send_lock = threading.Lock()
         self._last_request_t: float | None = None
         self.request_gap_max = 0.0  # the longest the bench went without sending its request (run time)
         self.lock = threading.Lock()
         self.record = RunRecord()
-        self.embedded = None
+        self.placement = placement_for(opts.ecu, opts.plant, opts.chain_cpu, opts.cpu_slot)
+        self.torque_per_newton = torque_per_newton(profile)
+        self.embedded = None  # the embedded bus's process, where the bench started one
+        self._bus: can.BusABC | None = None
+        self.writer: RunLogWriter | None = None
+        self._logger: _Logger | None = None
+        self._plant_cuts: list[tuple[float, float]] = []  # (run time, s without a command) of the plant's cuts
         self.sent_requests: list[tuple[float, str, float, str]] = []  # (t, mode, target, type) per new request
         self.demand: list[tuple[float, float]] = []  # (t, target) of every request frame sent
         self._req_counter = AliveCounter()
@@ -385,6 +211,18 @@ class BenchRun:
         self._mode_num = {k: enum_value(self.db, rq.name, sig["mode"], v) for k, v in MODE_LABEL.items()}
         self._ttype_num = {k: enum_value(self.db, rq.name, sig["target_type"], v) for k, v in TTYPE_LABEL.items()}
         self._ctrl_num = {k: enum_value(self.db, rq.name, sig["controller"], v) for k, v in CTRL_LABEL.items()}
+
+    def _child_args(self) -> list[str]:
+        """The flags the internal endpoints' programs get beyond the profile and the bus."""
+        o = self.o
+        extra = [] if o.e2e is None else ["--e2e", "on" if o.e2e else "off"]
+        for item in self.p.overrides:
+            extra += ["--set", item]
+        if o.lockstep:
+            extra.append("--lockstep")
+        if o.allow_outside_paths:
+            extra.append("--allow-outside-paths")
+        return extra
 
     # ------------------------------------------------------------ faults
     def _check_faults(self, p: Profile, o: RunOptions) -> None:
@@ -398,10 +236,10 @@ class BenchRun:
         for f in p.faults:
             if f.klass == "process":
                 ep = self.ecu if f.target == "ecu" else self.plant
-                if ep.kind != "virtual":
+                if ep.kind != INTERNAL:
                     raise InputError(f"fault '{f.kind}' (faults[{f.index}]) of the {f.target}: the bench can only "
                                      f"signal a process it started, and the {f.target} is external", file=str(p.path))
-            elif f.applied_by.startswith("plant") and self.plant.kind != "virtual":
+            elif f.applied_by.startswith("plant") and self.plant.kind != INTERNAL:
                 raise InputError(f"fault '{f.kind}' (faults[{f.index}]) is applied by the plant emulator, and the "
                                  "plant is external (a real rig does not read the profile)", file=str(p.path))
 
@@ -513,206 +351,100 @@ class BenchRun:
         f = logger.latest.get("force", {})
         c = logger.latest.get("command", {})
         st = logger.latest.get("status", {})
-        state = STATE_NAMES.get(int(st.get("state", -1)), "?") if st else "-"
+        state = logger.states.labels.get(int(st.get("state", -1)), "?") if st else "-"
         return (f"angle {s.get('angle', math.nan):8.2f} rad  force {f.get('force', math.nan):8.0f} N  "
                 f"current {s.get('current', math.nan):6.2f} A  duty {c.get('duty', math.nan):6.1f} %  {state}")
 
+
     # ------------------------------------------------------------ the run
     def run(self) -> RunResult:
+        """Start everything under one ExitStack, run, judge; what was started is stopped on every path."""
         p, o = self.p, self.o
-        if o.log_path is not None:
-            log_path = o.log_path
-            log_path.parent.mkdir(parents=True, exist_ok=True)
-        else:
-            o.out_dir.mkdir(parents=True, exist_ok=True)
-            stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-            log_path = o.out_dir / f"{p.name}_{stamp}.mcap"
-            n = 1
-            while log_path.exists():
-                n += 1
-                log_path = o.out_dir / f"{p.name}_{stamp}_{n}.mcap"
-        load = nominal_load(self.db, p.station.bitrate)
-        if load > 0.5:
-            self.console.print(f"[yellow]warning:[/] the DBC's periodic frames need {load:.0%} of "
-                               f"{p.station.bitrate / 1e6:g} Mbit/s (worst case), above the 50 % budget")
-        spec = o.bus or default_bus_spec()
-        # placed where the bench runs the whole relay (its own plant and ECU: always in lockstep), or on the
-        # CPU the user named; never with --chain-cpu off
-        relay = o.ecu == "internal" and o.plant == "internal"
-        placed = (o.chain_cpu is None and relay) or (o.chain_cpu is not None and o.chain_cpu >= 0)
-        self.placement: Placement | None = plan(o.chain_cpu, o.cpu_slot) if placed else None
-        if spec is None:
-            from hil.can.embedded import start_embedded_bus_process
+        log_path = log_path_for(o.log_path, o.out_dir, p.name)
+        warn_bus_load(self.console, self.db, p.station.bitrate)
+        result = RunResult(outcome=ERROR, exit_code=EXIT_BENCH, log_path=log_path,
+                           mode="lockstep" if o.lockstep else "realtime")
+        with contextlib.ExitStack() as stack:
+            spec = self._open_bus(stack)
+            self._open_log(stack, log_path, spec, result)
+            # the logger, the children and the floods: stopped (below, or by `stack` on any error) before judging
+            running = stack.enter_context(contextlib.ExitStack())
+            try:
+                logger = self._start_logger(running)
+                for ep in (self.plant, self.ecu):  # stopped the other way round: the ECU first
+                    running.callback(self._stop_endpoint, ep, result.reports)
+                try:
+                    with _start_up_frozen():
+                        error, aborted = self._run_on_bus(self._bus, spec, logger, running), False
+                except KeyboardInterrupt:
+                    error, aborted = "interrupted (Ctrl-C)", True
+                running.close()
+                self._judge(result, logger, error, aborted)
+            except HilError as exc:
+                result.outcome, result.exit_code, result.error = ERROR, exc.exit_code, str(exc)
+                raise
+        return result
 
+    def _open_bus(self, stack: contextlib.ExitStack) -> BusSpec:
+        """The bus given, else vcan0, else an embedded bus in a process of its own; opened (closed by stack)."""
+        spec = self.o.bus or default_bus_spec()
+        if spec is None:
             self.embedded = start_embedded_bus_process()
+            stack.callback(self.embedded.stop)
             spec = self.embedded.spec
             if self.placement is not None:
                 place_process(self.embedded.pid, self.placement.chain)
-        try:
-            bus = open_bus(spec)  # before any file is written: a bus that is not there is bad input
-        except BaseException:
-            if self.embedded is not None:
-                self.embedded.stop()
-            raise
-        metadata = {"hil_version": __version__, "bus": str(spec), "embedded_bus": str(self.embedded is not None).lower(),
-                    "mode": "lockstep" if o.lockstep else "realtime", "seed": str(p.seed),
-                    "overrides": json.dumps(list(p.overrides)), "profile": p.name, "profile_path": str(p.path),
-                    "actuator": p.actuator, "ecu": o.ecu, "plant": o.plant, "bitrate": f"{p.station.bitrate:g}",
-                    "frame_period_s": f"{p.plant.frame_period:g}", "started": datetime.now(timezone.utc).isoformat(),
-                    "host": platform.node()}
-        if self.placement is not None:
-            metadata["cpu_placement"] = self.placement.describe()
-        tpn = _torque_per_newton(p)
-        if tpn is not None:  # brake torque = clamp force x this (2 mu R_eff), for tools that read the log alone
-            metadata["torque_per_newton_m"] = f"{tpn:.9g}"
-        metadata.update({f"version.{k}": v for k, v in _versions().items()})
+        # before any file is written: a bus that is not there is bad input
+        self._bus = stack.enter_context(open_bus(spec))
+        return spec
+
+    def _open_log(self, stack: contextlib.ExitStack, log_path: Path, spec: BusSpec, result: RunResult) -> None:
+        """The MCAP writer; the stack writes the verdict (result, as it is then) and finishes the log."""
+        p, o = self.p, self.o
+        metadata = run_metadata(p, spec, embedded=self.embedded is not None, lockstep=o.lockstep, ecu=o.ecu,
+                                plant=o.plant, placement=self.placement, tpn=self.torque_per_newton)
         attachments = [(p.station.dbc.name, "text/x-dbc", p.station.dbc.read_bytes()),
                        (p.path.name, "application/toml", p.text.encode())]
-        result = RunResult(outcome=ERROR, exit_code=EXIT_BENCH, log_path=log_path,
-                           mode="lockstep" if o.lockstep else "realtime")
         aliases = {self.codec[r].name: topic for r, topic in (("truth", "/plant/truth"),
                                                                ("internals", "/ecu/internals")) if self.codec.get(r)}
-        try:
-            self.writer = RunLogWriter(log_path, self.db, metadata=metadata, attachments=attachments,
-                                       topic_aliases=aliases, profile_name=p.name)
-        except BaseException:
-            bus.shutdown()
-            if self.embedded is not None:
-                self.embedded.stop()
-            raise
-        logger = None
-        aborted = False
+        self.writer = RunLogWriter(log_path, self.db, metadata=metadata, attachments=attachments,
+                                   topic_aliases=aliases, profile_name=p.name)
+        stack.callback(self._finish_log, result)
+
+    def _start_logger(self, running: contextlib.ExitStack) -> _Logger:
         # record times are relative to this; the run's t0 comes later (lockstep: simulated time from 0)
-        self.record.t0 = 0.0 if o.lockstep else time.time()
-        self._bus = bus
-        try:
-            with bus:
-                logger = self._logger = _Logger(bus, self.codec, self.writer, self.record, self._senders(), self.lock)
-                if self.placement is not None:  # the logger has a CPU of its own: it polls there
-                    logger.poll, logger.cpus = LOGGER_POLL, self.placement.bench
-                logger.start()
-                try:
-                    with _start_up_frozen():
-                        error = self._run_on_bus(bus, spec, logger)
-                except KeyboardInterrupt:
-                    aborted, error = True, "interrupted (Ctrl-C)"
-                finally:
-                    for fl in self._floods:
-                        fl.running = False
-                        fl.join(2.0)
-                    reports = {}
-                    for ep in (self.ecu, self.plant):
-                        rep = ep.stop()
-                        reports[ep.role] = rep
-                        if ep.kind == "virtual":
-                            self._event("process_stop", process=ep.role, pid=ep.pid, report=rep)
-                    logger.running = False
-                    logger.join(2.0)
-                result.reports = reports
-                if logger.error is not None and error is None:
-                    error = f"bus failed during the run: {logger.error}"
-            off = getattr(self, "run_offset", 0.0)
-            injected, gaps = self._fault_windows()
-            cuts = self._plant_cuts = [(float(t), float(a)) for t, a in
-                                       result.reports.get("plant", {}).get("duty_cuts", []) if t is not None]
-            for t, a in cuts:
-                if 0.0 <= t <= p.duration:
-                    self._event_at(t, {"kind": "plant_cut", "t": t, "after_s": a,
-                                       "detail": "the plant cut the duty: no valid command for its command timeout"})
-            result.metrics = compute_metrics(self.record, [(t + off, m, v, tt) for t, m, v, tt in self.sent_requests],
-                                             start=off, end=off + p.duration, bitrate=p.station.bitrate,
-                                             frame_period=p.plant.frame_period,
-                                             demand=[(t + off, v) for t, v in self.demand],
-                                             torque_per_newton=_torque_per_newton(p),
-                                             faults=[(s + off, None if e is None else e + off) for s, e in injected],
-                                             timing_gaps=[(a + off, b + off) for a, b in gaps],
-                                             plant_cuts=[(t + off, a) for t, a in cuts])
-            if o.lockstep:  # no timing in simulated time: every frame of a tick has the tick's time
-                for name in [m for m in result.metrics if m.startswith(("plant_jitter_", "latency_"))]:
-                    del result.metrics[name]
-            for role, rep in result.reports.items():
-                if o.lockstep:  # wall-clock figures would make two identical runs differ
-                    break
-                for k in ("late_p50_s", "late_p99_s", "late_max_s", "missed_cycles", "worst_wake_s",
-                          "dropped_periods", "cpu_s"):
-                    if k in rep:
-                        result.metrics[f"{role}_loop_{k}"] = float(rep[k])
-            result.verdicts = evaluate(p.verdicts, result.metrics,
-                                       {"ecu_fault_code": value_labels(self.db, p.station, "status", "fault_code")})
-            if error is None and not aborted and not o.lockstep:
-                error = self._lost_real_time(result.metrics)
-            ls = logger.lockstep if logger is not None else None
-            if ls is not None and ls.wall_start is not None:
-                result.sim_s = ls.tick * ls.dt
-                result.wall_s = (ls.wall_end or time.time()) - ls.wall_start
-            if aborted:
-                result.outcome, result.exit_code, result.error = ABORTED, 130, error
-            elif error is not None:
-                result.outcome, result.exit_code, result.error = ERROR, EXIT_BENCH, error
-            else:
-                result.outcome = outcome(result.verdicts)
-                result.exit_code = EXIT_PASS if result.outcome == PASS else EXIT_FAIL
-        except HilError as exc:
-            result.outcome, result.exit_code, result.error = ERROR, exc.exit_code, str(exc)
-            raise
-        finally:
-            self._finish_log(result)
-            if self.embedded is not None:
-                self.embedded.stop()
-        return result
+        self.record.t0 = 0.0 if self.o.lockstep else time.time()
+        logger = self._logger = _Logger(self._bus, self.codec, self.writer, self.record, self._senders(), self.lock,
+                                        self.states)
+        if self.placement is not None:  # the logger has a CPU of its own: it polls there
+            logger.poll, logger.cpus = LOGGER_POLL, self.placement.bench
+        logger.start()
+        running.callback(logger.stop)
+        return logger
 
-    def _ecu_reported(self, code: str) -> bool:
-        """The ECU's status reported this FaultCode (a DBC label) during the run."""
-        labels = value_labels(self.db, self.p.station, "status", "fault_code")
-        logger = getattr(self, "_logger", None)
-        return logger is not None and any(labels.get(fc) == code and (t0 := logger.t0) is not None
-                                          and 0.0 <= t - t0 <= self.p.duration
-                                          for t, _st, fc in logger.state_changes)
+    def _stop_endpoint(self, ep: Endpoint, reports: dict[str, dict]) -> None:
+        rep = reports[ep.role] = ep.stop()
+        if ep.kind == INTERNAL:
+            self._event("process_stop", process=ep.role, pid=ep.pid, report=rep)
 
-    def _lost_real_time(self, metrics: dict[str, float]) -> str | None:
-        """With both endpoints virtual, a sensor gap past the ECU's timeout is the bench's failure.
-
-        The ECU then faults as it must, but the run says nothing about the ECU: it is an
-        ERROR (exit 3) with the reason, not a FAIL. Where the plant or the ECU is real
-        hardware, the gap is the device's and the verdicts judge it.
-        """
-        if self.ecu.kind != "virtual" or self.plant.kind != "virtual":
-            return None
-        # the ECU measures the gap between the requests it accepted: the bench's own gap plus the
-        # delivery jitter of two frames, so a gap within two request periods of its timeout counts
-        # when the ECU did time out
-        timeout = self.p.ecu.request_timeout
-        if self.request_gap_max >= timeout or (self.request_gap_max >= timeout - 2 * REQUEST_PERIOD
-                                                and self._ecu_reported("REQUEST_TIMEOUT")):
-            return (f"the bench lost real time: it sent no request for {self.request_gap_max * 1e3:.0f} ms, past the "
-                    f"ECU's request timeout of {self.p.ecu.request_timeout * 1e3:.0f} ms (the machine stalled the "
-                    "bench); this run does not judge the ECU")
-        first_fault = min(self.fault_starts.values(), default=self.p.duration)
-        early = [(t, a) for t, a in getattr(self, "_plant_cuts", []) if 0.0 <= t < min(first_fault, self.p.duration)]
-        if early:  # the ECU answers every sensor frame: commands missing this long before any fault are a stall
-            t, a = early[0]
-            return (f"the bench lost real time: the plant got no command for {a * 1e3:.0f} ms at {t:.3f} s, before "
-                    "any fault (the machine stalled the ECU or the bus); this run does not judge the ECU")
-        gap = metrics.get("plant_jitter_max", 0.0) + self.p.plant.frame_period
-        if math.isfinite(gap) and gap >= self.p.ecu.sensor_timeout:
-            return (f"the bench lost real time: no sensor frame on the bus for {gap * 1e3:.0f} ms, past the ECU's "
-                    f"sensor timeout of {self.p.ecu.sensor_timeout * 1e3:.0f} ms (the machine stalled the plant or the "
-                    "bus); this run does not judge the ECU")
-        return None
-
-    def _run_on_bus(self, bus: can.BusABC, spec: BusSpec, logger: _Logger) -> str | None:
+    def _run_on_bus(self, bus: can.BusABC, spec: BusSpec, logger: _Logger,
+                    running: contextlib.ExitStack) -> str | None:
         """The timed part; returns an error text if the bench failed (a process died, no frames)."""
-        p, o = self.p, self.o
         for ep in (self.plant, self.ecu):  # side by side: each child's start-up is mostly its imports
-            ep.launch(p.path, spec)
+            ep.launch(self.p.path, spec)
             if self.placement is not None and ep.pid is not None:
                 place_process(ep.pid, self.placement.chain)
         for ep in (self.plant, self.ecu):
-            ep.wait_ready(o.ready_timeout)
-            if ep.kind == "virtual":
+            ep.wait_ready(self.o.ready_timeout)
+            if ep.kind == INTERNAL:
                 self._event("process_start", process=ep.role, pid=ep.pid, module=getattr(ep, "module", ""))
-        if o.lockstep:
+        if self.o.lockstep:
             return self._run_lockstep(bus, logger)
+        return self._await_first_frames(logger) or self._run_realtime(logger, running)
+
+    def _await_first_frames(self, logger: _Logger) -> str | None:
+        """Until both endpoints' alive frames are on the bus; why not, if a child died meanwhile."""
+        o = self.o
         deadline = time.monotonic() + o.first_frames_timeout
         need = {self.plant.alive_role, self.ecu.alive_role}
         while not need <= set(logger.first_seen):
@@ -726,70 +458,76 @@ class BenchRun:
                 raise HilTimeout(f"no {missing} frames within {o.first_frames_timeout:g} s of start "
                                  f"(heard on the bus: {heard})")
             time.sleep(0.01)
-        t0 = time.time()
+        return None
+
+    def _run_realtime(self, logger: _Logger, running: contextlib.ExitStack) -> str | None:
+        """The requests on their clock for the profile's duration, the run watched between them."""
+        p = self.p
+        loop = RequestLoop(p.requests, p.duration, lambda t, step, changed: self._send_step(t, step, changed, logger))
+        t0 = loop.t0
         self.run_offset = t0 - self.record.t0
         self._t0_wall = logger.t0 = t0
         self._event("run_start", t0=t0)
         for f in p.faults:
             if f.kind == "flood":
-                fl = _FloodThread(Flood(f), t0, lambda m: self._send_frame(m, logger))
-                self._floods.append(fl)
+                fl = FloodThread(Flood(f), t0, lambda m: self._send_frame(m, logger))
                 fl.start()
-        steps = list(p.requests)
-        # OFF from t0 until the first request (as in lockstep): the plant takes the first request as t0
-        current: RequestStep = OFF_STEP
-        next_send = 0.0
-        period = 0.01
-        live = o.live and self.console.is_terminal
-        progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                            TimeElapsedColumn(), TextColumn("{task.fields[live]}"), console=self.console,
-                            disable=not live, transient=False)
-        with progress:
+                running.callback(fl.stop)
+        with self._progress() as progress:
             task = progress.add_task(p.name, total=p.duration, live="")
-            while True:
-                now = time.time()
-                t = now - t0
-                if t >= p.duration:
-                    break
-                if logger.error is not None:
-                    return f"bus failed during the run: {logger.error}"
-                if p.faults:
-                    self._poll_faults(t)
-                    if self.req_gate:
-                        for m in self.req_gate.due(t):
-                            self._send_frame(m, logger)
-                for ep in (self.plant, self.ecu):
-                    why = ep.dead()
-                    if why:
-                        self._event("process_died", process=ep.role, pid=ep.pid, t=t, detail=why)
-                        return f"{why}; noticed {t:.3f} s into the run"
-                    if ep.role in self._faulted:  # killed or stalled on purpose: its silence is the fault's
-                        continue
-                    quiet = logger.latest_bus_time - logger.last_seen.get(ep.alive_role, logger.latest_bus_time)
-                    if now - logger.last_rx_wall > 5 * o.silence_timeout:  # nothing at all: the bus is gone
-                        quiet = now - logger.last_rx_wall
-                    if quiet > o.silence_timeout:
-                        why = (f"the {ep.kind} {ep.role} went silent: no {self.codec[ep.alive_role].name} frame for "
-                               f"{quiet:.2f} s, at {t:.2f} s into the run")
-                        self._event("endpoint_silent", process=ep.role, t=t, quiet_s=quiet)
-                        return why
-                changed = False
-                while steps and steps[0].at <= t:
-                    current = steps.pop(0)
-                    changed = True
-                if changed or t >= next_send:
-                    target = current.target_at(t)
-                    msg = self._request_msg(current, target)
-                    self._send_request(msg, t, logger)
-                    next_send = t + period
-                    self.demand.append((t, target))
-                    if changed:
-                        self.sent_requests.append((t, current.mode, target, current.target_type))
-                        self._event("request", t=t, mode=current.mode, target=current.target,
-                                    target_type=current.target_type, controller=current.controller)
-                progress.update(task, completed=min(t, p.duration), live=self._live_line(logger))
-                time.sleep(max(0.0, min(0.002, next_send - (time.time() - t0))))
-            progress.update(task, completed=p.duration, live=self._live_line(logger))
+
+            def watch(t: float) -> str | None:
+                why = self._watch(t, logger)
+                if why is None:
+                    progress.update(task, completed=min(t, p.duration), live=self._live_line(logger))
+                return why
+
+            why = loop.run(watch)
+            if why is None:
+                progress.update(task, completed=p.duration, live=self._live_line(logger))
+        return why
+
+    def _progress(self) -> Progress:
+        live = self.o.live and self.console.is_terminal
+        return Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                        TimeElapsedColumn(), TextColumn("{task.fields[live]}"), console=self.console,
+                        disable=not live, transient=False)
+
+    def _send_step(self, t: float, step: RequestStep, changed: bool, logger: _Logger) -> None:
+        """The request in force at run time t; a new one is also kept and logged as an event."""
+        target = step.target_at(t)
+        self._send_request(self._request_msg(step, target), t, logger)
+        self.demand.append((t, target))
+        if changed:
+            self.sent_requests.append((t, step.mode, target, step.target_type))
+            self._event("request", t=t, mode=step.mode, target=step.target,
+                        target_type=step.target_type, controller=step.controller)
+
+    def _watch(self, t: float, logger: _Logger) -> str | None:
+        """The bench's faults due at run time t, and why the run must end now (the bus, a child), or None."""
+        if logger.error is not None:
+            return f"bus failed during the run: {logger.error}"
+        if self.p.faults:
+            self._poll_faults(t)
+            if self.req_gate:
+                for m in self.req_gate.due(t):
+                    self._send_frame(m, logger)
+        now = self._t0_wall + t
+        timeout = self.o.silence_timeout
+        for ep in (self.plant, self.ecu):
+            why = ep.dead()
+            if why:
+                self._event("process_died", process=ep.role, pid=ep.pid, t=t, detail=why)
+                return f"{why}; noticed {t:.3f} s into the run"
+            if ep.role in self._faulted:  # killed or stalled on purpose: its silence is the fault's
+                continue
+            quiet = logger.latest_bus_time - logger.last_seen.get(ep.alive_role, logger.latest_bus_time)
+            if now - logger.last_rx_wall > 5 * timeout:  # nothing at all: the bus is gone
+                quiet = now - logger.last_rx_wall
+            if quiet > timeout:
+                self._event("endpoint_silent", process=ep.role, t=t, quiet_s=quiet)
+                return (f"the {ep} went silent: no {self.codec[ep.alive_role].name} frame for "
+                        f"{quiet:.2f} s, at {t:.2f} s into the run")
         return None
 
     def _run_lockstep(self, bus: can.BusABC, logger: _Logger) -> str | None:
@@ -852,34 +590,62 @@ class BenchRun:
             progress.update(task, completed=p.duration, live=self._live_line(logger))
         return None
 
-    def _state_changes(self) -> list[dict]:
-        """The ECU's state changes as its status frames reported them, in seconds into the run."""
-        logger = getattr(self, "_logger", None)
-        if logger is None:
-            return []
-        t0 = logger.t0
-        return [{"t": None if t0 is None else t - t0, "state": STATE_NAMES.get(st, str(st)), "fault_code": fc}
-                for t, st, fc in logger.state_changes]
+    # ------------------------------------------------------------ the outcome
+    def _judge(self, result: RunResult, logger: _Logger, error: str | None, aborted: bool) -> None:
+        """Metrics, verdicts and the outcome, once the children and the logger have stopped."""
+        p, o = self.p, self.o
+        if logger.error is not None and error is None:
+            error = f"bus failed during the run: {logger.error}"
+        cuts = self._plant_cuts = [(float(t), float(a)) for t, a in
+                                   result.reports.get("plant", {}).get("duty_cuts", []) if t is not None]
+        for t, a in cuts:
+            if 0.0 <= t <= p.duration:
+                self._event_at(t, {"kind": "plant_cut", "t": t, "after_s": a,
+                                   "detail": "the plant cut the duty: no valid command for its command timeout"})
+        result.metrics = self._metrics(result.reports)
+        result.verdicts = evaluate(p.verdicts, result.metrics, {"ecu_fault_code": self._fault_labels})
+        if error is None and not aborted and not o.lockstep:
+            error = self._lost_real_time(result.metrics)
+        ls = logger.lockstep
+        if ls is not None and ls.wall_start is not None:
+            result.sim_s = ls.tick * ls.dt
+            result.wall_s = (ls.wall_end or time.time()) - ls.wall_start
+        result.decide(error, aborted)
+
+    def _metrics(self, reports: dict[str, dict]) -> dict[str, float]:
+        """compute_metrics on the record, the run's times moved into the record's; the children's loop figures."""
+        p, off = self.p, self.run_offset
+        injected, gaps = self._fault_windows()
+        metrics = compute_metrics(self.record, [(t + off, m, v, tt) for t, m, v, tt in self.sent_requests],
+                                  start=off, end=off + p.duration, bitrate=p.station.bitrate,
+                                  frame_period=p.plant.frame_period,
+                                  demand=[(t + off, v) for t, v in self.demand],
+                                  torque_per_newton=self.torque_per_newton,
+                                  faults=[(s + off, None if e is None else e + off) for s, e in injected],
+                                  timing_gaps=[(a + off, b + off) for a, b in gaps],
+                                  plant_cuts=[(t + off, a) for t, a in self._plant_cuts], states=self.states)
+        if self.o.lockstep:  # no timing in simulated time, and wall-clock figures would make two runs differ
+            return timing_free(metrics)
+        return {**metrics, **loop_metrics(reports)}
+
+    def _lost_real_time(self, metrics: dict[str, float]) -> str | None:
+        """Where both endpoints are internal, whether the machine, not the ECU, broke the run (hil.bench.outcome)."""
+        if self.ecu.kind != INTERNAL or self.plant.kind != INTERNAL:
+            return None
+        p, logger = self.p, self._logger
+        reported = logger is not None and ecu_reported(logger.state_changes, logger.t0, p.duration,
+                                                       self._fault_labels, "REQUEST_TIMEOUT")
+        facts = RealTimeFacts(request_gap_max=self.request_gap_max, request_timeout=p.ecu.request_timeout,
+                              sensor_timeout=p.ecu.sensor_timeout, frame_period=p.plant.frame_period,
+                              duration=p.duration, ecu_request_timeout=reported,
+                              first_fault=min(self.fault_starts.values(), default=p.duration),
+                              plant_cuts=tuple(self._plant_cuts))
+        return lost_real_time(facts, metrics)
 
     def _finish_log(self, result: RunResult) -> None:
         t = int(time.time() * 1e9)
-        metrics = []
-        judged: dict[str, bool] = {}
-        for vr in result.verdicts:
-            judged[vr.metric] = judged.get(vr.metric, True) and vr.passed
-        for name, value in sorted(result.metrics.items()):
-            unit = METRICS[name].unit if name in METRICS else ("s" if name.endswith("_s") else "1")
-            v = value * 100.0 if unit == "%" else value
-            entry = {"name": name, "value": v if math.isfinite(v) else None, "unit": unit}
-            if name in judged:
-                entry["passed"] = judged[name]
-            metrics.append(entry)
-        verdict = {"outcome": result.outcome, "exit_code": result.exit_code, "error": result.error,
-                   "profile": self.p.name, "verdicts": [v.as_dict() for v in result.verdicts],
-                   "metrics": metrics, "e2e_bench": self.record.e2e_counters(),
-                   "run": {"mode": result.mode, "sim_s": result.sim_s, "wall_s": result.wall_s,
-                           "speedup": result.speedup},
-                   "ecu_state_changes": self._state_changes()}
+        changes = self._logger.run_state_changes() if self._logger is not None else []
+        verdict = verdict_record(result, self.p.name, self.record.e2e_counters(), changes)
         try:
             with self.lock:
                 self.writer.write_json("/bench/verdict", t, verdict)

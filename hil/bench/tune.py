@@ -23,7 +23,8 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
-from hil.bench.runner import BenchRun, RunOptions, RunResult, _torque_per_newton
+from hil.bench.prepare import torque_per_newton
+from hil.bench.runner import BenchRun, RunOptions, RunResult
 from hil.bench.tuning import relay_oscillation, zn_gains_from_relay
 from hil.errors import EXIT_PASS, HilError, InputError
 from hil.profile import Profile, load_profile
@@ -84,7 +85,7 @@ def tuned_profile_data(p: Profile, gains: tuple[float, float, float]) -> dict:
 def run_tuning(profile_path: Path, opts: RunOptions, *, level: float, relay: float, hysteresis: float,
                duration: float, rule: str, write: Path | None) -> TuneResult:
     p = load_profile(profile_path)
-    tpn = _torque_per_newton(p)
+    tpn = torque_per_newton(p)
     if tpn is None:
         raise InputError(f"actuator '{p.actuator}' has no brake torque to tune on", file=str(p.path),
                          key="profile.actuator", expected="a wedge brake (fixewb)")

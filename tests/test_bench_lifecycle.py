@@ -1,0 +1,69 @@
+"""What a run starts is stopped on every path (one ExitStack): an error, Ctrl-C, and the log is finished.
+
+No child process here: the endpoints are external fakes that count their stops, on a python-can
+virtual bus (the autouse fixture fails a test that leaves that bus open).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hil.bench import runner
+from hil.bench.endpoints import ExternalEndpoint
+from hil.bench.outcome import EXIT_ABORTED
+from hil.can.bus import BusSpec
+from hil.errors import EXIT_BENCH, HilTimeout
+from hil.log.reader import RunLogReader
+from hil.profile import load_profile
+
+PROFILE = Path(__file__).resolve().parents[1] / "bench_profiles" / "iepb_smc_492.toml"
+
+
+class CountingEndpoint(ExternalEndpoint):
+    def __init__(self, role: str, alive_role: str):
+        super().__init__(role, alive_role)
+        self.stops = 0
+
+    def stop(self) -> dict:
+        self.stops += 1
+        return {"stopped": self.stops}
+
+
+def bench(tmp_path: Path, monkeypatch) -> runner.BenchRun:
+    monkeypatch.setattr(runner, "make_endpoint", lambda role, kind, extra=None: CountingEndpoint(
+        role, "status" if role == "ecu" else "sensors"))
+    opts = runner.RunOptions(out_dir=tmp_path, bus=BusSpec("virtual", f"hil-lifecycle-{tmp_path.name}"),
+                             ecu="external", plant="external", first_frames_timeout=0.2, live=False,
+                             log_path=tmp_path / "run.mcap")
+    return runner.BenchRun(load_profile(PROFILE), opts)
+
+
+def verdict_of(path: Path) -> dict:
+    with RunLogReader(path) as r:  # readable: the writer was finished
+        return [v for _t, v in r.iter_json("/bench/verdict")][-1]
+
+
+def test_an_error_stops_everything_and_the_log_says_why(tmp_path, monkeypatch):
+    b = bench(tmp_path, monkeypatch)
+    with pytest.raises(HilTimeout, match="no sensors, status frames within 0.2 s"):
+        b.run()
+    assert (b.ecu.stops, b.plant.stops) == (1, 1)
+    assert not b._logger.is_alive() and b._bus._is_shutdown
+    v = verdict_of(tmp_path / "run.mcap")
+    assert (v["outcome"], v["exit_code"]) == ("ERROR", EXIT_BENCH) and "no sensors, status frames" in v["error"]
+
+
+def test_ctrl_c_ends_the_run_cleanly_as_aborted(tmp_path, monkeypatch):
+    b = bench(tmp_path, monkeypatch)
+
+    def interrupted(logger):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(b, "_await_first_frames", interrupted)
+    res = b.run()
+    assert (res.outcome, res.exit_code, res.error) == ("ABORTED", EXIT_ABORTED, "interrupted (Ctrl-C)")
+    assert res.reports == {"ecu": {"stopped": 1}, "plant": {"stopped": 1}}
+    assert not b._logger.is_alive() and b._bus._is_shutdown
+    assert verdict_of(res.log_path)["outcome"] == "ABORTED"
