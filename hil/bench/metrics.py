@@ -74,42 +74,7 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
     tst, state, rejected = window("status", "state", "rejected")
     ttr, tspeed = window("truth", "speed")
 
-    applies = [(t, tgt) for t, mode, tgt, *_ in requests if mode == "apply"]
-    angle_target = not requests or all(r[3] in ("motor_angle", "shaft_angle") for r in requests
-                                       if len(r) > 3 and r[1] == "apply")
-    end_phase = duration
-    if applies:
-        t_apply, target = applies[-1]
-        later = [t for t, mode, *_ in requests if t > t_apply and mode in ("release", "off")]
-        end_phase = later[0] if later else duration
-        sel = (ts >= t_apply) & (ts <= end_phase)
-        if sel.any() and angle_target:
-            a = ang[sel]
-            tt = ts[sel]
-            out["final_angle_error"] = float(a[-1] - target)
-            out["overshoot"] = max(0.0, float(a.max() - target))
-            band = 0.02 * abs(target)
-            outside = np.nonzero(np.abs(a - target) > band)[0]
-            if outside.size == 0:
-                out["settling_time"] = 0.0
-            elif outside[-1] + 1 < a.size:
-                out["settling_time"] = float(tt[outside[-1] + 1] - t_apply)
-            else:
-                out["settling_time"] = math.nan
-        fsel = (tf >= t_apply) & (tf <= end_phase)
-        if fsel.any():
-            f = force[fsel]
-            out["final_force"] = float(f[-1])
-            contact = np.nonzero(f > CONTACT_FORCE)[0]
-            out["time_to_contact"] = float(tf[fsel][contact[0]] - t_apply) if contact.size else math.nan
-        hsel = (tst >= t_apply) & (tst <= end_phase) & states.mask(state, "HOLD")
-        if hsel.any():
-            t_cut = float(tst[hsel][0])
-            out["power_cut_time"] = t_cut - t_apply
-            t_ref = t_cut + 0.05
-            if t_ref < end_phase:
-                out["force_hold_drift"] = _at(tf, force, end_phase) - _at(tf, force, t_ref)
-                out["angle_hold_drift"] = _at(ts, ang, end_phase) - _at(ts, ang, t_ref)
+    end_phase = _apply_metrics(out, requests, duration, (ts, ang), (tf, force), (tst, state), states)
     releases = [t for t, mode, *_ in requests if mode == "release"]
     if releases:
         t_rel = releases[-1]
@@ -118,16 +83,7 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
         isel = (tst > t_rel) & states.mask(state, "IDLE")
         out["release_time"] = float(tst[isel][0] - t_rel) if isel.any() else math.nan
     if torque_per_newton is not None and tf.size:
-        torque = force * torque_per_newton
-        out["final_torque"] = float(torque[tf <= end_phase][-1]) if (tf <= end_phase).any() else math.nan
-        torque_targets = [r for r in requests if len(r) > 3 and r[3] == "brake_torque" and r[1] == "apply"]
-        if torque_targets and demand:
-            t_first = torque_targets[0][0]
-            dt_, dv = (np.asarray(x, dtype=float) for x in zip(*demand))
-            keep = (dt_ >= t_first) & (dt_ <= end_phase)
-            # before its first request the demand was none: a step at the start is a rising edge
-            dt_, dv = np.concatenate(([t_first - 1e-6], dt_[keep])), np.concatenate(([0.0], dv[keep]))
-            out.update(tracking_metrics(tf, torque, dt_, dv, "torque"))
+        out.update(_torque_metrics(requests, demand, tf, force * torque_per_newton, end_phase))
     out["peak_current"] = float(np.abs(cur).max()) if cur.size else math.nan
     out["peak_speed"] = float(np.abs(tspeed).max()) if tspeed.size else math.nan
     out["ecu_faults"] = float(np.count_nonzero(states.mask(state, "FAULT")))
@@ -143,6 +99,73 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
         out.update(fault_metrics(rec, faults, plant_cuts or [], start, end, window, states))
     elif plant_cuts is not None:
         out["plant_duty_cuts"] = float(sum(1 for t, _ in plant_cuts if start <= t <= end))
+    out.update(_timing_metrics(ts, tc, frame_period, timing_gaps))
+    return out
+
+
+def _apply_metrics(out: dict[str, float], requests: list[tuple], duration: float,
+                   sensors: tuple[np.ndarray, np.ndarray], forces: tuple[np.ndarray, np.ndarray],
+                   status: tuple[np.ndarray, np.ndarray], states: EcuStates) -> float:
+    """The last apply phase's figures into out; returns the phase's end (the next release/off, or the end)."""
+    (ts, ang), (tf, force), (tst, state) = sensors, forces, status
+    applies = [(t, tgt) for t, mode, tgt, *_ in requests if mode == "apply"]
+    angle_target = not requests or all(r[3] in ("motor_angle", "shaft_angle") for r in requests
+                                       if len(r) > 3 and r[1] == "apply")
+    if not applies:
+        return duration
+    t_apply, target = applies[-1]
+    later = [t for t, mode, *_ in requests if t > t_apply and mode in ("release", "off")]
+    end_phase = later[0] if later else duration
+    sel = (ts >= t_apply) & (ts <= end_phase)
+    if sel.any() and angle_target:
+        a = ang[sel]
+        tt = ts[sel]
+        out["final_angle_error"] = float(a[-1] - target)
+        out["overshoot"] = max(0.0, float(a.max() - target))
+        band = 0.02 * abs(target)
+        outside = np.nonzero(np.abs(a - target) > band)[0]
+        if outside.size == 0:
+            out["settling_time"] = 0.0
+        elif outside[-1] + 1 < a.size:
+            out["settling_time"] = float(tt[outside[-1] + 1] - t_apply)
+        else:
+            out["settling_time"] = math.nan
+    fsel = (tf >= t_apply) & (tf <= end_phase)
+    if fsel.any():
+        f = force[fsel]
+        out["final_force"] = float(f[-1])
+        contact = np.nonzero(f > CONTACT_FORCE)[0]
+        out["time_to_contact"] = float(tf[fsel][contact[0]] - t_apply) if contact.size else math.nan
+    hsel = (tst >= t_apply) & (tst <= end_phase) & states.mask(state, "HOLD")
+    if hsel.any():
+        t_cut = float(tst[hsel][0])
+        out["power_cut_time"] = t_cut - t_apply
+        t_ref = t_cut + 0.05
+        if t_ref < end_phase:
+            out["force_hold_drift"] = _at(tf, force, end_phase) - _at(tf, force, t_ref)
+            out["angle_hold_drift"] = _at(ts, ang, end_phase) - _at(ts, ang, t_ref)
+    return end_phase
+
+
+def _torque_metrics(requests: list[tuple], demand: list[tuple[float, float]] | None, tf: np.ndarray,
+                    torque: np.ndarray, end_phase: float) -> dict[str, float]:
+    """The brake torque (clamp force x torque per newton) at the phase's end, and its tracking of the demand."""
+    out = {"final_torque": float(torque[tf <= end_phase][-1]) if (tf <= end_phase).any() else math.nan}
+    torque_targets = [r for r in requests if len(r) > 3 and r[3] == "brake_torque" and r[1] == "apply"]
+    if torque_targets and demand:
+        t_first = torque_targets[0][0]
+        dt_, dv = (np.asarray(x, dtype=float) for x in zip(*demand))
+        keep = (dt_ >= t_first) & (dt_ <= end_phase)
+        # before its first request the demand was none: a step at the start is a rising edge
+        dt_, dv = np.concatenate(([t_first - 1e-6], dt_[keep])), np.concatenate(([0.0], dv[keep]))
+        out.update(tracking_metrics(tf, torque, dt_, dv, "torque"))
+    return out
+
+
+def _timing_metrics(ts: np.ndarray, tc: np.ndarray, frame_period: float,
+                    timing_gaps: list[tuple[float, float]] | None) -> dict[str, float]:
+    """The plant's frame period and jitter (the faults' gaps left out), the ECU's jitter, sensor->command latency."""
+    out: dict[str, float] = {}
     if ts.size > 2:
         d = np.diff(ts)
         if timing_gaps:  # periods a fault broke (a stalled plant, dropped frames) are the fault's, not jitter
@@ -231,28 +254,18 @@ def tracking_metrics(t: np.ndarray, y: np.ndarray, demand_t: np.ndarray, demand_
         later = edges[edges > j]
         t_edge = demand_t[j]
         t_next = demand_t[later[0]] if later.size else demand_t[-1] + 0.01  # until the demand moves on
-        a, b = float(demand_v[j - 1]), float(demand_v[j])
-        step = b - a
         w = (tt >= t_edge) & (tt < t_next)
         if w.sum() < 3:
             continue
-        tw, yw = tt[w], yy[w]
-        frac = (yw - a) / step
-        overshoots.append(max(0.0, float(frac.max() - 1.0)))  # a fraction, like every '%' metric
-        i10, i90, i100 = (np.nonzero(frac >= q)[0] for q in (0.1, 0.9, 1.0))
-        if i10.size and i90.size:
-            rises.append(float(tw[i90[0]] - tw[i10[0]]))
-        if i100.size:
-            reach.append(float(tw[i100[0]] - t_edge))
-        outside = np.nonzero(np.abs(yw - b) > 0.02 * abs(step))[0]
-        if outside.size == 0:
-            settles.append(0.0)
-        elif outside[-1] + 1 < yw.size:
-            settles.append(float(tw[outside[-1] + 1] - t_edge))
-        else:
-            settles.append(math.nan)
-        tail = tw >= tw[-1] - 0.1 * (tw[-1] - tw[0])
-        sse.append(float(b - yw[tail].mean()))
+        ov, rise, to_target, settle, err_ss = _step_figures(tt[w], yy[w], t_edge, float(demand_v[j - 1]),
+                                                            float(demand_v[j]))
+        overshoots.append(ov)
+        if rise is not None:
+            rises.append(rise)
+        if to_target is not None:
+            reach.append(to_target)
+        settles.append(settle)
+        sse.append(err_ss)
     if overshoots:
         out[f"{prefix}_overshoot"] = max(overshoots)
         out[f"{prefix}_rise_time"] = float(np.mean(rises)) if rises else math.nan
@@ -261,3 +274,25 @@ def tracking_metrics(t: np.ndarray, y: np.ndarray, demand_t: np.ndarray, demand_
         out[f"{prefix}_steady_state_error"] = sse[-1]
         out[f"{prefix}_steps"] = float(len(overshoots))
     return out
+
+
+def _step_figures(tw: np.ndarray, yw: np.ndarray, t_edge: float, a: float,
+                  b: float) -> tuple[float, float | None, float | None, float, float]:
+    """One rising edge a -> b at t_edge, its response yw(tw): overshoot (fraction of the step), rise time
+    10-90 % (None if not reached), time to 100 % (None if not reached), settling time into +-2 % (nan if
+    never), steady-state error over the last 10 % of the window."""
+    step = b - a
+    frac = (yw - a) / step
+    overshoot = max(0.0, float(frac.max() - 1.0))  # a fraction, like every '%' metric
+    i10, i90, i100 = (np.nonzero(frac >= q)[0] for q in (0.1, 0.9, 1.0))
+    rise = float(tw[i90[0]] - tw[i10[0]]) if i10.size and i90.size else None
+    to_target = float(tw[i100[0]] - t_edge) if i100.size else None
+    outside = np.nonzero(np.abs(yw - b) > 0.02 * abs(step))[0]
+    if outside.size == 0:
+        settle = 0.0
+    elif outside[-1] + 1 < yw.size:
+        settle = float(tw[outside[-1] + 1] - t_edge)
+    else:
+        settle = math.nan
+    tail = tw >= tw[-1] - 0.1 * (tw[-1] - tw[0])
+    return overshoot, rise, to_target, settle, float(b - yw[tail].mean())
