@@ -38,8 +38,15 @@ from hil.bench.flood import FloodThread
 from hil.bench.logger import LOGGER_POLL
 from hil.bench.logger import BusLogger as _Logger  # the name the lockstep code and the benchmarks use
 from hil.bench.metrics import compute_metrics
-from hil.bench.outcome import RealTimeFacts, RunResult, ecu_reported, loop_metrics, lost_real_time, timing_free, \
-    verdict_record
+from hil.bench.outcome import (
+    RealTimeFacts,
+    RunResult,
+    ecu_reported,
+    loop_metrics,
+    lost_real_time,
+    timing_free,
+    verdict_record,
+)
 from hil.bench.prepare import log_path_for, placement_for, run_metadata, torque_per_newton, warn_bus_load
 from hil.bench.record import RunRecord
 from hil.bench.requests import RequestLoop
