@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.bench.runner import _torque_per_newton
+from hil.bench.prepare import torque_per_newton as _torque_per_newton
 from hil.errors import ProfileError
 from hil.params import Params, build_params, limits_text, param, parameter_table
 from hil.plant.base import PlantInput
