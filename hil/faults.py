@@ -8,7 +8,7 @@ what was expected); what applies them depends on the class, as a real bench woul
 
 | class   | kinds | applied by |
 | ---     | ---   | ---        |
-| frames  | drop, delay, duplicate, reorder, corrupt_byte, corrupt_crc, freeze_counter, stop | the sender of the stream: the plant for `sensors`/`force` (before sending), the plant's receive side for `command` (a gateway in front of the plant: the bus shows the ECU's frames as sent), the bench for `request` |
+| frames  | drop, delay, duplicate, reorder, corrupt_byte, corrupt_crc, freeze_counter, stop | the sender of the stream: the plant for `sensors`/`force` (before sending), the plant's receive side for `command` (a gateway in front of the plant: the bus shows the ECU's frames as sent), the bench for `request` and for a rest-bus message (`target` = its name, `[restbus.<Message>]`) |
 | bus     | flood | the bench (a thread sending a high-priority ID the DBC does not use) |
 | sensor  | stuck, offset, gain, noise, spikes, dropout, saturation | the plant, on the sensor's output (after its lag, noise, range and resolution) |
 | plant   | screw_friction, supply_sag, demagnetisation, gap_change, pad_fade | the plant, through `Plant.set_params` (the state is kept) |
@@ -196,7 +196,7 @@ def applied_by(spec: FaultSpec) -> str:
     k = spec.klass
     if k == "frames":
         return {"sensors": "plant", "force": "plant", "command": "plant receive side (gateway)",
-                "request": "bench"}[spec.target]
+                "request": "bench"}.get(spec.target, "bench")  # a rest-bus message, by name: the bench sends it
     return {"bus": "bench", "sensor": "plant", "plant": "plant", "process": "bench"}[k]
 
 

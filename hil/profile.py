@@ -36,6 +36,7 @@ from hil.sections import (
     PlantSection,
     ProfileHead,
     RequestStep,
+    RestbusEntry,
     RunContext,
     SensorSection,
     StationSection,
@@ -46,10 +47,11 @@ from hil.toml_in import key_line, parse_toml, read_text
 from hil.units import UnitError, parse_quantity
 
 #: the top-level tables of a profile
-TABLES = ("profile", "station", "roles", "plant", "sensors", "ecu", "requests", "verdicts", "faults")
+TABLES = ("profile", "station", "roles", "restbus", "plant", "sensors", "ecu", "requests", "verdicts", "faults")
 _REQUEST_KEYS = {k.name: k for k in declared(RequestStep)}
 _VERDICT_KEYS = {k.name: k for k in declared(VerdictSpec)}
 _SIGNAL_KEYS = {k.name: k for k in SIGNAL_KEYS}
+_RESTBUS_KEYS = {k.name: k for k in declared(RestbusEntry)}
 
 
 @dataclass(frozen=True)
@@ -335,6 +337,87 @@ def _role(rr: _Reader, base: MessageRole) -> MessageRole:
                        scale=scale)
 
 
+# ---------------------------------------------------------------- [restbus.<Message>]
+
+def _restbus(r: _Reader, ld: _Loader, station: StationSection) -> dict[str, RestbusEntry]:
+    """[restbus.<Message>]: messages of the DBC the bench sends on their cycle, none of them a role's."""
+    out: dict[str, RestbusEntry] = {}
+    roles = {spec.message: name for name, spec in station.roles.items()}
+    for name in list(r.table):
+        try:
+            msg = ld.db().get_message_by_name(name)
+        except KeyError:
+            raise r.err(name, "no such message in the DBC", "one of " + ", ".join(m.name for m in ld.db().messages
+                                                                               if m.name not in roles)) from None
+        if name in roles:
+            raise r.err(name, f"{name} is the message of the role {roles[name]!r}", "a message no role maps "
+                        f"(the bench sends or receives {name} already)")
+        out[name] = _restbus_entry(r.table_(name), msg)
+    r.finish()
+    return out
+
+
+def _restbus_entry(rr: _Reader, msg: Any) -> RestbusEntry:
+    """One rest-bus message: its keys (cycle, e2e, data_id, counter, crc), then its signals' values."""
+    K = _RESTBUS_KEYS
+    rr.known.update(K)
+    cycle = rr.qty("cycle", "time", None, lo=K["cycle"].lo, hi=K["cycle"].hi)
+    if cycle is None:
+        if not msg.cycle_time:
+            raise rr.err("cycle", f"{msg.name} has no GenMsgCycleTime in the DBC", "a cycle key, e.g. cycle = \"20 ms\"")
+        cycle = msg.cycle_time / 1000.0
+    names = [s.name for s in msg.signals]
+    e2e_sigs = {f: _restbus_signal(rr, f, names) for f in ("counter", "crc") if rr.has(f)}
+    e2e = rr.bool_("e2e", False)
+    if e2e and len(e2e_sigs) < 2:
+        raise rr.err("e2e", "E2E on needs its counter and crc signals named", "counter = SIGNAL and crc = SIGNAL "
+                     "(signals of " + msg.name + ": " + ", ".join(names) + ")")
+    data_id = rr.raw("data_id")
+    if data_id is not None and (isinstance(data_id, bool) or not isinstance(data_id, int)
+                                or not 0 <= data_id <= 0xFFFF):
+        raise rr.err("data_id", f"got {data_id!r}", "an integer 0..65535")
+    values: dict[str, float] = {}
+    labels: dict[str, str] = {}
+    for k in [k for k in rr.table if k not in K]:
+        if k not in names:
+            raise rr.err(k, f"no signal {k} in {msg.name}", "a key of " + ", ".join(K) + " or a signal: "
+                         + ", ".join(names))
+        if k in e2e_sigs.values():
+            raise rr.err(k, f"{k} is the message's {'counter' if e2e_sigs.get('counter') == k else 'crc'}",
+                         "no value for it: the bench makes it")
+        values[k], label = _restbus_value(rr, k, msg.get_signal_by_name(k))
+        if label is not None:
+            labels[k] = label
+    rr.finish()
+    return RestbusEntry(message=msg.name, cycle=cycle, e2e=e2e, data_id=data_id, counter=e2e_sigs.get("counter"),
+                        crc=e2e_sigs.get("crc"), values=values, labels=labels)
+
+
+def _restbus_signal(rr: _Reader, k: str, names: list[str]) -> str:
+    v = rr.str_(k)
+    if v not in names:
+        raise rr.err(k, f"no signal {v!r} in the message", "one of " + ", ".join(names))
+    return v
+
+
+def _restbus_value(rr: _Reader, k: str, sig: Any) -> tuple[float, str | None]:
+    """A signal's value: a label of its value table, or a physical number within its DBC range."""
+    v = rr.raw(k)
+    choices = {str(n): int(raw) for raw, n in (sig.choices or {}).items()}
+    if isinstance(v, str):
+        if v not in choices:
+            raise rr.err(k, f"{v!r} is not a label of {sig.name}",
+                         "one of " + ", ".join(choices) if choices else "a number (it has no value table)")
+        return float(sig.conversion.raw_to_scaled(choices[v], False)), v
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise rr.err(k, f"got {type(v).__name__} {v!r}", "a number or a label of its value table")
+    lo, hi = sig.minimum, sig.maximum
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        raise rr.err(k, f"{v:g} is outside {sig.name}'s range", f"{lo:g}..{hi:g}" + (
+            f" (or one of {', '.join(choices)})" if choices else ""))
+    return float(v), None
+
+
 # ---------------------------------------------------------------- [plant], [sensors], [ecu]
 
 def _plant(top: _Reader, actuator: str, ctx: dict[str, Any]) -> PlantSection:
@@ -575,7 +658,8 @@ def _faults(top: _Reader, ld: _Loader, duration: float, requests: Sequence[Reque
     for i, r in enumerate(top.array("faults")):
         kind = r.str_("kind", None, tuple(KINDS))
         kd = KINDS[kind]
-        target = r.str_("target", kd.targets[0] if len(kd.targets) == 1 else None, kd.targets)
+        targets = (*kd.targets, *station.restbus) if kd.klass == "frames" else kd.targets  # rest bus: by name
+        target = r.str_("target", kd.targets[0] if len(kd.targets) == 1 else None, targets)
         if kd.actuators is not None and actuator not in kd.actuators:
             raise r.err("kind", f"the {actuator} plant has no {kind}", f"a fault of the {actuator} plant "
                         f"({kind} is for {', '.join(kd.actuators)})")
@@ -668,8 +752,8 @@ def _fault_params(r: _Reader, kd: KindDef, target: str, actuator: str) -> tuple[
 
 def _check_frame_fault(r: _Reader, ld: _Loader, station: StationSection, kind: str, target: str,
                        params: Mapping[str, Any]) -> None:
-    role = station.roles.get(target)
-    if role is None:  # every frame target is a required role: cannot happen with the bench's roles
+    role = station.roles.get(target) or (station.restbus[target].role() if target in station.restbus else None)
+    if role is None:  # every frame target is a required role or a rest-bus message: cannot happen
         raise r.err("target", f"no role {target!r}", "a role of the station")
     need = KINDS[kind].needs
     if need is not None and need not in role.signals:
@@ -732,6 +816,7 @@ def _load(path: Path, text: str, overrides: Sequence[str] = (), allow_outside_pa
     ctx: dict[str, Any] = {}  # dotted key -> value read, for limits that name another key
     head = _head(top, path, ctx)
     station = _station(top, ld, allow_outside_paths, ctx)
+    station = replace(station, restbus=_restbus(top.table_("restbus"), ld, station))
     plant = _plant(top, head.actuator, ctx)
     ecu = _ecu(top, ctx)
     requests = _requests(top, ld, head.duration)

@@ -30,6 +30,7 @@ from hil.sections import (
     PlantSection,
     ProfileHead,
     RequestStep,
+    RestbusEntry,
     SensorSection,
     StationSection,
     VerdictSpec,
@@ -163,6 +164,12 @@ def reference() -> str:
         *_table("[profile]", "What the run is.", declared(ProfileHead)),
         *_table("[station]", "The bus and the frames, apart from the test flow.", declared(StationSection)),
         *_roles(),
+        *_table("[restbus.&lt;Message&gt;]", "A message of the DBC that no role maps, sent by the bench on its "
+                "cycle for the whole run (hil/bench/restbus.py), logged with sender `bench`. Beside these keys, "
+                "every key is one of its signals: a physical number within the signal's range, or a label of its "
+                "value table; the signals not given go out at their GenSigStartValue, or 0. A message with no "
+                "GenMsgCycleTime needs `cycle`. `[[faults]]` frame faults take the message's name as `target`.",
+                declared(RestbusEntry)),
         *_table("[plant]", "The plant process's settings; `actuator` is in `[profile]`.", declared(PlantSection)),
         *_plant_params(),
         *_sensors_and_ecu(),

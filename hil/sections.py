@@ -90,6 +90,35 @@ class ProfileHead:
 
 
 @dataclass(frozen=True)
+class RestbusEntry:
+    """[restbus.<Message>]: a DBC message the bench sends on its cycle for the whole run (the rest bus).
+
+    Every other key of the table is a signal of the message: a physical number, or a label of its
+    value table; the signals not given go out at their GenSigStartValue, or 0.
+    """
+
+    message: str = ""
+    cycle: float | None = key(None, "time", "send period (default: the message's GenMsgCycleTime)",
+                              readers=("bench",), lo=1e-4, hi=10.0)
+    e2e: bool = key(False, "bool", "alive counter and CRC-8 on the message (needs counter and crc)",
+                    readers=("bench",))
+    data_id: int | None = key(None, "int", "the CRC's data ID (default: the DBC's E2EDataID)", readers=("bench",),
+                              lo=0, hi=0xFFFF)
+    counter: str | None = key(None, "str", "the signal that is its alive counter", readers=("bench",))
+    crc: str | None = key(None, "str", "the signal that is its CRC", readers=("bench",))
+    #: signal -> physical value (a label resolved to its value), in profile order
+    values: Mapping[str, float] = field(default_factory=dict)
+    #: the labels given, signal -> label (for `hil check`)
+    labels: Mapping[str, str] = field(default_factory=dict)
+
+    def role(self, e2e: bool = True) -> MessageRole:
+        """The message as a role: its fields are its signals' names, with counter and crc (E2E as asked too)."""
+        signals = {s: s for s in self.values}
+        signals.update({f: s for f, s in (("counter", self.counter), ("crc", self.crc)) if s})
+        return MessageRole(message=self.message, signals=signals, e2e=self.e2e and e2e, data_id=self.data_id)
+
+
+@dataclass(frozen=True)
 class StationSection:
     """[station] (and [roles]): the bus and the frames, apart from the test flow."""
 
@@ -98,6 +127,10 @@ class StationSection:
     bitrate: float = key(1_000_000.0, "bitrate", "nominal bitrate (bus-load warning)", readers=("station",),
                          lo=10e3, hi=8e6)
     e2e: bool = key(True, "bool", "alive counters and CRCs on the safety frames", readers=("station",))
+    fd: bool = key(False, "bool", "open every bus with CAN FD (as python-can's --fd): the bench's, the children's, "
+                   "the embedded bus", readers=("station",))
+    #: [restbus.<Message>] entries, by message name, in profile order
+    restbus: Mapping[str, RestbusEntry] = field(default_factory=dict)
     #: role -> message map; the bench's defaults with the profile's [roles.*] over them
     roles: Mapping[str, MessageRole] = field(default_factory=lambda: dict(DEFAULT_ROLES))
 
@@ -255,5 +288,6 @@ class RunContext:
 
 
 __all__ = ["CONTROLLER_LABELS", "ECU_ONLY_CONTROLLERS", "MODES", "READERS", "SIGNAL_KEYS", "TARGET_LIMITS",
-           "TARGET_TYPES", "EcuSection", "Key", "PlantSection", "ProfileHead", "RequestStep", "RunContext",
+           "TARGET_TYPES", "EcuSection", "Key", "PlantSection", "ProfileHead", "RequestStep", "RestbusEntry",
+           "RunContext",
            "SensorSection", "StationSection", "VerdictSpec", "declared", "key"]
