@@ -19,6 +19,7 @@ to its end so that the other side's reaction shows (an unexpected death still en
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import gc
 import math
 import threading
@@ -50,6 +51,7 @@ from hil.bench.outcome import (
 from hil.bench.prepare import log_path_for, placement_for, run_metadata, torque_per_newton, warn_bus_load
 from hil.bench.record import RunRecord
 from hil.bench.requests import RequestLoop
+from hil.bench.restbus import RestBus, RestbusThread
 from hil.bench.states import EcuStates
 from hil.bench.verdicts import ERROR, FAIL, PASS, evaluate
 from hil.can.bus import BusSpec, default_bus_spec, open_bus
@@ -187,6 +189,8 @@ class BenchRun:
         self.plant: Endpoint = make_endpoint("plant", opts.plant, extra)
         self._check_faults(profile, opts)
         self.req_gate = frame_gate(profile.faults, "request", self.codec["request"], profile.seed)
+        self.restbus = RestBus.of(profile.station.restbus, self.db, faults=profile.faults, seed=profile.seed,
+                                  e2e=profile.station.e2e if opts.e2e is None else opts.e2e)
         self.sync = lockstep_sync(profile.faults)
         self.sync_id = sync_id(self.db)
         self._fault_state = {f.index: "pending" for f in profile.faults}
@@ -397,6 +401,8 @@ class BenchRun:
             spec = self.embedded.spec
             if self.placement is not None:
                 place_process(self.embedded.pid, self.placement.chain)
+        if self.p.station.fd and not spec.fd:  # [station] fd: this bus, and the children's (to_argv: --fd)
+            spec = dataclasses.replace(spec, fd=True)
         # before any file is written: a bus that is not there is bad input
         self._bus = stack.enter_context(open_bus(spec))
         return spec
@@ -476,6 +482,10 @@ class BenchRun:
                 fl = FloodThread(Flood(f), t0, lambda m: self._send_frame(m, logger))
                 fl.start()
                 running.callback(fl.stop)
+        if self.restbus:
+            rb = RestbusThread(self.restbus, t0, lambda m: self._send_frame(m, logger))
+            rb.start()
+            running.callback(rb.stop)
         with self._progress() as progress:
             task = progress.add_task(p.name, total=p.duration, live="")
 
@@ -557,10 +567,12 @@ class BenchRun:
                 if self.req_gate:
                     for m in self.req_gate.due(t):
                         self._send_frame(m, logger)
+                for m in self.restbus.due(t, self._t0_wall + t):
+                    self._send_frame(m, logger)
             elif self.sync.bench:
                 self._send_frame(sync_frame(self.sync_id, "bench"), logger)
 
-        ls = logger.lockstep = _LockstepDriver(p, send, turn if p.faults else None)
+        ls = logger.lockstep = _LockstepDriver(p, send, turn if p.faults or self.restbus else None)
         self.run_offset = 0.0
         logger.t0 = 0.0
         self._event("run_start", t0=time.time(), mode="lockstep", ticks=ls.n)
