@@ -12,7 +12,7 @@ from hil.errors import EXIT_BENCH, EXIT_INTERRUPTED, EXIT_USAGE, HilError
 
 # Each module has register(subparsers) which adds its parser and sets func(args) -> int.
 _SUBCOMMANDS = ("run", "suite", "tune", "info", "report", "export", "import_log", "bus", "replay", "monitor",
-                "log", "diag")
+                "log", "diag", "check")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,145 @@
+"""`hil check PROFILE`: what a run of the profile would put on the bus and expect of it, without running.
+
+The profile loader's checks (exit 2, one line naming the file, the key and what was expected) and the
+role map's against the DBC (the bench's start-up checks), then a table: what the bench sends (its
+requests, the rest bus), what its plant sends, what it expects to receive from the ECU, the faults
+and what each verdict needs. IDs above 0x7FF are 29-bit; FD frames show their length and BRS.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from hil.can.codec import FrameCodec, RoleCodec, load_dbc
+from hil.lockstep import REQUEST_PERIOD
+from hil.measures import METRICS
+from hil.profile import Profile, load_profile
+
+#: who sends each role's frames in a run
+BENCH_ROLES = ("request",)
+PLANT_ROLES = ("sensors", "force", "truth")
+ECU_ROLES = ("command", "status", "internals")
+#: metric name part -> the roles its figures are taken from (the first part found counts)
+_NEEDS = (("dtcs", ("diag",)), ("e2e_rejected_ecu", ("status",)), ("e2e_rejected_bench", ("the bench's E2E check",)),
+          ("ecu_", ("status",)), ("power_cut", ("status",)), ("release_time", ("status",)),
+          ("peak_speed", ("truth",)), ("torque", ("force",)), ("force", ("force",)), ("motor_off", ("command",)),
+          ("plant_", ("sensors",)), ("latency", ("sensors", "command")), ("frames", ("the bus",)),
+          ("bus_load", ("the bus",)), ("fault", ("command",)), ("safe_state", ("status",)),
+          ("angle", ("sensors",)), ("overshoot", ("sensors",)), ("settling", ("sensors",)),
+          ("contact", ("force",)), ("current", ("sensors",)))
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "check", help="show what a profile's run sends, expects and judges, without running it",
+        description="Load a profile with every check a run makes before it starts (exit 2 on the first "
+                    "problem) and print what the bench will send (roles, rest bus, cycle times, IDs), what "
+                    "it expects to receive, the faults and what each verdict needs.")
+    p.add_argument("profile", type=Path, help="bench profile (TOML)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override a profile key, as for hil run")
+    p.add_argument("--allow-outside-paths", action="store_true", help="as for hil run")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    profile = load_profile(args.profile, args.overrides, allow_outside_paths=args.allow_outside_paths)
+    print("\n".join(check_lines(profile)))
+    return 0
+
+
+def check_lines(p: Profile) -> list[str]:
+    """The report of `hil check` (raises what the loader and the bench's start-up checks raise)."""
+    db = load_dbc(p.station.dbc)
+    codec = FrameCodec(db, p.station.role_map(), dbc_path=str(p.station.dbc))
+    rest = {name: RoleCodec(name, e.role(p.station.e2e), db.get_message_by_name(name))
+            for name, e in p.station.restbus.items()}
+    st = p.station
+    lines = [f"profile {p.name} ({p.path.name}, DBC {st.dbc.name}): {p.description or '-'}",
+             f"bus: {'CAN FD (every bus opened with fd)' if st.fd else 'classic CAN'}, "
+             f"{st.bitrate / 1e3:g} kbit/s nominal, E2E {'on' if st.e2e else 'off'}, {p.duration:g} s", ""]
+    lines += _frames("the bench sends", codec, BENCH_ROLES, {"request": f"{REQUEST_PERIOD * 1e3:g} ms + on change"})
+    for name, rc in rest.items():
+        lines += [_row(f"restbus {name}", rc, _cycle(p.station.restbus[name].cycle, rc)),
+                  "    " + _values(p.station.restbus[name], rc)]
+    plant_cycles = {"sensors": _ms(p.plant.frame_period), "force": _ms(p.plant.frame_period),
+                    "truth": _ms(p.plant.truth_period)}
+    lines += ["", *_frames("its plant sends (the plant emulator; --plant external: the rig)", codec, PLANT_ROLES,
+                           plant_cycles)]
+    lines += ["", *_frames("it expects to receive (the ECU)", codec, ECU_ROLES, {})]
+    lines += ["", "faults:", *(_fault(f, codec, rest) for f in p.faults)] if p.faults else []
+    lines += ["", "verdicts:", *(_verdict(v, codec) for v in p.verdicts)]
+    return lines
+
+
+def _frames(title: str, codec: FrameCodec, roles: Iterable[str], cycles: dict[str, str]) -> list[str]:
+    out = [f"{title}:"]
+    for role in roles:
+        spec = codec.roles.roles.get(role)
+        if spec is None or getattr(spec, "present", True) is False:
+            continue  # an absent role: nothing sent, nothing waited for
+        rc = codec.get(role)
+        if rc is None:
+            out.append(f"  {role:<22} {spec.message} (not in the DBC: not sent)")
+            continue
+        out.append(_row(role, rc, cycles.get(role) or _cycle(None, rc)))
+    return out
+
+
+def _row(what: str, rc: RoleCodec, cycle: str) -> str:
+    fmt = ("FD" + (" BRS" if rc.bitrate_switch else "")) if rc.is_fd else "classic"
+    ident = f"0x{rc.frame_id:08X} 29-bit" if rc.is_extended else f"0x{rc.frame_id:03X} 11-bit"
+    e2e = f"E2E data ID 0x{rc.data_id:04X}" if rc.e2e else "no E2E"
+    return f"  {what:<22} {rc.name:<20} {ident:<18} {fmt:<8} {rc.length:>2} B  {cycle:<18} {e2e}"
+
+
+def _cycle(cycle: float | None, rc: RoleCodec) -> str:
+    if cycle is not None and abs(cycle - rc.cycle_time_s) > 1e-12:
+        return f"{_ms(cycle)} (profile)"
+    return f"{_ms(rc.cycle_time_s)} (DBC)" if rc.cycle_time_s else "- (no cycle time)"
+
+
+def _ms(t: float) -> str:
+    return f"{t * 1e3:g} ms"
+
+
+def _values(entry: Any, rc: RoleCodec) -> str:
+    parts = []
+    for sig, v in entry.values.items():
+        unit = rc.dbc_message.get_signal_by_name(sig).unit
+        label = entry.labels.get(sig)
+        parts.append(f"{sig} = {label} ({v:g})" if label else f"{sig} = {v:g}{' ' + unit if unit else ''}")
+    if entry.counter and rc.e2e:
+        parts.append(f"{entry.counter} alive counter, {entry.crc} CRC")
+    return ", ".join(parts) + "; other signals at their start value" if parts else "every signal at its start value"
+
+
+def _fault(f: Any, codec: FrameCodec, rest: dict[str, RoleCodec]) -> str:
+    rc = rest.get(f.target) or codec.get(f.target)
+    target = f"{f.target} ({rc.name})" if rc is not None and rc.name != f.target else f.target
+    end = "the end" if f.stop is None else f"{f.stop:g} s"
+    params = "".join(f", {k} {v:g} {f.units.get(k, '1')}".removesuffix(" 1") for k, v in f.params.items())
+    return f"  [{f.index}] {f.kind} of {target} from {f.start:g} s to {end}{params}, applied by the {f.applied_by}"
+
+
+def _verdict(v: Any, codec: FrameCodec) -> str:
+    m = METRICS[v.metric]
+    scale = 100.0 if m.unit == "%" else 1.0
+    if v.equals is not None:
+        limits = "= " + (" or ".join(v.equals_labels) or " or ".join(f"{x:g}" for x in v.equals))
+    else:
+        limits = " ".join(x for x in (f">= {v.min * scale:g} {m.unit}" if v.min is not None else "",
+                                      f"<= {v.max * scale:g} {m.unit}" if v.max is not None else "") if x)
+    for name in ("includes", "excludes"):  # the DTC verdicts' code lists
+        codes = getattr(v, name, None)
+        if codes:
+            limits = f"{name} " + ", ".join(f"0x{int(c):06X}" for c in codes)
+    needs = getattr(m, "needs", None) or next((r for part, r in _NEEDS if part in v.metric), ("the bus",))
+    named = ", ".join(f"{r} ({codec.get(r).name})" if codec.get(r) is not None else r for r in needs)
+    return f"  {v.metric:<22} {limits or '-':<28} needs {named}: {m.description}"
+
+
+__all__ = ["check_lines", "register", "run"]
