@@ -364,7 +364,8 @@ def _restbus_entry(rr: _Reader, msg: Any) -> RestbusEntry:
     cycle = rr.qty("cycle", "time", None, lo=K["cycle"].lo, hi=K["cycle"].hi)
     if cycle is None:
         if not msg.cycle_time:
-            raise rr.err("cycle", f"{msg.name} has no GenMsgCycleTime in the DBC", "a cycle key, e.g. cycle = \"20 ms\"")
+            raise rr.err("cycle", f"{msg.name} has no GenMsgCycleTime in the DBC",
+                         "a cycle key, e.g. cycle = \"20 ms\"")
         cycle = msg.cycle_time / 1000.0
     names = [s.name for s in msg.signals]
     e2e_sigs = {f: _restbus_signal(rr, f, names) for f in ("counter", "crc") if rr.has(f)}

@@ -27,7 +27,8 @@ _NEEDS = (("dtcs", ("diag",)), ("e2e_rejected_ecu", ("status",)), ("e2e_rejected
           ("ecu_", ("status",)), ("power_cut", ("status",)), ("release_time", ("status",)),
           ("peak_speed", ("truth",)), ("torque", ("force",)), ("force", ("force",)), ("motor_off", ("command",)),
           ("plant_", ("sensors",)), ("latency", ("sensors", "command")), ("frames", ("the bus",)),
-          ("bus_load", ("the bus",)), ("fault", ("command",)), ("safe_state", ("status",)),
+          ("bus_load", ("the bus",)), ("fault_reaction", ("status",)), ("fault", ("command",)),
+          ("safe_state", ("status",)),
           ("angle", ("sensors",)), ("overshoot", ("sensors",)), ("settling", ("sensors",)),
           ("contact", ("force",)), ("current", ("sensors",)))
 
