@@ -21,6 +21,7 @@ from hil.can.e2e import e2e_crc
 from hil.errors import ProfileError
 from hil.log.reader import RunLogReader
 from hil.profile import load_profile
+from tests.lockstep_golden import digest
 
 HERE = Path(__file__).parent / "restbus"
 DBC = HERE / "vehicle.dbc"
@@ -191,10 +192,13 @@ def test_station_fd_opens_the_bench_bus_with_fd_and_hands_it_to_the_children(tmp
         assert spec.fd and spec.kwargs["fd"] is True and "--fd" in spec.to_argv() and run._bus is not None
 
 
-def test_a_lockstep_run_logs_the_rest_bus_at_its_cycle_sent_by_the_bench(tmp_path):
-    log = tmp_path / "run.mcap"
-    res = hil("run", str(HERE / "restbus.toml"), "--lockstep", "--no-live", "--log", str(log), cwd=tmp_path)
-    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+def test_a_lockstep_run_logs_the_rest_bus_at_its_cycle_sent_by_the_bench_the_same_every_run(tmp_path):
+    logs = [tmp_path / "a.mcap", tmp_path / "b.mcap"]
+    for log in logs:
+        res = hil("run", str(HERE / "restbus.toml"), "--lockstep", "--no-live", "--log", str(log), cwd=tmp_path)
+        assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert digest(logs[0]) == digest(logs[1])
+    log = logs[0]
     with RunLogReader(log) as rl:
         frames = [(m.timestamp, m.arbitration_id, s) for m, s in rl.iter_frames() if m.arbitration_id in
                   (VEHICLE_ID, 0x500)]
@@ -238,3 +242,14 @@ def test_the_foreign_ecu_takes_the_rest_bus_and_stores_its_dtc_when_the_fault_st
     assert set(b.ecu.dtcs.status) == {VEHICLE_MISSING} and b.ecu.state == "Fault"
     assert b.ecu.dtcs.status[VEHICLE_MISSING] & 0x08  # confirmed (testFailed cleared: the frame came back)
     assert any(duty > 0 for t, duty, _ in b.commands if t < 0.2)  # it closed before: the vehicle let it
+
+
+@pytest.mark.slow
+def test_a_real_time_run_sends_the_rest_bus_on_its_cycle_from_its_thread(tmp_path):
+    log = tmp_path / "run.mcap"
+    res = hil("run", str(HERE / "restbus.toml"), "--no-live", "--log", str(log), cwd=tmp_path)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    with RunLogReader(log) as rl:
+        times = [m.timestamp for m, s in rl.iter_frames() if m.arbitration_id == VEHICLE_ID and s == "bench"]
+    periods = sorted(b - a for a, b in zip(times, times[1:]))
+    assert len(times) >= 12 and periods[len(periods) // 2] == pytest.approx(0.02, abs=1e-3)  # the median
