@@ -18,10 +18,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from hil.can.codec import DEFAULT_DBC, load_dbc
+from hil.can.codec import DEFAULT_DBC, RoleCodec, load_dbc
 from hil.can.roles import DEFAULT_ROLES, MessageRole
 from hil.demand import PERIODIC, SHAPES, DemandSignal
-from hil.errors import InputError, ProfileError
+from hil.errors import DbcError, InputError, ProfileError
 from hil.faults import GAP_PARAMETER, KINDS, SENSOR_DIMENSIONS, FaultSpec, KindDef, unit_of, unused_ids
 from hil.measures import METRICS
 from hil.overrides import Applied, apply_overrides
@@ -390,8 +390,14 @@ def _restbus_entry(rr: _Reader, msg: Any) -> RestbusEntry:
         if label is not None:
             labels[k] = label
     rr.finish()
-    return RestbusEntry(message=msg.name, cycle=cycle, e2e=e2e, data_id=data_id, counter=e2e_sigs.get("counter"),
-                        crc=e2e_sigs.get("crc"), values=values, labels=labels)
+    entry = RestbusEntry(message=msg.name, cycle=cycle, e2e=e2e, data_id=data_id, counter=e2e_sigs.get("counter"),
+                         crc=e2e_sigs.get("crc"), values=values, labels=labels)
+    try:  # what the bench's encoder needs of it (a CRC on one whole byte, a data ID)
+        RoleCodec(msg.name, entry.role(), msg)
+    except DbcError as exc:
+        text = exc.args[0].removesuffix(f" (expected {exc.expected})")
+        raise rr.err("crc" if "CRC" in text else "data_id", text, exc.expected or "a data_id 0..65535") from None
+    return entry
 
 
 def _restbus_signal(rr: _Reader, k: str, names: list[str]) -> str:

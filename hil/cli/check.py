@@ -71,6 +71,7 @@ def check_lines(p: Profile) -> list[str]:
     lines += ["", *_frames("its plant sends (the plant emulator; --plant external: the rig)", codec, PLANT_ROLES,
                            plant_cycles)]
     lines += ["", *_frames("it expects to receive (the ECU)", codec, ECU_ROLES, {})]
+    lines += _diag(getattr(p, "diag", None))
     lines += ["", "faults:", *(_fault(f, codec, rest) for f in p.faults)] if p.faults else []
     lines += ["", "verdicts:", *(_verdict(v, codec) for v in p.verdicts)]
     return lines
@@ -90,9 +91,22 @@ def _frames(title: str, codec: FrameCodec, roles: Iterable[str], cycles: dict[st
     return out
 
 
+def _diag(diag: Any) -> list[str]:
+    """The UDS addresses of a [diag] section, where the profile has one."""
+    req, resp = getattr(diag, "request_id", None), getattr(diag, "response_id", None)
+    if req is None or resp is None:
+        return []
+    return [f"  {'diag (UDS, ISO-TP)':<22} requests on {_ident(req, req > 0x7FF)}, responses on "
+            f"{_ident(resp, resp > 0x7FF)}: DTCs read at the end"]
+
+
+def _ident(frame_id: int, extended: bool) -> str:
+    return f"0x{frame_id:08X} 29-bit" if extended else f"0x{frame_id:03X} 11-bit"
+
+
 def _row(what: str, rc: RoleCodec, cycle: str) -> str:
     fmt = ("FD" + (" BRS" if rc.bitrate_switch else "")) if rc.is_fd else "classic"
-    ident = f"0x{rc.frame_id:08X} 29-bit" if rc.is_extended else f"0x{rc.frame_id:03X} 11-bit"
+    ident = _ident(rc.frame_id, rc.is_extended)
     e2e = f"E2E data ID 0x{rc.data_id:04X}" if rc.e2e else "no E2E"
     return f"  {what:<22} {rc.name:<20} {ident:<18} {fmt:<8} {rc.length:>2} B  {cycle:<18} {e2e}"
 
