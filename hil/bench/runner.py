@@ -543,6 +543,11 @@ class BenchRun:
                         f"{quiet:.2f} s, at {t:.2f} s into the run")
         return None
 
+    def _send_due(self, t: float, logger: _Logger) -> None:
+        """The bench's own frames due at tick time t before its requests: held requests, the rest bus."""
+        for m in (*(self.req_gate.due(t) if self.req_gate else ()), *self.restbus.due(t, self._t0_wall + t)):
+            self._send_frame(m, logger)
+
     def _run_lockstep(self, bus: can.BusABC, logger: _Logger) -> str | None:
         """Lockstep: the logger thread drives the requests; here the children are watched and progress shown."""
         p, o = self.p, self.o
@@ -564,11 +569,7 @@ class BenchRun:
             if before:
                 if p.faults:
                     self._poll_faults(t)
-                if self.req_gate:
-                    for m in self.req_gate.due(t):
-                        self._send_frame(m, logger)
-                for m in self.restbus.due(t, self._t0_wall + t):
-                    self._send_frame(m, logger)
+                self._send_due(t, logger)
             elif self.sync.bench:
                 self._send_frame(sync_frame(self.sync_id, "bench"), logger)
 
