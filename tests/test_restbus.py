@@ -257,3 +257,19 @@ def test_a_real_time_run_sends_the_rest_bus_on_its_cycle_from_its_thread(tmp_pat
         times = [m.timestamp for m, s in rl.iter_frames() if m.arbitration_id == VEHICLE_ID and s == "bench"]
     periods = sorted(b - a for a, b in zip(times, times[1:]))
     assert len(times) >= 12 and periods[len(periods) // 2] == pytest.approx(0.02, abs=1e-3)  # the median
+
+
+@pytest.mark.slow
+def test_an_fd_station_logs_the_fd_rest_bus_as_fd_and_the_stop_fault_silences_the_vehicle_frame(tmp_path):
+    log = tmp_path / "run.mcap"
+    res = hil("run", str(HERE / "restbus_fd.toml"), "--lockstep", "--no-live", "--log", str(log), cwd=tmp_path)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    with RunLogReader(log) as rl:
+        frames = [(m.timestamp, m) for m, s in rl.iter_frames() if s == "bench" and m.arbitration_id != 0xA0]
+        events = [e for _, e in rl.iter_json("/bench/events") if e.get("kind") == "fault"]
+    t0 = frames[0][0]
+    wheels = [m for _, m in frames if m.arbitration_id == 0x510]
+    vehicle = [round(t - t0, 6) for t, m in frames if m.arbitration_id == VEHICLE_ID]
+    assert len(wheels) == 100 and all(m.is_fd and m.bitrate_switch and len(m.data) == 12 for m in wheels)
+    assert vehicle == [round(k * 0.02, 6) for k in range(25) if not 0.2 <= k * 0.02 < 0.35]
+    assert {(e["target"], e["applied_by"]) for e in events} == {("VEH_Wheels", "bench"), ("VCU_Vehicle", "bench")}
