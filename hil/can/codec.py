@@ -33,7 +33,9 @@ given (a field left out, or a signal the role map does not name) goes at its `Ge
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -58,7 +60,7 @@ from cantools.database.conversion import (
 
 from hil.can.e2e import CRC8_TABLE as _CRC_TABLE
 from hil.can.e2e import e2e_crc
-from hil.can.roles import REQUIRED_ROLES, MessageRole, RoleMap
+from hil.can.roles import BENCH_ROLES, DEFAULT_ROLES, REQUIRED_ROLES, MessageRole, RoleMap
 from hil.errors import DbcError
 
 #: the bench's own DBC, in the repository beside the packages
@@ -76,6 +78,59 @@ def load_dbc(path: str | os.PathLike[str] = DEFAULT_DBC) -> Database:
         raise DbcError(f"DBC does not load: {exc}", file=str(path)) from exc
     if not isinstance(db, Database):
         raise DbcError("not a CAN database", file=str(path))
+    return db
+
+
+def merge_bench_frames(db: Database, roles: RoleMap, path: str | os.PathLike[str]) -> tuple[str, ...]:
+    """Add to a foreign DBC the bench's own frames it lacks (PLANT_Truth, ECU_Internals), on their IDs.
+
+    Only the roles of BENCH_ROLES that are present and mapped onto the bench's own message are
+    taken, from `dbc/brake_hil.dbc`; a message the DBC has already is its own. An ID the DBC uses
+    for another message is a DbcError naming both. Returns the names of the messages added (the
+    log then attaches the merged DBC, which describes every frame on the bus).
+    """
+    if Path(path).resolve() == DEFAULT_DBC.resolve():
+        return ()
+    own = bench_dbc()
+    added = []
+    for role in BENCH_ROLES:
+        spec = roles.roles.get(role)
+        if spec is None or not spec.present or spec.message != DEFAULT_ROLES[role].message:
+            continue
+        if spec.message in {m.name for m in db.messages}:
+            continue
+        msg = own.get_message_by_name(spec.message)
+        for other in db.messages:
+            if other.frame_id == msg.frame_id and other.is_extended_frame == msg.is_extended_frame:
+                raise DbcError(f"the bench's {msg.name} (0x{msg.frame_id:X}, for role '{role}') has the ID of "
+                               f"the DBC's {other.name}", file=str(path),
+                               expected=f"no message on 0x{msg.frame_id:X}, or [roles.{role}] present = false")
+        db.messages.append(copy.deepcopy(msg))
+        added.append(msg.name)
+    if added:
+        db.refresh()
+    return tuple(added)
+
+
+@functools.cache
+def bench_dbc() -> Database:
+    """The bench's own DBC, loaded once (do not change it: copy what you take)."""
+    return load_dbc(DEFAULT_DBC)
+
+
+def bench_labels(role: str, field_: str) -> tuple[str, ...]:
+    """The labels the bench names a role's field by: its own DBC's value table for the field."""
+    base = DEFAULT_ROLES[role]
+    if field_ not in base.signals:
+        return ()
+    sig = bench_dbc().get_message_by_name(base.message).get_signal_by_name(base.signals[field_])
+    return tuple(str(n) for n in (sig.choices or {}).values())
+
+
+def load_station_dbc(path: str | os.PathLike[str], roles: RoleMap | None = None) -> Database:
+    """A station's DBC as the bench uses it: loaded strictly, with the bench's frames it lacks."""
+    db = load_dbc(path)
+    merge_bench_frames(db, roles or RoleMap(), path)
     return db
 
 
@@ -546,6 +601,16 @@ class RoleCodec:
         except _NotCompiled as exc:
             self.encode_not_compiled = str(exc)
 
+    def values_of(self, field: str) -> dict[str, int]:
+        """A labelled field's bench label -> the raw value on this ECU's bus: the role's value map
+        (`[roles.<role>.values.<field>]`) where it has one, else the DBC value table's labels as they are."""
+        if field in self.spec.values:
+            return dict(self.spec.values[field])
+        if field not in self.spec.signals:
+            return {}
+        sig = self.dbc_message.get_signal_by_name(self.spec.signals[field])
+        return {str(n): int(v) for v, n in (sig.choices or {}).items()}
+
     def encode(self, values: Mapping[str, float], counter: int | None = None,
                timestamp: float = 0.0) -> can.Message:
         """Physical field values -> a python-can Message (unlisted signals at their DBC start value, or 0).
@@ -863,6 +928,8 @@ class FrameCodec:
                 raise DbcError(f"the role map has no '{role}' role", file=dbc_path or None,
                                expected=f"roles {', '.join(required_roles)}")
         for role, spec in self.roles.roles.items():
+            if not spec.present:
+                continue  # the ECU under test has no such frame: no codec, nobody sends or waits for it
             try:
                 msg = db.get_message_by_name(spec.message)
             except KeyError:
@@ -917,6 +984,16 @@ class FrameCodec:
             return decode(data)
         except BadFrame:
             return None
+
+
+def raw_range(sig: DbcSignal) -> tuple[int, int]:
+    """The raw integers a signal can carry: its bits, within its DBC [min, max] where it has them."""
+    lo, hi = (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed else (0, (1 << sig.length) - 1)
+    scale, offset = float(sig.scale or 1.0), float(sig.offset or 0.0)
+    if sig.minimum is not None and sig.maximum is not None and scale > 0 and sig.maximum > sig.minimum:
+        lo = max(lo, math.ceil((sig.minimum - offset) / scale - 1e-9))
+        hi = min(hi, math.floor((sig.maximum - offset) / scale + 1e-9))
+    return lo, hi
 
 
 def enum_value(db: Database, message: str, signal: str, label: str) -> int:

@@ -9,7 +9,7 @@ their own DBC and map (profile `[roles]`), checked against the DBC at start.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from hil.errors import DbcError
 
@@ -29,6 +29,12 @@ class MessageRole:
     #: field -> factor from the DBC signal's physical value to the bench's unit (a foreign ECU's
     #: duty as a fraction is scale 100 into %); unlisted fields are 1
     scale: Mapping[str, float] = field(default_factory=dict)
+    #: False: the ECU under test has no such frame (`[roles.<role>] present = false`): nobody sends it,
+    #: nobody waits for it, the metrics that need it are not measured (only OPTIONAL_ROLES may be absent)
+    present: bool = True
+    #: field -> {bench label -> the ECU's own raw value} (`[roles.<role>.values.<field>]`): how a labelled
+    #: field's values are numbered on this ECU's bus; a field not here uses the DBC's labels as the bench's
+    values: Mapping[str, Mapping[str, int]] = field(default_factory=dict)
 
 
 def _role(message: str, e2e: bool, required: tuple[str, ...], **signals: str) -> MessageRole:
@@ -54,7 +60,11 @@ DEFAULT_ROLES: dict[str, MessageRole] = {
 }
 
 #: the roles a closed loop cannot run without
-REQUIRED_ROLES = ("command", "sensors", "force", "request", "status")
+REQUIRED_ROLES = ("command", "sensors", "request")
+#: the roles a profile may declare absent (`present = false`)
+OPTIONAL_ROLES = ("force", "status", "internals", "truth")
+#: roles whose messages the bench brings from its own DBC when a foreign DBC lacks them
+BENCH_ROLES = ("truth", "internals")
 
 
 @dataclass(frozen=True)
@@ -75,6 +85,9 @@ class RoleMap:
         out = {}
         for name, r in self.roles.items():
             has = "counter" in r.signals and "crc" in r.signals
-            out[name] = MessageRole(r.message, r.signals, e2e=enabled and has, data_id=r.data_id,
-                                    required=r.required, scale=r.scale)
+            out[name] = replace(r, e2e=enabled and has)
         return RoleMap(out)
+
+    def present(self) -> RoleMap:
+        """The map without the roles the ECU under test does not have (`present = false`)."""
+        return RoleMap({name: r for name, r in self.roles.items() if r.present})
