@@ -18,16 +18,17 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from hil.can.codec import DEFAULT_DBC, load_dbc
-from hil.can.roles import DEFAULT_ROLES, MessageRole
+from hil.can.codec import DEFAULT_DBC, bench_labels, load_dbc, merge_bench_frames, raw_range
+from hil.can.roles import DEFAULT_ROLES, OPTIONAL_ROLES, MessageRole, RoleMap
 from hil.demand import PERIODIC, SHAPES, DemandSignal
-from hil.errors import InputError, ProfileError
+from hil.errors import DbcError, InputError, ProfileError
 from hil.faults import GAP_PARAMETER, KINDS, SENSOR_DIMENSIONS, FaultSpec, KindDef, unit_of, unused_ids
 from hil.measures import METRICS
 from hil.overrides import Applied, apply_overrides
 from hil.plant.registry import PLANTS, parameter_dimensions
 from hil.sections import (
     CONTROLLER_LABELS,
+    REQUEST_LABELS,
     SIGNAL_KEYS,
     TARGET_LIMITS,
     TARGET_TYPES,
@@ -36,6 +37,7 @@ from hil.sections import (
     PlantSection,
     ProfileHead,
     RequestStep,
+    RoleSection,
     RunContext,
     SensorSection,
     StationSection,
@@ -266,7 +268,11 @@ def _station(top: _Reader, ld: _Loader, allow_outside: bool, ctx: dict[str, Any]
     st = top.table_("station")
     dbc = ld.dbc_path = _dbc_path(st, ld.path, allow_outside)
     vals = st.read_declared(StationSection, ctx, "station")
-    station = StationSection(dbc=dbc, roles=_roles(top.table_("roles")), **vals)
+    station = StationSection(dbc=dbc, roles=_roles(top.table_("roles"), ld), **vals)
+    try:  # a foreign DBC gets the bench's own frames it lacks; an ID clash is refused here
+        merge_bench_frames(ld.db(), RoleMap(dict(station.roles)), dbc) if dbc != DEFAULT_DBC else None
+    except DbcError as exc:
+        raise st.err("dbc", str(exc).split(": ", 1)[-1], exc.expected) from None
     st.finish()
     return station
 
@@ -294,27 +300,28 @@ def _dbc_path(st: _Reader, profile: Path, allow_outside: bool) -> Path:
     return dbc
 
 
-def _roles(r: _Reader) -> dict[str, MessageRole]:
-    """[roles.<role>] over the defaults: message, signals (field = signal), e2e, data_id, scale."""
+def _roles(r: _Reader, ld: _Loader) -> dict[str, MessageRole]:
+    """[roles.<role>] over the defaults: message, present, signals (field = signal), e2e, data_id, scale, values."""
     roles = dict(DEFAULT_ROLES)
     for name in list(r.table):
         if name not in DEFAULT_ROLES:
             raise r.err(name, "unknown role", "one of " + ", ".join(DEFAULT_ROLES))
-        roles[name] = _role(r.table_(name), DEFAULT_ROLES[name])
+        roles[name] = _role(r.table_(name), name, DEFAULT_ROLES[name], ld)
     r.finish()
     return roles
 
 
-def _role(rr: _Reader, base: MessageRole) -> MessageRole:
+def _role(rr: _Reader, name: str, base: MessageRole, ld: _Loader) -> MessageRole:
+    rr.known.update(k.name for k in declared(RoleSection))
+    present = rr.bool_("present", True)
+    if not present:
+        if name not in OPTIONAL_ROLES:
+            raise rr.err("present", f"the {name} role cannot be absent",
+                         f"present = false only for {', '.join(OPTIONAL_ROLES)}")
+        rr.finish()  # an absent role has no message to describe
+        return replace(base, present=False)
     message = rr.str_("message", base.message)
-    sig_r = rr.table_("signals")
-    signals = dict(base.signals) if message == base.message else {}
-    known = set(base.signals) | {"counter", "crc"}
-    for f in list(sig_r.table):
-        if f not in known:
-            raise sig_r.err(f, "unknown field", "one of " + ", ".join(sorted(known)))
-        signals[f] = sig_r.str_(f)
-    sig_r.finish()
+    signals = _role_signals(rr, base, message)
     e2e = rr.bool_("e2e", base.e2e and "counter" in signals and "crc" in signals)
     if e2e and not ("counter" in signals and "crc" in signals):
         raise rr.err("e2e", "E2E on needs the counter and crc fields mapped", "signals.counter and signals.crc")
@@ -330,9 +337,85 @@ def _role(rr: _Reader, base: MessageRole) -> MessageRole:
         if scale[f] == 0.0:
             raise sc.err(f, "a scale of 0", "a non-zero factor")
     sc.finish()
+    values = _role_values(rr.table_("values"), ld, name, message, signals) if rr.has("values") else {}
     rr.finish()
     return MessageRole(message=message, signals=signals, e2e=e2e, data_id=data_id, required=base.required,
-                       scale=scale)
+                       scale=scale, values=values)
+
+
+def _role_signals(rr: _Reader, base: MessageRole, message: str) -> dict[str, str]:
+    sig_r = rr.table_("signals")
+    signals = dict(base.signals) if message == base.message else {}
+    known = set(base.signals) | {"counter", "crc"}
+    for f in list(sig_r.table):
+        if f not in known:
+            raise sig_r.err(f, "unknown field", "one of " + ", ".join(sorted(known)))
+        signals[f] = sig_r.str_(f)
+    sig_r.finish()
+    return signals
+
+
+def _role_values(vr: _Reader, ld: _Loader, role: str, message: str,
+                 signals: Mapping[str, str]) -> dict[str, dict[str, int]]:
+    """[roles.<role>.values.<field>]: bench label = the ECU's label (of the signal's value table) or integer."""
+    out = {}
+    for f in list(vr.table):
+        if f not in signals:
+            raise vr.err(f, "no signal is mapped for this field", "a field of signals: " + ", ".join(sorted(signals)))
+        bench = bench_labels(role, f)
+        if not bench:
+            raise vr.err(f, "the field has no labels to map", "a labelled field: " + ", ".join(
+                sorted(x for x in DEFAULT_ROLES[role].signals if bench_labels(role, x))))
+        fr = vr.table_(f)
+        sig = _dbc_signal(fr, ld, message, signals[f])
+        labels = {str(n): int(v) for v, n in (sig.choices or {}).items()}
+        offered = ", ".join(labels) if labels else "no labels (integers only)"
+        out[f] = {}
+        for lab in list(fr.table):
+            if lab not in bench:
+                raise fr.err(lab, "not a label of the bench", "one of " + ", ".join(bench))
+            v = fr.raw(lab)
+            if isinstance(v, str):
+                if v not in labels:
+                    raise fr.err(lab, f"{v!r} is not a label of {message}.{sig.name}", f"one of {offered}")
+                out[f][lab] = labels[v]
+            elif isinstance(v, int) and not isinstance(v, bool):
+                lo, hi = raw_range(sig)
+                if not lo <= v <= hi:
+                    raise fr.err(lab, f"{v} is out of the range of {message}.{sig.name}",
+                                 f"an integer {lo}..{hi}, or one of {offered}")
+                out[f][lab] = v
+            else:
+                raise fr.err(lab, f"got {type(v).__name__} {v!r}", f"a label ({offered}) or an integer")
+        fr.finish()
+    vr.finish()
+    return out
+
+
+def _dbc_signal(r: _Reader, ld: _Loader, message: str, signal: str) -> Any:
+    try:
+        return ld.db().get_message_by_name(message).get_signal_by_name(signal)
+    except KeyError:
+        raise r.err("", f"{message}.{signal} is not in the DBC", "a message and signal of [station] dbc") from None
+
+
+def _check_request_labels(ld: _Loader, station: StationSection, requests: Sequence[RequestStep]) -> None:
+    """Every label the profile's requests need is numbered: by the value map, or by the DBC's own labels."""
+    spec = station.roles["request"]
+    for f, table in REQUEST_LABELS.items():
+        if f not in spec.signals:
+            continue  # a field without a signal is not sent
+        used = {table[getattr(q, f)] for q in requests} | ({table["off"]} if f == "mode" else set())
+        sig = ld.db().get_message_by_name(spec.message).get_signal_by_name(spec.signals[f])
+        dbc = {str(n) for n in (sig.choices or {}).values()}
+        given = spec.values.get(f)
+        for lab in sorted(used):
+            if lab in (given if given is not None else dbc):
+                continue
+            key = f"roles.request.values.{f}"
+            where = "the value map does not give it" if given is not None else f"{spec.message}.{sig.name} has no such label"
+            raise ld.error(key, f"the requests need {lab}, but {where}",
+                           f"{lab} = one of {', '.join(sorted(dbc)) or 'no labels: an integer'}")
 
 
 # ---------------------------------------------------------------- [plant], [sensors], [ecu]
@@ -506,6 +589,11 @@ def _verdicts(top: _Reader, ld: _Loader, station: StationSection) -> tuple[Verdi
         metric = vr.str_("metric", None)
         if metric not in METRICS:
             raise vr.err("metric", f"unknown metric {metric!r}", f"one of {', '.join(sorted(METRICS))}")
+        missing = METRICS[metric].missing(station.has)
+        if missing is not None:
+            raise vr.err("metric", f"{metric} is not measured: it needs the {missing} role, and the profile's "
+                         f"[roles.{missing.split()[0]}] has present = false",
+                         "a metric the present roles give (hil/measures.py needs)")
         dim = METRICS[metric].dimension
         if dim is None:
             lo, hi = vr.number("min"), vr.number("max")
@@ -671,6 +759,9 @@ def _check_frame_fault(r: _Reader, ld: _Loader, station: StationSection, kind: s
     role = station.roles.get(target)
     if role is None:  # every frame target is a required role: cannot happen with the bench's roles
         raise r.err("target", f"no role {target!r}", "a role of the station")
+    if not role.present:
+        raise r.err("target", f"the {target} role is absent ([roles.{target}] present = false): no frames to fault",
+                    "a role the ECU has")
     need = KINDS[kind].needs
     if need is not None and need not in role.signals:
         raise r.err("kind", f"{role.message} has no {'alive counter' if need == 'counter' else 'CRC'} mapped",
@@ -735,6 +826,7 @@ def _load(path: Path, text: str, overrides: Sequence[str] = (), allow_outside_pa
     plant = _plant(top, head.actuator, ctx)
     ecu = _ecu(top, ctx)
     requests = _requests(top, ld, head.duration)
+    _check_request_labels(ld, station, requests)
     verdicts = _verdicts(top, ld, station)
     faults = _faults(top, ld, head.duration, requests, head.actuator, station)
     top.finish()

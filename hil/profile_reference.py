@@ -15,8 +15,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from hil.can.codec import DEFAULT_DBC
-from hil.can.roles import DEFAULT_ROLES
+from hil.can.codec import DEFAULT_DBC, bench_labels
+from hil.can.roles import BENCH_ROLES, DEFAULT_ROLES, OPTIONAL_ROLES, REQUIRED_ROLES
 from hil.faults import KINDS, SENSOR_DIMENSIONS
 from hil.measures import METRICS
 from hil.overrides import OVERRIDE_ALIASES
@@ -30,6 +30,7 @@ from hil.sections import (
     PlantSection,
     ProfileHead,
     RequestStep,
+    RoleSection,
     SensorSection,
     StationSection,
     VerdictSpec,
@@ -107,13 +108,18 @@ def _plant_params() -> list[str]:
 
 
 def _roles() -> list[str]:
-    out = ["## [roles.&lt;role&gt;]", "",
-           "Which DBC message and signals carry each role (hil/can/roles.py). Keys: `message`, "
-           "`signals.<field>` (a signal name), `e2e` (true/false), `data_id` (0..65535), `scale.<field>` "
-           "(a non-zero factor).", "", "| role | default message | fields (default signals) |", "| --- | --- | --- |"]
+    out = [*_table("[roles.&lt;role&gt;]", "Which DBC message and signals carry each role (hil/can/roles.py). "
+                   f"Required: {', '.join(REQUIRED_ROLES)}; {', '.join(OPTIONAL_ROLES)} may be absent. A foreign "
+                   f"DBC without the bench's own messages of {', '.join(BENCH_ROLES)} gets them from "
+                   "dbc/brake_hil.dbc, on their IDs (an ID it uses already is refused); the log attaches the merged "
+                   "DBC.", declared(RoleSection))[:-1],
+           "", "| role | default message | fields (default signals) | labelled fields (the bench's labels, for "
+           "`values`) |", "| --- | --- | --- | --- |"]
     for name, role in DEFAULT_ROLES.items():
         fields = ", ".join(f"`{f}` ({s})" for f, s in role.signals.items())
-        out.append(f"| `{name}` | {role.message} | {fields} |")
+        labelled = "; ".join(f"`{f}`: {', '.join(bench_labels(name, f))}" for f in role.signals
+                             if bench_labels(name, f)) or "-"
+        out.append(f"| `{name}` | {role.message} | {fields} | {labelled} |")
     return [*out, ""]
 
 
@@ -130,8 +136,9 @@ def _sensors_and_ecu() -> list[str]:
 
 
 def _flow() -> list[str]:
-    metrics = ["| metric | unit | what it is |", "| --- | --- | --- |",
-               *(f"| `{m.name}` | {m.unit} | {m.description} |" for m in METRICS.values())]
+    metrics = ["| metric | unit | needs (else not measured) | what it is |", "| --- | --- | --- | --- |",
+               *(f"| `{m.name}` | {m.unit} | {', '.join(n.replace('|', ' or ') for n in m.needs) or '-'}"
+                 f"{f' ({m.without})' if m.without else ''} | {m.description} |" for m in METRICS.values())]
     faults = ["| kind | class | targets | parameters | what it does |", "| --- | --- | --- | --- | --- |"]
     for kd in KINDS.values():
         params = ", ".join(f"`{p.name}`" for p in kd.params) or "-"

@@ -103,7 +103,45 @@ class StationSection:
 
     def role_map(self, e2e: bool | None = None) -> RoleMap:
         """The role map this station's frames are found by (E2E as the station says, or as asked)."""
-        return RoleMap(dict(self.roles)).with_e2e(self.e2e if e2e is None else e2e)
+        return RoleMap(dict(self.roles)).with_e2e(self.e2e if e2e is None else e2e).present()
+
+    def has(self, role: str) -> bool:
+        """Whether the ECU under test has this role's frame (not `[roles.<role>] present = false`)."""
+        spec = self.roles.get(role)
+        return spec is not None and spec.present
+
+
+@dataclass(frozen=True)
+class RoleSection:
+    """[roles.<role>]: which DBC message and signals carry a role (hil/can/roles.py MessageRole)."""
+
+    message: str = key("", "str", "the DBC message (default: the bench's, for its own DBC)", readers=("roles",))
+    present: bool = key(True, "bool", "false: the ECU has no such frame (force, status, internals, truth "
+                        "only): nobody sends it or waits for it, the metrics that need it are not measured, a "
+                        "verdict on one is refused", readers=("roles",))
+    e2e: bool = key(True, "bool", "alive counter and CRC on this message (needs signals.counter and crc)",
+                    readers=("roles",))
+    data_id: int | None = key(None, "int", "the CRC's data ID, 0..65535 (default: the DBC's E2EDataID)",
+                              readers=("roles",), lo=0, hi=0xFFFF)
+    signals: Mapping[str, str] = key(None, "table", "`[roles.<role>.signals]` field = the DBC signal",
+                                     readers=("roles",), factory=dict)
+    scale: Mapping[str, float] = key(None, "table", "`[roles.<role>.scale]` field = factor from the signal's "
+                                     "physical value to the bench's unit (non-zero)", readers=("roles",),
+                                     factory=dict)
+    values: Mapping[str, Mapping[str, int]] = key(
+        None, "tables", "`[roles.<role>.values.<field>]` bench label = the ECU's value (a label of the "
+        "signal's DBC value table, or an integer in its range): how a labelled field (request mode, "
+        "status state, ...) is numbered on this ECU's bus; a field without a signal is not mapped",
+        readers=("roles",), factory=dict)
+
+
+#: the labels the bench encodes into the request's labelled fields (its own DBC's value tables)
+REQUEST_LABELS: dict[str, dict[str | None, str]] = {
+    "mode": {"off": "OFF", "apply": "APPLY", "hold": "HOLD", "release": "RELEASE"},
+    "target_type": {"motor_angle": "MOTOR_ANGLE", "shaft_angle": "SHAFT_ANGLE", "clamp_force": "CLAMP_FORCE",
+                    "brake_torque": "BRAKE_TORQUE"},
+    "controller": {None: "DEFAULT", **CONTROLLER_LABELS},
+}
 
 
 @dataclass(frozen=True)
@@ -254,6 +292,7 @@ class RunContext:
     faults: tuple[FaultSpec, ...] = ()
 
 
-__all__ = ["CONTROLLER_LABELS", "ECU_ONLY_CONTROLLERS", "MODES", "READERS", "SIGNAL_KEYS", "TARGET_LIMITS",
+__all__ = ["CONTROLLER_LABELS", "ECU_ONLY_CONTROLLERS", "MODES", "READERS", "REQUEST_LABELS", "RoleSection",
+           "SIGNAL_KEYS", "TARGET_LIMITS",
            "TARGET_TYPES", "EcuSection", "Key", "PlantSection", "ProfileHead", "RequestStep", "RunContext",
            "SensorSection", "StationSection", "VerdictSpec", "declared", "key"]
