@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Collection
 
 import numpy as np
 
@@ -20,6 +21,8 @@ from hil.can.codec import FrameCodec
 from hil.measures import METRICS, MetricDef  # noqa: F401  (re-exported: the declarations)
 
 CONTACT_FORCE = 50.0  # N
+#: the states inferred from the commands of an ECU without a status frame: only the power cut (HOLD)
+INFERRED_STATES = EcuStates({0: "HOLD"})
 
 
 @functools.cache
@@ -46,7 +49,7 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
                     faults: list[tuple[float, float | None]] | None = None,
                     timing_gaps: list[tuple[float, float]] | None = None,
                     plant_cuts: list[tuple[float, float]] | None = None,
-                    states: EcuStates | None = None) -> dict[str, float]:
+                    states: EcuStates | None = None, absent: Collection[str] = ()) -> dict[str, float]:
     """requests: (t, mode, target, target_type) as the bench sent them, mode in off/apply/hold/release.
 
     demand: (t, target) of every request frame sent; torque_per_newton: 2·mu·R_eff of a wedge
@@ -55,6 +58,8 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
     timing_gaps: windows the faults cut into the plant's frames, left out of its period figures;
     plant_cuts: (t, seconds since the last accepted command) of the plant's duty cuts.
     states: the ECU's state numbers by their DBC labels (default: the bench's own DBC's).
+    absent: roles the ECU lacks (`present = false`): metrics needing one (hil.measures) are not measured;
+    no force sensor: the force is PLANT_Truth's; no status: the power cut is the first duty 0 after driving.
 
     All times are the record's (seconds after its t0); [start, end] is the timed run, the
     part the timing and load figures are taken over.
@@ -70,18 +75,13 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
 
     # the timed run only: what the endpoints do before the start or after the stop is not judged
     ts, ang, cur = window("sensors", "angle", "current")
-    tf, force = window("force", "force")
+    tf, force = window("truth" if "force" in absent else "force", "force")
     tst, state, rejected = window("status", "state", "rejected")
     ttr, tspeed = window("truth", "speed")
-
-    end_phase = _apply_metrics(out, requests, duration, (ts, ang), (tf, force), (tst, state), states)
-    releases = [t for t, mode, *_ in requests if mode == "release"]
-    if releases:
-        t_rel = releases[-1]
-        out["release_final_angle"] = float(ang[-1]) if ang.size else math.nan
-        out["release_final_force"] = float(force[-1]) if force.size else math.nan
-        isel = (tst > t_rel) & states.mask(state, "IDLE")
-        out["release_time"] = float(tst[isel][0] - t_rel) if isel.any() else math.nan
+    status = (tst, state, states) if "status" not in absent else (*_inferred_hold(window("command", "duty")),
+                                                                   INFERRED_STATES)
+    end_phase = _apply_metrics(out, requests, duration, (ts, ang), (tf, force), status[:2], status[2])
+    _release_metrics(out, requests, ang, force, (tst, state), states)
     if torque_per_newton is not None and tf.size:
         out.update(_torque_metrics(requests, demand, tf, force * torque_per_newton, end_phase))
     out["peak_current"] = float(np.abs(cur).max()) if cur.size else math.nan
@@ -100,7 +100,35 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
     elif plant_cuts is not None:
         out["plant_duty_cuts"] = float(sum(1 for t, _ in plant_cuts if start <= t <= end))
     out.update(_timing_metrics(ts, tc, frame_period, timing_gaps))
-    return out
+    return _measured(out, absent)
+
+
+def _release_metrics(out: dict[str, float], requests: list[tuple], ang: np.ndarray, force: np.ndarray,
+                     status: tuple[np.ndarray, np.ndarray], states: EcuStates) -> None:
+    """After the last release: the final angle and force, and the time to IDLE."""
+    releases = [t for t, mode, *_ in requests if mode == "release"]
+    if releases:
+        (tst, state), t_rel = status, releases[-1]
+        out["release_final_angle"] = float(ang[-1]) if ang.size else math.nan
+        out["release_final_force"] = float(force[-1]) if force.size else math.nan
+        isel = (tst > t_rel) & states.mask(state, "IDLE")
+        out["release_time"] = float(tst[isel][0] - t_rel) if isel.any() else math.nan
+
+
+def _measured(out: dict[str, float], absent: Collection[str]) -> dict[str, float]:
+    """The metrics without those that need a role the ECU does not have: "not measured"."""
+    if not absent:
+        return out
+    return {k: v for k, v in out.items() if k not in METRICS or METRICS[k].missing(lambda r: r not in absent) is None}
+
+
+def _inferred_hold(command: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """With no status frame, the ECU's HOLD as its commands show it: each command at duty 0 after one that
+    drove the motor (a power cut), as status samples (time, INFERRED_STATES' HOLD) for the apply metrics."""
+    tc, duty = command
+    driving = np.abs(duty) > 1e-6
+    cut = np.nonzero(~driving[1:] & driving[:-1])[0] + 1
+    return tc[cut], np.zeros(cut.size)
 
 
 def _apply_metrics(out: dict[str, float], requests: list[tuple], duration: float,

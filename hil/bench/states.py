@@ -16,20 +16,22 @@ from hil.can.codec import FrameCodec
 
 @dataclass(frozen=True)
 class EcuStates:
-    #: the status frame's state number -> its DBC label ({} where the DBC has no value table)
+    #: the status frame's state number -> the bench's label ({} where the DBC has no value table)
     labels: Mapping[int, str] = field(default_factory=dict)
 
     @classmethod
     def of(cls, codec: FrameCodec) -> EcuStates:
-        """The value table of the status role's `state` signal ({} if the codec has no such signal)."""
+        """The status role's `state` numbers by the bench's labels: the role's value map
+        (`[roles.status.values.state]`, bench label = the ECU's value) where it has one, else the DBC value
+        table's labels ({} if the codec has no status role or no state signal)."""
         rc = codec.get("status")
         if rc is None or "state" not in rc.spec.signals:
             return cls()
         try:
-            sig = rc.dbc_message.get_signal_by_name(rc.spec.signals["state"])
+            by_label = rc.values_of("state")
         except KeyError:
             return cls()
-        return cls({int(v): str(n) for v, n in (sig.choices or {}).items()})
+        return cls({number: label for label, number in by_label.items()})
 
     def name(self, number: int) -> str:
         """The label of a state number; the number as text if the DBC has none for it."""
