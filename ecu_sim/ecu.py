@@ -43,18 +43,14 @@ class EcuProcess:
             except ProfileError as exc:
                 raise ProfileError(f"[ecu.{name}] {exc}", file=str(run.path)) from None
         self.core = EcuCore(ecu, lambda name: make_controller(name, params.get(name)), run.frame_period)
-        db = codec.db
-        st = codec["status"].name
-        self._state_num = {s: enum_value(db, st, codec["status"].spec.signals["state"], s) for s in STATES}
-        self._fault_num = {f: enum_value(db, st, codec["status"].spec.signals["fault_code"], f) for f in FAULTS}
+        self._status_nums(codec)
+        # the request's labels as the profile's value map (else the DBC) numbers them; a field without a signal
+        # is at its default
         rq = codec["request"]
-        self._mode_label = {enum_value(db, rq.name, rq.spec.signals["mode"], m): m for m in MODES}
-        sig = rq.dbc_message.get_signal_by_name(rq.spec.signals["controller"])
-        self._ctrl_label = {int(v): str(n) for v, n in (sig.choices or {}).items()}
-        sig = rq.dbc_message.get_signal_by_name(rq.spec.signals["target_type"])
-        self._ttype_label = {int(v): str(n) for v, n in (sig.choices or {}).items()}
-        sig = codec["status"].dbc_message.get_signal_by_name(codec["status"].spec.signals["active_controller"])
-        self._active_num = {str(n): int(v) for v, n in (sig.choices or {}).items()}
+        modes = rq.values_of("mode")
+        self._mode_label = {modes[m]: m for m in MODES if m in modes}
+        self._ctrl_label = {v: k for k, v in rq.values_of("controller").items()}
+        self._ttype_label = {v: k for k, v in rq.values_of("target_type").items()}
         # UDS on its own IDs: answered from this loop as request frames arrive (none: nothing sent)
         self.uds = ServerPort(UdsServer(self.core).handle, uds_request_id, uds_response_id, self._send_uds)
         self._cmd_counter = AliveCounter()
@@ -63,6 +59,20 @@ class EcuProcess:
         self.received = 0
         self.unknown = 0
         self.last_cmd_time = 0.0
+
+    def _status_nums(self, codec: FrameCodec) -> None:
+        """The status frame's numbers of states, fault codes and controllers (none: no status frame)."""
+        rc = codec.get("status")
+        self._state_num: dict[str, int] = {}
+        self._fault_num: dict[str, int] = {}
+        self._active_num: dict[str, int] = {}
+        if rc is None:  # [roles.status] present = false: the ECU sends no status frame
+            return
+        db, st, sig = codec.db, rc.name, rc.spec.signals
+        self._state_num = {s: enum_value(db, st, sig["state"], s) for s in STATES}
+        self._fault_num = {f: enum_value(db, st, sig["fault_code"], f) for f in FAULTS}
+        active = rc.dbc_message.get_signal_by_name(sig["active_controller"])
+        self._active_num = {str(n): int(v) for v, n in (active.choices or {}).items()}
 
     # -------------------------------------------------------------- frames out
     def send_command(self, now: float) -> None:
@@ -75,18 +85,20 @@ class EcuProcess:
 
     def send_status(self) -> None:
         core = self.core
-        rc = self.codec["status"]
-        self.bus.send(rc.encode({
-            "state": self._state_num[core.state], "fault_code": self._fault_num[core.fault],
-            "active_controller": self._active_num.get(core.controller_name, 0),
-            "rejected": min(core.rejected, 4095), "tracking_error": core.tracking_error,
-        }, self._status_counter.next()))
+        rc = self.codec.get("status")
+        if rc is not None:
+            self.bus.send(rc.encode({
+                "state": self._state_num[core.state], "fault_code": self._fault_num[core.fault],
+                "active_controller": self._active_num.get(core.controller_name, 0),
+                "rejected": min(core.rejected, 4095), "tracking_error": core.tracking_error,
+            }, self._status_counter.next()))
+            self.sent += 1
         ic = self.codec.get("internals")
         if ic is not None:
             vals = {k: core.internals[k] for k in ("s1", "s2", "i_desired", "speed") if k in core.internals
                     and k in ic.spec.signals}
             self.bus.send(ic.encode(vals))
-        self.sent += 2
+            self.sent += 1
 
     def _send_uds(self, msg: can.Message) -> None:
         if self.bus is not None:  # a re-run on a log (ecu_sim.replay_check) has no bus: it answers nobody

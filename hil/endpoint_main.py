@@ -20,7 +20,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from hil.can.bus import add_bus_arguments, bus_spec_from_args, default_bus_spec, open_bus
-from hil.can.codec import FrameCodec, load_dbc
+from hil.can.codec import FrameCodec, load_station_dbc
 from hil.errors import EXIT_BENCH, HilError
 from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report
 from hil.profile import load_profile
@@ -58,8 +58,8 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
         spec = bus_spec_from_args(args) or default_bus_spec()
         if spec is None:
             parser.error("no bus given and no vcan0 here: pass --bus (e.g. remote:ws://127.0.0.1:54701/)")
-        codec = FrameCodec(load_dbc(profile.station.dbc), profile.station.role_map(e2e),
-                           dbc_path=str(profile.station.dbc))
+        roles = profile.station.role_map(e2e)
+        codec = FrameCodec(load_station_dbc(profile.station.dbc, roles), roles, dbc_path=str(profile.station.dbc))
         bus = open_bus(spec)
     except HilError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)

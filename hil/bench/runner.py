@@ -53,7 +53,7 @@ from hil.bench.requests import RequestLoop
 from hil.bench.states import EcuStates
 from hil.bench.verdicts import ERROR, FAIL, PASS, evaluate
 from hil.can.bus import BusSpec, default_bus_spec, open_bus
-from hil.can.codec import FrameCodec, enum_value, load_dbc
+from hil.can.codec import FrameCodec, load_dbc, merge_bench_frames
 from hil.can.e2e import AliveCounter
 from hil.can.embedded import start_embedded_bus_process
 from hil.errors import EXIT_BENCH, BusError, HilError, HilTimeout, InputError
@@ -63,12 +63,11 @@ from hil.lockstep import ticks as lockstep_ticks
 from hil.log.writer import RunLogWriter
 from hil.measures import METRICS
 from hil.profile import Profile, value_labels
-from hil.sections import CONTROLLER_LABELS, RequestStep
+from hil.sections import REQUEST_LABELS, RequestStep
 
-MODE_LABEL = {"off": "OFF", "apply": "APPLY", "hold": "HOLD", "release": "RELEASE"}
-TTYPE_LABEL = {"motor_angle": "MOTOR_ANGLE", "shaft_angle": "SHAFT_ANGLE", "clamp_force": "CLAMP_FORCE",
-               "brake_torque": "BRAKE_TORQUE"}
-CTRL_LABEL = {None: "DEFAULT", **CONTROLLER_LABELS}
+MODE_LABEL = REQUEST_LABELS["mode"]
+TTYPE_LABEL = REQUEST_LABELS["target_type"]
+CTRL_LABEL = REQUEST_LABELS["controller"]
 
 
 @dataclass
@@ -175,7 +174,11 @@ class BenchRun:
         self.o = opts
         self.console = opts.console or Console(stderr=True)
         self.db = load_dbc(profile.station.dbc)
-        self.codec = FrameCodec(self.db, profile.station.role_map(opts.e2e), dbc_path=str(profile.station.dbc))
+        roles = profile.station.role_map(opts.e2e)
+        #: the bench's own frames the station's DBC lacked, added on their IDs (the log attaches the merge)
+        self.bench_frames = merge_bench_frames(self.db, roles, profile.station.dbc)
+        self.codec = FrameCodec(self.db, roles, dbc_path=str(profile.station.dbc))
+        self.absent = frozenset(r for r, spec in profile.station.roles.items() if not spec.present)
         self.states = EcuStates.of(self.codec)
         self._fault_labels = value_labels(self.db, profile.station, "status", "fault_code")
         if opts.lockstep and (opts.ecu != INTERNAL or opts.plant != INTERNAL):
@@ -184,6 +187,8 @@ class BenchRun:
                              "clock and cannot wait for the bench's frames; run it in real time (no --lockstep)")
         extra = self._child_args()
         self.ecu: Endpoint = make_endpoint("ecu", opts.ecu, extra)
+        if "status" in self.absent:  # no status frame: the ECU is there from its first command frame
+            self.ecu.alive_role = "command"
         self.plant: Endpoint = make_endpoint("plant", opts.plant, extra)
         self._check_faults(profile, opts)
         self.req_gate = frame_gate(profile.faults, "request", self.codec["request"], profile.seed)
@@ -209,11 +214,9 @@ class BenchRun:
         self.sent_requests: list[tuple[float, str, float, str]] = []  # (t, mode, target, type) per new request
         self.demand: list[tuple[float, float]] = []  # (t, target) of every request frame sent
         self._req_counter = AliveCounter()
-        rq = self.codec["request"]
-        sig = rq.spec.signals
-        self._mode_num = {k: enum_value(self.db, rq.name, sig["mode"], v) for k, v in MODE_LABEL.items()}
-        self._ttype_num = {k: enum_value(self.db, rq.name, sig["target_type"], v) for k, v in TTYPE_LABEL.items()}
-        self._ctrl_num = {k: enum_value(self.db, rq.name, sig["controller"], v) for k, v in CTRL_LABEL.items()}
+        #: request field -> {the bench's value -> the ECU's raw value}, for the fields with a signal (the
+        #: profile's value map, else the DBC's labels; the loader checked the requests' labels are there)
+        self._request_nums = self._request_numbers()
 
     def _child_args(self) -> list[str]:
         """The flags the internal endpoints' programs get beyond the profile and the bus."""
@@ -338,9 +341,18 @@ class BenchRun:
                 out[m.frame_id] = m.senders[0].lower()
         return out
 
+    def _request_numbers(self) -> dict[str, dict[str | None, int]]:
+        rq = self.codec["request"]
+        out = {}
+        for f, labels in REQUEST_LABELS.items():
+            if f in rq.spec.signals:  # a field without a signal (an ECU with one target type) is not sent
+                nums = rq.values_of(f)
+                out[f] = {k: nums[lab] for k, lab in labels.items() if lab in nums}
+        return out
+
     def _request_msg(self, step: RequestStep, target: float) -> can.Message:
-        vals = {"mode": self._mode_num[step.mode], "target": target,
-                "target_type": self._ttype_num[step.target_type], "controller": self._ctrl_num[step.controller]}
+        vals = {f: nums[getattr(step, f)] for f, nums in self._request_nums.items()}
+        vals["target"] = target
         msg = self.codec["request"].encode(vals, self._req_counter.next(), timestamp=time.time())
         return msg
 
@@ -406,7 +418,9 @@ class BenchRun:
         p, o = self.p, self.o
         metadata = run_metadata(p, spec, embedded=self.embedded is not None, lockstep=o.lockstep, ecu=o.ecu,
                                 plant=o.plant, placement=self.placement, tpn=self.torque_per_newton)
-        attachments = [(p.station.dbc.name, "text/x-dbc", p.station.dbc.read_bytes()),
+        # a foreign DBC with the bench's frames added: the merge, so that the attachment describes every frame
+        dbc_text = self.db.as_dbc_string().encode() if self.bench_frames else p.station.dbc.read_bytes()
+        attachments = [(p.station.dbc.name, "text/x-dbc", dbc_text),
                        (p.path.name, "application/toml", p.text.encode())]
         aliases = {self.codec[r].name: topic for r, topic in (("truth", "/plant/truth"),
                                                                ("internals", "/ecu/internals")) if self.codec.get(r)}
@@ -626,7 +640,8 @@ class BenchRun:
                                   torque_per_newton=self.torque_per_newton,
                                   faults=[(s + off, None if e is None else e + off) for s, e in injected],
                                   timing_gaps=[(a + off, b + off) for a, b in gaps],
-                                  plant_cuts=[(t + off, a) for t, a in self._plant_cuts], states=self.states)
+                                  plant_cuts=[(t + off, a) for t, a in self._plant_cuts], states=self.states,
+                                  absent=self.absent)
         if self.o.lockstep:  # no timing in simulated time, and wall-clock figures would make two runs differ
             return timing_free(metrics)
         return {**metrics, **loop_metrics(reports)}

@@ -71,7 +71,7 @@ class PlantProcess:
         self._force_counter = AliveCounter()
         self._cmd = codec["command"]
         self._sens = codec["sensors"]
-        self._force = codec["force"]
+        self._force = codec.get("force")  # None: the ECU has no force sensor, the plant sends no force frame
         self._truth = codec.get("truth")
         self.commands = 0
         self.rejected = 0
@@ -81,7 +81,8 @@ class PlantProcess:
         self.loop_closed = False
         self._req = codec["request"]
         self.requests = 0
-        self.faults = PlantFaults(run.faults, section.actuator, codec.__getitem__, run.seed,
+        # codec.get: no codec for an absent role, which no frame fault can target (the profile refuses it)
+        self.faults = PlantFaults(run.faults, section.actuator, codec.get, run.seed,
                                   section.frame_period)
         #: real time: perf_counter at the bench's first request frame, the run's t0 (None before it)
         self.t0: float | None = None
@@ -186,7 +187,8 @@ class PlantProcess:
         self._force_counter.skip(skipped)
         self._sensor_counter.skip(skipped)
         with batch(self.bus):  # force and sensors of one period reach every node in one write
-            self._send("force", self._force.encode({"force": force}, self._force_counter.next()), t)
+            if self._force is not None:
+                self._send("force", self._force.encode({"force": force}, self._force_counter.next()), t)
             self._send("sensors", self._sens.encode({"angle": angle, "current": current},
                                                     self._sensor_counter.next()), t)
 
@@ -219,7 +221,9 @@ class PlantProcess:
                 if n % 100 == 0:
                     stop.check_parent()
         stats = clock.stats()
-        stats.update({"frames_sent": 2 * n + n // truth_every, "commands": self.commands,
+        per_period = 1 + (self._force is not None)
+        stats.update({"frames_sent": per_period * n + n // truth_every * (self._truth is not None),
+                      "commands": self.commands,
                       "rejected": self.rejected, "command_timeouts": self.timeouts, "frames_unknown": self.unknown,
                       "cpu_s": time.process_time() - cpu0, "wall_s": clock.now() - clock.t0,
                       "sim_time_s": self.plant.t, "startup_missed_cycles": startup_missed or 0,
@@ -332,7 +336,8 @@ class PlantProcess:
         while not stop.set:  # the run is over: the bus stays quiet until the bench stops us
             if self.bus.recv(0.1) is None:
                 stop.check_parent()
-        return {"mode": "lockstep", "ticks": k, "frames_sent": 2 * k + (k + truth_every - 1) // truth_every,
+        sent = (1 + (self._force is not None)) * k + (k + truth_every - 1) // truth_every
+        return {"mode": "lockstep", "ticks": k, "frames_sent": sent,
                 "commands": self.commands, "requests": self.requests, "rejected": self.rejected,
                 "command_timeouts": self.timeouts, "frames_unknown": self.unknown, "cpu_s": time.process_time() - cpu0,
                 "wall_s": wall, "sim_time_s": self.plant.t, "speedup": self.plant.t / wall if wall > 0 else 0.0,
