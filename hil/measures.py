@@ -46,7 +46,8 @@ def _m(name: str, unit: str, dimension: str | None, description: str,
 FORCE = ("force|truth",)
 STATUS = ("status",)
 TRUTH_FORCE = "no force sensor: PLANT_Truth's force"
-INFERRED_CUT = "no status frame: the power cut is the first command at duty 0 after driving"
+INFERRED_CUT = ("no status frame: the power cut is the first command at duty 0 after driving, the duty "
+                "staying 0 for 50 ms")
 _FROM_THE_CUT = ("power_cut_time", "force_hold_drift", "angle_hold_drift")
 
 

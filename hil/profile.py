@@ -405,7 +405,7 @@ def _check_request_labels(ld: _Loader, station: StationSection, requests: Sequen
     for f, table in REQUEST_LABELS.items():
         if f not in spec.signals:
             continue  # a field without a signal is not sent
-        used = {table[getattr(q, f)] for q in requests} | ({table["off"]} if f == "mode" else set())
+        used = {table[getattr(q, f)] for q in (RequestStep(), *requests)}  # the bench's OFF before the first
         sig = ld.db().get_message_by_name(spec.message).get_signal_by_name(spec.signals[f])
         dbc = {str(n) for n in (sig.choices or {}).values()}
         given = spec.values.get(f)

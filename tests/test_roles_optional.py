@@ -207,6 +207,21 @@ def test_with_status_the_metrics_are_as_before():
     assert "power_cut_time" not in m and m["ecu_faults"] == 0.0  # no status frames: no HOLD reported
 
 
+def test_a_zero_crossing_or_chatter_is_not_the_power_cut():
+    duty = [0.0] * 10 + [50.0, 0.0] * 20 + [50.0] * 10 + [0.0] * 40  # chatters, drives, cut at 0.6 s
+    rec = _record(duty, [0.0] * 100)
+    m = compute_metrics(rec, [(0.1, "apply", 500.0, "motor_angle")], start=0.0, end=0.99, bitrate=1e6,
+                        frame_period=0.01, absent=("status",))
+    assert m["power_cut_time"] == pytest.approx(0.5)
+
+
+def test_a_cut_at_the_end_of_the_record_counts():
+    rec = _record([0.0] * 10 + [50.0] * 88 + [0.0] * 2, [0.0] * 100)
+    m = compute_metrics(rec, [(0.1, "apply", 500.0, "motor_angle")], start=0.0, end=0.99, bitrate=1e6,
+                        frame_period=0.01, absent=("status",))
+    assert m["power_cut_time"] == pytest.approx(0.88)
+
+
 def test_no_power_cut_without_driving_first():
     rec = _record([0.0] * 100, [0.0] * 100)
     m = compute_metrics(rec, [(0.1, "apply", 500.0, "motor_angle")], start=0.0, end=0.99, bitrate=1e6,
@@ -422,3 +437,22 @@ def test_a_loop_without_status_and_force_frames_closes_and_is_judged(tmp_path):
     assert 0x200 not in ids and 0x121 not in ids  # no ECU_Status, no PLANT_ClampForce
     metrics = {m["name"]: m["value"] for m in verdict["metrics"]}
     assert 0.1 < metrics["power_cut_time"] < 0.8 and "ecu_faults" not in metrics
+
+
+@pytest.mark.slow
+def test_the_virtual_ecu_and_plant_close_the_loop_on_epb_x7s_dbc(tmp_path):
+    """The bench's own ECU and plant, on EPB-X7's DBC and role map alone: its request values, no status,
+    no force sensor; PLANT_Truth and ECU_Internals beside its frames; the log attaches the merged DBC."""
+    verdicts = ('[[verdicts]]\nmetric = "final_angle_error"\nmin = "-0.5 rad"\nmax = "0.5 rad"\n'
+                '[[verdicts]]\nmetric = "power_cut_time"\nmax = "1.2 s"\n'
+                '[[verdicts]]\nmetric = "angle_hold_drift"\nmin = "-0.1 rad"\nmax = "0.1 rad"\n')
+    log = tmp_path / "run.mcap"
+    res = hil("run", str(epb_profile(tmp_path, extra=verdicts)), "--lockstep", "--log", str(log), cwd=tmp_path,
+              timeout=300)
+    assert res.returncode == 0, res.stdout[-800:] + res.stderr[-800:]
+    with RunLogReader(log) as r:
+        dbc = next(data for name, kind, data in r.attachments if kind == "text/x-dbc")
+        names = {m.name for m in cantools.database.load_string(dbc.decode(), database_format="dbc").messages}
+        topics = r.topics()
+    assert {"PLANT_Truth", "ECU_Internals", "ACT_Feedback", "VCU_PbRequest"} <= names
+    assert topics.get("/plant/truth", 0) > 0 and topics.get("/ecu/internals", 0) > 0

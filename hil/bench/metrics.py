@@ -23,6 +23,8 @@ from hil.measures import METRICS, MetricDef  # noqa: F401  (re-exported: the dec
 CONTACT_FORCE = 50.0  # N
 #: the states inferred from the commands of an ECU without a status frame: only the power cut (HOLD)
 INFERRED_STATES = EcuStates({0: "HOLD"})
+#: how long the duty stays 0 after a command at duty 0 for it to count as the power cut (no status frame)
+CUT_QUIET = 0.05  # s
 
 
 @functools.cache
@@ -124,11 +126,15 @@ def _measured(out: dict[str, float], absent: Collection[str]) -> dict[str, float
 
 def _inferred_hold(command: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """With no status frame, the ECU's HOLD as its commands show it: each command at duty 0 after one that
-    drove the motor (a power cut), as status samples (time, INFERRED_STATES' HOLD) for the apply metrics."""
+    drove the motor, the duty staying 0 for CUT_QUIET after it (a controller's zero crossings and chatter
+    are not a power cut), as status samples (time, INFERRED_STATES' HOLD) for the apply metrics."""
     tc, duty = command
     driving = np.abs(duty) > 1e-6
-    cut = np.nonzero(~driving[1:] & driving[:-1])[0] + 1
-    return tc[cut], np.zeros(cut.size)
+    cuts = np.nonzero(~driving[1:] & driving[:-1])[0] + 1
+    t_drive = tc[driving]
+    nxt = np.searchsorted(t_drive, tc[cuts], side="right")  # the next driving command after each cut
+    quiet = (nxt >= t_drive.size) | (t_drive[np.minimum(nxt, t_drive.size - 1)] > tc[cuts] + CUT_QUIET)
+    return tc[cuts[quiet]], np.zeros(int(quiet.sum()))
 
 
 def _apply_metrics(out: dict[str, float], requests: list[tuple], duration: float,
