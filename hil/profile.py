@@ -272,7 +272,8 @@ def _station(top: _Reader, ld: _Loader, allow_outside: bool, ctx: dict[str, Any]
     try:  # a foreign DBC gets the bench's own frames it lacks; an ID clash is refused here
         merge_bench_frames(ld.db(), RoleMap(dict(station.roles)), dbc) if dbc != DEFAULT_DBC else None
     except DbcError as exc:
-        raise st.err("dbc", str(exc).split(": ", 1)[-1], exc.expected) from None
+        text = str(exc).removeprefix(f"{exc.file}: ").removesuffix(f" (expected {exc.expected})")
+        raise st.err("dbc", text, exc.expected) from None
     st.finish()
     return station
 

@@ -333,7 +333,7 @@ def test_an_id_the_foreign_dbc_uses_is_refused_naming_both_messages(tmp_path):
         merge_bench_frames(load_dbc(tmp_path / "x.dbc"), RoleMap(), tmp_path / "x.dbc")
     err = load_error(epb_profile(tmp_path, dbc_text=text))
     assert err.key == "station.dbc" and "PLANT_Truth" in str(err) and "VCU_Odometer" in str(err)
-    assert "[roles.truth] present = false" in str(err)
+    assert str(err).count("expected") == 1 and "[roles.truth] present = false" in str(err)
 
 
 def test_the_merged_dbc_reads_back_with_every_frame():

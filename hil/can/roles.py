@@ -4,6 +4,12 @@ Code never names a CAN ID: it asks for a role ("command", "sensors", ...) and a
 field ("duty", "angle", ...); this map says which message and signal that is.
 The defaults map onto `dbc/brake_hil.dbc`; a user with a foreign ECU supplies
 their own DBC and map (profile `[roles]`), checked against the DBC at start.
+
+Only command, sensors and request are required: an ECU without a force sensor, a status
+frame, internals or the plant truth says `present = false` for the role, and nobody sends it
+or waits for it. A labelled field's values go through the role's value map, bench label =
+the ECU's own value (`[roles.request.values.mode] APPLY = "Close"`, `[roles.status.values.state]
+HOLD = 6`): one direction for what the bench sends and what it reads.
 """
 
 from __future__ import annotations
