@@ -407,7 +407,10 @@ def _check_request_labels(ld: _Loader, station: StationSection, requests: Sequen
         if f not in spec.signals:
             continue  # a field without a signal is not sent
         used = {table[getattr(q, f)] for q in (RequestStep(), *requests)}  # the bench's OFF before the first
-        sig = ld.db().get_message_by_name(spec.message).get_signal_by_name(spec.signals[f])
+        try:
+            sig = ld.db().get_message_by_name(spec.message).get_signal_by_name(spec.signals[f])
+        except KeyError:
+            return  # a role map the DBC does not fit: the codec says so, naming both, when the run starts
         dbc = {str(n) for n in (sig.choices or {}).values()}
         given = spec.values.get(f)
         for lab in sorted(used):

@@ -456,3 +456,11 @@ def test_the_virtual_ecu_and_plant_close_the_loop_on_epb_x7s_dbc(tmp_path):
         topics = r.topics()
     assert {"PLANT_Truth", "ECU_Internals", "ACT_Feedback", "VCU_PbRequest"} <= names
     assert topics.get("/plant/truth", 0) > 0 and topics.get("/ecu/internals", 0) > 0
+
+
+def test_a_profile_whose_role_map_does_not_fit_the_dbc_loads_and_fails_at_start(tmp_path):
+    """The bench's default roles on EPB-X7's DBC: no label check at load (no BENCH_BrakeRequest to check);
+    the codec refuses it when the run starts, naming the message and what the DBC has."""
+    p = load_profile(epb_profile(tmp_path, roles=""))
+    with pytest.raises(DbcError, match="needs message .ECU_MotorCommand., which the DBC does not define"):
+        FrameCodec(load_station_dbc(p.station.dbc, p.station.role_map()), p.station.role_map())
