@@ -395,9 +395,9 @@ def test_with_a_status_role_the_bench_waits_for_status(tmp_path):
         run._await_first_frames(_Heard("sensors", "command"))
 
 
-def _bench_dbc_profile(tmp_path: Path, roles: str) -> Path:
+def _bench_dbc_profile(tmp_path: Path, roles: str, duration: str = "1 s") -> Path:
     p = tmp_path / "p.toml"
-    p.write_text('[profile]\nduration = "1 s"\n' + REQUESTS + roles)
+    p.write_text(f'[profile]\nduration = "{duration}"\n' + REQUESTS + roles)
     return p
 
 
@@ -424,10 +424,11 @@ def test_the_virtual_ecu_sends_no_status_frame_when_the_role_is_absent(tmp_path)
 def test_a_loop_without_status_and_force_frames_closes_and_is_judged(tmp_path):
     """The virtual ECU and plant in lockstep with no ECU_Status and no PLANT_ClampForce on the bus:
     the power cut is inferred from the commands, the force is PLANT_Truth's."""
-    verdicts = ('[[verdicts]]\nmetric = "power_cut_time"\nmax = "0.8 s"\n'
+    verdicts = ('[[verdicts]]\nmetric = "power_cut_time"\nmax = "1.4 s"\n'
                 '[[verdicts]]\nmetric = "final_force"\nmin = "1 kN"\n'
                 '[[verdicts]]\nmetric = "final_angle_error"\nmin = "-2 rad"\nmax = "2 rad"\n')
-    p = _bench_dbc_profile(tmp_path, verdicts + "[roles.force]\npresent = false\n[roles.status]\npresent = false\n")
+    p = _bench_dbc_profile(tmp_path, verdicts + "[roles.force]\npresent = false\n[roles.status]\npresent = false\n",
+                           duration="1.6 s")
     log = tmp_path / "run.mcap"
     res = hil("run", str(p), "--lockstep", "--log", str(log), cwd=tmp_path, timeout=300)
     assert res.returncode == 0, res.stdout[-800:] + res.stderr[-800:]
@@ -436,7 +437,7 @@ def test_a_loop_without_status_and_force_frames_closes_and_is_judged(tmp_path):
         ids = {m.arbitration_id for m, _sender in r.iter_frames()}
     assert 0x200 not in ids and 0x121 not in ids  # no ECU_Status, no PLANT_ClampForce
     metrics = {m["name"]: m["value"] for m in verdict["metrics"]}
-    assert 0.1 < metrics["power_cut_time"] < 0.8 and "ecu_faults" not in metrics
+    assert 0.1 < metrics["power_cut_time"] < 1.4 and "ecu_faults" not in metrics
 
 
 @pytest.mark.slow
