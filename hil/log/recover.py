@@ -38,7 +38,7 @@ import struct
 import tempfile
 import zlib
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -427,119 +427,145 @@ class Found:
 
 def scan(buf: Any, *, messages: bool = True) -> Iterator[Found]:
     """Walk an MCAP file's bytes (which start with the magic) record by record; see the module doc."""
-    size = len(buf)
-    pos = len(MAGIC)
-    in_summary = False
+    yield from _Walk(buf, messages).records()
 
-    def lost(at: int, why: str, truncated: bool, quiet: bool = False) -> Iterator[Found]:
+
+class _Walk:
+    """The state of one `scan`: where the next record starts (-1: the walk is over), in the summary or not."""
+
+    def __init__(self, buf: Any, messages: bool):
+        self.buf, self.messages = buf, messages
+        self.size = len(buf)
+        self.pos = len(MAGIC)
+        self.in_summary = False
+
+    def records(self) -> Iterator[Found]:
+        buf, size = self.buf, self.size
+        while self.pos >= 0:
+            at = self.pos
+            if at >= size:
+                yield Found("end", at, "eof")
+                return
+            if size - at < _HEAD.size:
+                yield Found("problem", at, f"truncated: the file ends inside a record header at byte {at}")
+                yield Found("end", at, "truncated")
+                return
+            opcode, length = _HEAD.unpack_from(buf, at)
+            end = at + _HEAD.size + length
+            if opcode == Opcode.CHUNK and not self.in_summary:
+                yield from self._chunk(at)
+                continue
+            if end > size:
+                yield from self._lost(at, f"truncated: the file ends inside a {opcode_name(opcode)} record at byte "
+                                          f"{at} ({end - size} of its {length + _HEAD.size} bytes missing)", True)
+                continue
+            damage = yield from self._record(at, opcode, length, end)
+            if damage is None:
+                continue
+            yield from self._disguised(at, damage)
+            if self.pos == at:
+                yield from self._lost(at, f"corrupt: {damage} at byte {at}", False)
+
+    def _chunk(self, at: int) -> Iterator[Found]:
+        cs = scan_chunk(self.buf, at, messages=self.messages)
+        yield Found("chunk", at, cs)
+        if cs.next_pos is not None:
+            self.pos = cs.next_pos
+            return
+        truncated = cs.status == "truncated"
+        yield from self._lost(at, f"chunk at byte {at} {cs.status}: {cs.detail}", truncated, quiet=truncated)
+
+    def _record(self, at: int, opcode: int, length: int, end: int) -> Generator[Found, None, str | None]:
+        """A complete record that is not a data chunk: None when it is read (or skipped), else its damage."""
+        if opcode == Opcode.FOOTER:
+            return (yield from self._footer(at, length, end))
+        if opcode == Opcode.DATA_END:
+            if length != 4:
+                return f"a data-end record of {length} bytes"
+            yield Found("data_end", at, None, self.in_summary)
+            self.in_summary = True
+            self.pos = end
+            return None
+        if self.in_summary:
+            yield from self._summary_record(at, opcode, end)
+            return None
+        parser = _PARSERS.get(opcode)
+        if parser is not None:
+            return (yield from self._parsed(at, opcode, parser, end))
+        if opcode == Opcode.MESSAGE_INDEX:
+            if length >= 6 and (length - 6) % 16 == 0 and struct.unpack_from("<I", self.buf, at + 11)[0] == length - 6:
+                self.pos = end
+                return None
+            return "a message index record that does not parse"
+        if opcode in _KNOWN or opcode >= 0x80:  # an index in the data section, or a private record
+            yield from self._disguised(at, opcode_name(opcode))
+            if self.pos == at:
+                self.pos = end
+            return None
+        return f"unknown record opcode 0x{opcode:02X}"
+
+    def _footer(self, at: int, length: int, end: int) -> Generator[Found, None, str | None]:
+        if length != 20 or bytes(self.buf[end:end + len(MAGIC)]) != MAGIC:
+            return "a footer that is not at the end of the file"
+        yield Found("footer", at, None, self.in_summary)
+        if end + len(MAGIC) != self.size:
+            yield Found("problem", end, f"{self.size - end - len(MAGIC)} bytes after the end magic ignored")
+        yield Found("end", end, "footer")
+        self.pos = -1
+        return None
+
+    def _summary_record(self, at: int, opcode: int, end: int) -> Iterator[Found]:
+        """After the data end only schemas and channels are taken: the indexes and statistics are rebuilt."""
+        if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            try:
+                yield Found(Opcode(opcode).name.lower(), at, _PARSERS[opcode](_Cursor(self.buf, at + _HEAD.size, end)),
+                            True)
+            except _Corrupt as exc:
+                yield Found("problem", at, f"corrupt {opcode_name(opcode)} record in the summary at byte {at} ({exc}); "
+                                           f"skipped")
+        self.pos = end
+
+    def _parsed(self, at: int, opcode: int, parser: Any, end: int) -> Generator[Found, None, str | None]:
+        name = opcode_name(opcode)
+        if opcode == Opcode.MESSAGE:  # any bytes parse as a message: a chunk whose opcode flipped would too
+            yield from self._disguised(at, name)
+            if self.pos != at:
+                return None
+        try:
+            record = parser(_Cursor(self.buf, at + _HEAD.size, end))
+        except _BadCrc as exc:
+            yield Found("problem", at, f"corrupt {name} record at byte {at}: {exc}; skipped")
+            self.pos = end
+            return None
+        except _Corrupt as exc:
+            return f"a {name} record that does not parse ({exc})"
+        yield Found(Opcode(opcode).name.lower(), at, record)
+        self.pos = end
+        return None
+
+    def _lost(self, at: int, why: str, truncated: bool, quiet: bool = False) -> Iterator[Found]:
         """Damage at `at`: resume at the next verifiable record, or end the walk."""
-        nonlocal pos
-        q = resync(buf, at + 1)
+        q = resync(self.buf, at + 1)
         if q is None:
             if not quiet:
                 yield Found("problem", at, why + ("" if truncated else "; nothing readable after it"))
             yield Found("end", at, "truncated" if truncated else "corrupt")
-            pos = -1
+            self.pos = -1
             return
-        what = "chunk" if buf[q] == Opcode.CHUNK else "attachment"
+        what = "chunk" if self.buf[q] == Opcode.CHUNK else "attachment"
         yield Found("problem", at, f"{why}; skipped bytes {at}..{q - 1} ({q - at} bytes), resumed at the {what} "
                                    f"at byte {q}")
-        pos = q
+        self.pos = q
 
-    def disguised(at: int, name: str) -> Iterator[Found]:
+    def _disguised(self, at: int, name: str) -> Iterator[Found]:
         """A record that is not what its opcode says, but whose body is a chunk whose CRC checks."""
-        nonlocal pos
-        cs = scan_chunk(buf, at, messages=messages)
+        cs = scan_chunk(self.buf, at, messages=self.messages)
         if cs.status != "ok" or not cs.crc_checked or cs.next_pos is None:
             return
         yield Found("problem", at, f"the record at byte {at} has a damaged opcode ({name}); it is a chunk whose "
                                    f"CRC checks: read as one")
         yield Found("chunk", at, cs)
-        pos = cs.next_pos
-
-    while pos >= 0:
-        if pos >= size:
-            yield Found("end", pos, "eof")
-            return
-        if size - pos < _HEAD.size:
-            yield Found("problem", pos, f"truncated: the file ends inside a record header at byte {pos}")
-            yield Found("end", pos, "truncated")
-            return
-        at = pos
-        opcode, length = _HEAD.unpack_from(buf, pos)
-        end = pos + _HEAD.size + length
-        name = opcode_name(opcode)
-        if opcode == Opcode.CHUNK and not in_summary:
-            cs = scan_chunk(buf, pos, messages=messages)
-            yield Found("chunk", pos, cs)
-            if cs.next_pos is not None:
-                pos = cs.next_pos
-                continue
-            truncated = cs.status == "truncated"
-            yield from lost(pos, f"chunk at byte {pos} {cs.status}: {cs.detail}", truncated, quiet=truncated)
-            continue
-        if end > size:
-            yield from lost(pos, f"truncated: the file ends inside a {name} record at byte {pos} "
-                                 f"({end - size} of its {length + _HEAD.size} bytes missing)", True)
-            continue
-        damage = None  # why this record cannot be what its opcode says
-        parser = _PARSERS.get(opcode)
-        if opcode == Opcode.FOOTER:
-            if length == 20 and bytes(buf[end:end + len(MAGIC)]) == MAGIC:
-                yield Found("footer", pos, None, in_summary)
-                if end + len(MAGIC) != size:
-                    yield Found("problem", end, f"{size - end - len(MAGIC)} bytes after the end magic ignored")
-                yield Found("end", end, "footer")
-                return
-            damage = "a footer that is not at the end of the file"
-        elif opcode == Opcode.DATA_END:
-            if length == 4:
-                yield Found("data_end", pos, None, in_summary)
-                in_summary = True
-                pos = end
-                continue
-            damage = f"a data-end record of {length} bytes"
-        elif in_summary:
-            if opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
-                try:
-                    yield Found(Opcode(opcode).name.lower(), pos, parser(_Cursor(buf, pos + _HEAD.size, end)), True)
-                except _Corrupt as exc:
-                    yield Found("problem", pos, f"corrupt {name} record in the summary at byte {pos} ({exc}); "
-                                                f"skipped")
-            pos = end  # the summary's indexes and statistics are rebuilt, not read
-            continue
-        elif parser is not None:
-            if opcode == Opcode.MESSAGE:  # any bytes parse as a message: a chunk whose opcode flipped would too
-                yield from disguised(pos, name)
-                if pos != at:
-                    continue
-            try:
-                record = parser(_Cursor(buf, pos + _HEAD.size, end))
-            except _BadCrc as exc:
-                yield Found("problem", pos, f"corrupt {name} record at byte {pos}: {exc}; skipped")
-                pos = end
-                continue
-            except _Corrupt as exc:
-                damage = f"a {name} record that does not parse ({exc})"
-            else:
-                yield Found(Opcode(opcode).name.lower(), pos, record)
-                pos = end
-                continue
-        elif opcode == Opcode.MESSAGE_INDEX:
-            if length >= 6 and (length - 6) % 16 == 0 and struct.unpack_from("<I", buf, pos + 11)[0] == length - 6:
-                pos = end
-                continue
-            damage = "a message index record that does not parse"
-        elif opcode in _KNOWN or opcode >= 0x80:  # an index in the data section, or a private record
-            yield from disguised(pos, name)
-            if pos == at:
-                pos = end
-            continue
-        else:
-            damage = f"unknown record opcode 0x{opcode:02X}"
-        yield from disguised(pos, damage)
-        if pos == at:
-            yield from lost(pos, f"corrupt: {damage} at byte {pos}", False)
+        self.pos = cs.next_pos
 
 
 #: files up to this size are read into memory; larger ones are mapped (a mapped file that
@@ -707,6 +733,21 @@ def _write(buf: Any, stream: Any, header: Header, schemas: dict[int, Schema], ch
                     repeat_channels=True, repeat_schemas=True, use_statistics=True, use_summary_offsets=True,
                     enable_crcs=True)
     writer.start(profile=header.profile, library=header.library)
+    copy = _Copy(writer, channels, _register(writer, schemas, channels, rec), rec)
+    for found in scan(buf):
+        if not found.summary:
+            copy.take(found, buf, keep_corrupt)
+    copy.close()
+    if not rec.source_complete:
+        rec.problems.insert(0, "the source has no footer (its writer did not finish, or the file was cut): "
+                               "summary and indexes rebuilt")
+    writer.add_metadata(RECOVER_METADATA, _recover_metadata(rec, len(buf), keep_corrupt))
+    writer.finish()
+
+
+def _register(writer: Writer, schemas: dict[int, Schema], channels: dict[int, Channel],
+              rec: Recovery) -> dict[int, int]:
+    """Register the schemas and channels found; the new id of each old channel id."""
     schema_ids = {0: 0}
     for sid in sorted(schemas):
         s = schemas[sid]
@@ -722,70 +763,83 @@ def _write(buf: Any, stream: Any, header: Header, schemas: dict[int, Schema], ch
     if lost_schemas:
         rec.problems.append(f"the schema of {', '.join(sorted(lost_schemas))} is lost: written without one")
     rec.schemas, rec.channels = len(schemas), len(channels)
-    orphans: Counter[int] = Counter()
-    first = last = None
+    return channel_ids
 
-    def put(message: Message) -> None:
-        nonlocal first, last
-        new_id = channel_ids.get(message.channel_id)
-        if new_id is None:
-            orphans[message.channel_id] += 1
-            return
-        writer.add_message(channel_id=new_id, log_time=message.log_time, data=message.data,
-                           publish_time=message.publish_time, sequence=message.sequence)
-        rec.messages += 1
-        rec.topics[channels[message.channel_id].topic] += 1
-        first = message.log_time if first is None else min(first, message.log_time)
-        last = message.log_time if last is None else max(last, message.log_time)
 
-    for found in scan(buf):
-        kind, record = found.kind, found.record
-        if found.summary:
-            continue
+class _Copy:
+    """Writes what the second walk finds, counting it in the Recovery; messages on a lost channel are orphans."""
+
+    def __init__(self, writer: Writer, channels: dict[int, Channel], channel_ids: dict[int, int], rec: Recovery):
+        self.writer, self.channels, self.channel_ids, self.rec = writer, channels, channel_ids, rec
+        self.orphans: Counter[int] = Counter()
+        self.first: int | None = None
+        self.last: int | None = None
+
+    def take(self, found: Found, buf: Any, keep_corrupt: bool) -> None:
+        kind, record, rec = found.kind, found.record, self.rec
         if kind == "message":
-            put(record)
+            self.put(record)
         elif kind == "metadata":
-            writer.add_metadata(record.name, dict(record.metadata))
+            self.writer.add_metadata(record.name, dict(record.metadata))
             rec.metadata += 1
         elif kind == "attachment":
-            writer.add_attachment(create_time=record.create_time, log_time=record.log_time, name=record.name,
-                                  media_type=record.media_type, data=record.data)
+            self.writer.add_attachment(create_time=record.create_time, log_time=record.log_time, name=record.name,
+                                       media_type=record.media_type, data=record.data)
             rec.attachments += 1
         elif kind == "chunk":
-            cs: ChunkScan = record
-            if cs.status == "ok":
-                rec.chunks += 1
-                if cs.detail:  # read, but a field of it was damaged
-                    rec.problems.append(f"chunk at byte {cs.offset}: {cs.detail}; read (its CRC checks)")
-            elif cs.status == "truncated":
-                rec.chunks_truncated += 1
-                rec.problems.append(f"chunk at byte {cs.offset} truncated ({cs.detail}): {cs.messages} messages "
-                                    f"recovered of it" + (f", {_span(cs)}" if cs.messages else ""))
-            else:
-                rec.chunks_skipped += 1
-                kept = keep_corrupt and cs.status == "corrupt" and cs.compression == ""
-                if kept:
-                    cs = _unverified_messages(buf, cs)
-                rec.problems.append(f"chunk at byte {cs.offset} {cs.status} ({cs.detail}): "
-                                    + (f"{cs.messages} unverified messages kept (--keep-corrupt)" if kept
-                                       else f"skipped, {cs.messages} messages lost"))
-                if not kept:
-                    rec.messages_dropped += cs.messages
-                    continue
-            for r in cs.records:
-                if isinstance(r, Message):
-                    put(r)
-    for cid, n in sorted(orphans.items()):
-        rec.problems.append(f"{n} messages on channel id {cid}, whose channel record is lost: dropped")
-        rec.messages_dropped += n
-    if first is not None:
-        rec.time_range = (first, last)
-    if not rec.source_complete:
-        rec.problems.insert(0, "the source has no footer (its writer did not finish, or the file was cut): "
-                               "summary and indexes rebuilt")
-    writer.add_metadata(RECOVER_METADATA, {
+            self.chunk(record, buf, keep_corrupt)
+
+    def chunk(self, cs: ChunkScan, buf: Any, keep_corrupt: bool) -> None:
+        rec = self.rec
+        if cs.status == "ok":
+            rec.chunks += 1
+            if cs.detail:  # read, but a field of it was damaged
+                rec.problems.append(f"chunk at byte {cs.offset}: {cs.detail}; read (its CRC checks)")
+        elif cs.status == "truncated":
+            rec.chunks_truncated += 1
+            rec.problems.append(f"chunk at byte {cs.offset} truncated ({cs.detail}): {cs.messages} messages "
+                                f"recovered of it" + (f", {_span(cs)}" if cs.messages else ""))
+        else:
+            rec.chunks_skipped += 1
+            kept = keep_corrupt and cs.status == "corrupt" and cs.compression == ""
+            if kept:
+                cs = _unverified_messages(buf, cs)
+            rec.problems.append(f"chunk at byte {cs.offset} {cs.status} ({cs.detail}): "
+                                + (f"{cs.messages} unverified messages kept (--keep-corrupt)" if kept
+                                   else f"skipped, {cs.messages} messages lost"))
+            if not kept:
+                rec.messages_dropped += cs.messages
+                return
+        for r in cs.records:
+            if isinstance(r, Message):
+                self.put(r)
+
+    def put(self, message: Message) -> None:
+        new_id = self.channel_ids.get(message.channel_id)
+        if new_id is None:
+            self.orphans[message.channel_id] += 1
+            return
+        self.writer.add_message(channel_id=new_id, log_time=message.log_time, data=message.data,
+                                publish_time=message.publish_time, sequence=message.sequence)
+        self.rec.messages += 1
+        self.rec.topics[self.channels[message.channel_id].topic] += 1
+        self.first = message.log_time if self.first is None else min(self.first, message.log_time)
+        self.last = message.log_time if self.last is None else max(self.last, message.log_time)
+
+    def close(self) -> None:
+        """Name the orphans; the time range of what was written."""
+        for cid, n in sorted(self.orphans.items()):
+            self.rec.problems.append(f"{n} messages on channel id {cid}, whose channel record is lost: dropped")
+            self.rec.messages_dropped += n
+        if self.first is not None:
+            self.rec.time_range = (self.first, self.last)
+
+
+def _recover_metadata(rec: Recovery, source_size: int, keep_corrupt: bool) -> dict[str, str]:
+    """The `hil.log.recover` record: what was recovered and what was lost."""
+    return {
         "source": str(rec.source),
-        "source_size": str(len(buf)),
+        "source_size": str(source_size),
         "source_complete": str(rec.source_complete).lower(),
         "recovered_by": f"hil {HIL_VERSION} (hil log recover)",
         "recovered_at": datetime.now(timezone.utc).isoformat(),
@@ -796,8 +850,7 @@ def _write(buf: Any, stream: Any, header: Header, schemas: dict[int, Schema], ch
         "chunks_skipped": str(rec.chunks_skipped),
         "keep_corrupt": str(keep_corrupt).lower(),
         "problems": json.dumps(rec.problems),
-    })
-    writer.finish()
+    }
 
 
 def _unverified_messages(buf: Any, cs: ChunkScan) -> ChunkScan:
