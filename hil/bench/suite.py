@@ -83,6 +83,7 @@ from rich.progress import (
 from rich.table import Table
 
 from hil.affinity import plan
+from hil.can.embedded import start_embedded_bus_process
 from hil.errors import (
     EXIT_BENCH,
     EXIT_FAIL,
@@ -92,6 +93,7 @@ from hil.errors import (
     LogError,
     ProfileError,
 )
+from hil.log.reader import RunLogReader
 from hil.overrides import parse_override
 from hil.profile import load_profile
 from hil.toml_in import key_line, read_toml
@@ -186,6 +188,13 @@ class _SuiteReader:
         raise self.err(key, f"got {type(v).__name__} {v!r}", "a number, a string (e.g. \"450 rad\"), true/false "
                        "or a list of them")
 
+    def array(self, data: dict, key: str) -> list[Any]:
+        """The array of tables `key` ([[cases]], [[grids]]); none: empty."""
+        raw = data.get(key, [])
+        if not isinstance(raw, list):
+            raise self.err(key, "must be an array of tables", f"[[{key}]] entries")
+        return raw
+
     def profiles(self, obj: dict, key: str) -> list[Path]:
         raw = obj.get("profile")
         items = raw if isinstance(raw, list) and raw else [raw]
@@ -213,56 +222,81 @@ def load_suite(path: str | Path, extra: Sequence[str] = (), *, check: bool = Tru
     name = r.string(head, "suite", "name", path.stem)
     description = r.string(head, "suite", "description", "")
     common = [f"{k}={value_text(v)}" for k, v in r.overrides(head, "suite").items()]
-    extra = list(extra)
+    found = _Cases(r, common, list(extra))
+    found.cases_of(r.array(data, "cases"))
+    found.grids_of(r.array(data, "grids"))
+    if not found.cases:
+        raise r.err("cases", "the suite has no cases", "[[cases]] and/or [[grids]] entries")
+    if not check:
+        return Suite(name=name, path=path, description=description, cases=tuple(c for c, _ in found.cases))
+    return Suite(name=name, path=path, description=description, cases=_checked(found.cases, path))
 
-    cases: list[tuple[Case, str]] = []  # (case, where it came from, for messages)
-    names: dict[str, str] = {}
 
-    def add(case_name: str | None, base: str, profile: Path, params: dict[str, Any], where: str) -> None:
+class _Cases:
+    """The cases of a suite file in order, each with where it came from (for messages), names unique."""
+
+    def __init__(self, r: _SuiteReader, common: list[str], extra: list[str]):
+        self.r, self.common, self.extra = r, common, extra
+        self.cases: list[tuple[Case, str]] = []
+        self.names: dict[str, str] = {}  # case name -> where it came from
+
+    def add(self, case_name: str | None, base: str, profile: Path, params: dict[str, Any], where: str) -> None:
         if case_name is None:
             case_name, n = base, 1
-            while case_name in names:
+            while case_name in self.names:
                 n += 1
                 case_name = f"{base}-{n}"
-        elif case_name in names:
-            raise r.err(where.split(" ")[0] + ".name", f"case name {case_name!r} is taken by {names[case_name]}",
-                        "a name unique in the suite")
-        names[case_name] = where
-        overrides = (*common, *(f"{k}={value_text(v)}" for k, v in params.items()), *extra)
-        cases.append((Case(name=case_name, profile=profile, params={k: _param(v) for k, v in params.items()},
-                           overrides=overrides), where))
+        elif case_name in self.names:
+            raise self.r.err(where.split(" ")[0] + ".name", f"case name {case_name!r} is taken by "
+                             f"{self.names[case_name]}", "a name unique in the suite")
+        self.names[case_name] = where
+        overrides = (*self.common, *(f"{k}={value_text(v)}" for k, v in params.items()), *self.extra)
+        self.cases.append((Case(name=case_name, profile=profile, params={k: _param(v) for k, v in params.items()},
+                                overrides=overrides), where))
 
-    def label(prefix: str, values: dict[str, Any], short: dict[str, str]) -> str:
-        return "-".join([prefix, *(f"{short[k]}={_slug(v)}" for k, v in values.items())])
-
-    def name_of(obj: dict, key: str) -> str | None:
+    def name_of(self, obj: dict, key: str) -> str | None:
         v = obj.get("name")
         if v is not None and (not isinstance(v, str) or not _NAME.match(v)):
-            raise r.err(f"{key}.name", f"got {v!r}", "a file name: letters, digits and . _ + = - (no spaces)")
+            raise self.r.err(f"{key}.name", f"got {v!r}", "a file name: letters, digits and . _ + = - (no spaces)")
         return v
 
-    raw_cases = data.get("cases", [])
-    if not isinstance(raw_cases, list):
-        raise r.err("cases", "must be an array of tables", "[[cases]] entries")
-    for i, c in enumerate(raw_cases):
-        key = f"cases[{i}]"
-        r.table(c, key, ("profile", "name", "set"))
-        if isinstance(c.get("profile"), list):
-            raise r.err(f"{key}.profile", "a case runs one profile", "a path (for several profiles use [[grids]])")
-        (profile,) = r.profiles(c, key)
-        case_name = name_of(c, key)
-        sets = r.overrides(c, key)
-        add(case_name, label(_profile_stem(profile), sets, _short_keys(sets)), profile, sets, key)
+    def cases_of(self, raw_cases: list[Any]) -> None:
+        """[[cases]]: one case each."""
+        r = self.r
+        for i, c in enumerate(raw_cases):
+            key = f"cases[{i}]"
+            r.table(c, key, ("profile", "name", "set"))
+            if isinstance(c.get("profile"), list):
+                raise r.err(f"{key}.profile", "a case runs one profile", "a path (for several profiles use [[grids]])")
+            (profile,) = r.profiles(c, key)
+            case_name = self.name_of(c, key)
+            sets = r.overrides(c, key)
+            self.add(case_name, _label(_profile_stem(profile), sets, _short_keys(sets)), profile, sets, key)
 
-    raw_grids = data.get("grids", [])
-    if not isinstance(raw_grids, list):
-        raise r.err("grids", "must be an array of tables", "[[grids]] entries")
-    for j, g in enumerate(raw_grids):
-        key = f"grids[{j}]"
-        r.table(g, key, ("profile", "name", "set", "axes"))
-        profiles = r.profiles(g, key)
-        prefix = name_of(g, key)
-        sets = r.overrides(g, key)
+    def grids_of(self, raw_grids: list[Any]) -> None:
+        """[[grids]]: the product of each grid's axes, for each of its profiles."""
+        r = self.r
+        for j, g in enumerate(raw_grids):
+            key = f"grids[{j}]"
+            r.table(g, key, ("profile", "name", "set", "axes"))
+            profiles = r.profiles(g, key)
+            prefix = self.name_of(g, key)
+            sets = r.overrides(g, key)
+            axes = self._axes(g, key, sets)
+            short = _short_keys({**sets, **axes})
+            for profile in profiles:
+                # a named grid: <name>[-<profile>]-<axes>; unnamed: <profile>-<its set values>-<axes>
+                if prefix is None:
+                    head = _label(_profile_stem(profile), sets, short)
+                else:
+                    head = f"{prefix}-{_profile_stem(profile)}" if len(profiles) > 1 else prefix
+                for combo in itertools.product(*axes.values()):
+                    point = dict(zip(axes, combo))
+                    where = f"{key} ({', '.join(f'{k}={value_text(v)}' for k, v in point.items())})"
+                    self.add(None, _label(head, point, short), profile, {**sets, **point}, where)
+
+    def _axes(self, g: dict, key: str, sets: dict[str, Any]) -> dict[str, Any]:
+        r = self.r
         raw_axes = g.get("axes", {})
         axes = r.table(raw_axes, f"{key}.axes", tuple(raw_axes) if isinstance(raw_axes, dict) else ())
         for k, values in axes.items():
@@ -272,22 +306,15 @@ def load_suite(path: str | Path, extra: Sequence[str] = (), *, check: bool = Tru
                 r.value(v, f"{key}.axes.{k}")
             if k in sets:
                 raise r.err(f"{key}.axes.{k}", "the key is also in the grid's set", "each key in set or in axes")
-        short = _short_keys({**sets, **axes})
-        for profile in profiles:
-            # a named grid: <name>[-<profile>]-<axes>; unnamed: <profile>-<its set values>-<axes>
-            if prefix is None:
-                head = label(_profile_stem(profile), sets, short)
-            else:
-                head = f"{prefix}-{_profile_stem(profile)}" if len(profiles) > 1 else prefix
-            for combo in itertools.product(*axes.values()):
-                point = dict(zip(axes, combo))
-                where = f"{key} ({', '.join(f'{k}={value_text(v)}' for k, v in point.items())})"
-                add(None, label(head, point, short), profile, {**sets, **point}, where)
+        return axes
 
-    if not cases:
-        raise r.err("cases", "the suite has no cases", "[[cases]] and/or [[grids]] entries")
-    if not check:
-        return Suite(name=name, path=path, description=description, cases=tuple(c for c, _ in cases))
+
+def _label(prefix: str, values: dict[str, Any], short: dict[str, str]) -> str:
+    return "-".join([prefix, *(f"{short[k]}={_slug(v)}" for k, v in values.items())])
+
+
+def _checked(cases: list[tuple[Case, str]], path: Path) -> tuple[Case, ...]:
+    """Each case with its profile loaded with its overrides; SuiteError naming the first that does not load."""
     checked, problems = [], []
     for case, where in cases:
         try:
@@ -300,7 +327,7 @@ def load_suite(path: str | Path, extra: Sequence[str] = (), *, check: bool = Tru
     if problems:
         more = f" (and {len(problems) - 1} more cases that do not load)" if len(problems) > 1 else ""
         raise SuiteError(problems[0] + more, file=str(path))
-    return Suite(name=name, path=path, description=description, cases=tuple(checked))
+    return tuple(checked)
 
 
 def _profile_stem(profile: Path) -> str:
@@ -357,8 +384,6 @@ def _json_safe(obj: Any) -> Any:
 
 def read_verdict(log: Path) -> tuple[dict[str, Any] | None, str | None]:
     """The last /bench/verdict record of a run log, or (None, why not)."""
-    from hil.log.reader import RunLogReader
-
     if not log.exists():
         return None, "no log was written"
     try:
@@ -584,8 +609,6 @@ class SuiteRun:
                 stale.unlink()
         bus, bus_argv = None, list(self.o.bus_argv)
         if self.o.own_buses:
-            from hil.can.embedded import start_embedded_bus_process
-
             bus = start_embedded_bus_process()
             bus_argv = bus.spec.to_argv()
         env = dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="120")
