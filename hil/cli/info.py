@@ -40,83 +40,92 @@ def run(args: argparse.Namespace, console: Console | None = None) -> int:
         verdict = None
         for _, obj in log.iter_json(VERDICT_TOPIC):
             verdict = obj  # the last one counts
-        size = log.path.stat().st_size
-
-        head = Table.grid(padding=(0, 2))
-        head.add_column(style="bold", no_wrap=True)
-        head.add_column(overflow="fold")
-        head.add_row("File", f"{log.path} ({_size(size)})")
-        if log.complete:
-            head.add_row("Status", "[green]complete[/green] (summary and index present)")
-        else:
-            head.add_row("Status", "[yellow]recovered[/yellow]: not finished, read by scanning")
-        if sum(topics.values()):
-            head.add_row("Duration", f"{duration_s:.3f} s")
-            head.add_row("Start", _when(start))
-            head.add_row("End", _when(end))
-        else:
-            head.add_row("Duration", "- (no messages)")
-        if log.profile:
-            head.add_row("MCAP profile", log.profile)
-        head.add_row("Writer", log.library or "-")
-        metadata = log.metadata
-        stats = metadata.get("hil.log.stats")
-        if stats:
-            head.add_row("Frames", f"{stats.get('frames', '?')} logged, "
-                                   f"{stats.get('undecodable', '?')} not decodable with the DBC")
-        console.print(head)
-
-        hil = metadata.get("hil")
-        console.print()
-        if hil is None:
-            console.print("[bold]Metadata 'hil'[/bold]: none")
-        else:
-            console.print("[bold]Metadata 'hil'[/bold]")
-            table = Table.grid(padding=(0, 2))
-            table.add_column(style="bold", no_wrap=True)
-            table.add_column(overflow="fold")
-            for key in sorted(hil, key=_key_order):
-                table.add_row(f"  {key}", hil[key])
-            console.print(table)
-        others = sorted(k for k in metadata if k not in ("hil", "hil.log", "hil.log.stats"))
-        if others:
-            console.print(f"[bold]Other metadata records[/bold]: {', '.join(others)}", markup=True)
-        console.print()
-
-        attachments = log.attachments
-        if attachments:
-            table = Table(title="attachments", title_justify="left")
-            table.add_column("name")
-            table.add_column("type")
-            table.add_column("size", justify="right")
-            for name, media_type, data in attachments:
-                table.add_row(name, media_type, _size(len(data)))
-            console.print(table)
-        else:
-            console.print("[bold]Attachments[/bold]: none")
-
-        table = Table(title="topics", title_justify="left")
-        table.add_column("topic")
-        table.add_column("messages", justify="right")
-        table.add_column("rate", justify="right")
-        for topic in sorted(topics):
-            count = topics[topic]
-            rate = f"{count / duration_s:.1f} Hz" if duration_s > 0 and count > 1 else "-"
-            table.add_row(topic, str(count), rate)
-        console.print(table)
-
+        console.print(_head(log, topics, start, end))
+        _print_metadata(console, log.metadata)
+        _print_attachments(console, log.attachments)
+        console.print(_topics(topics, duration_s))
         if verdict is not None:
             _print_verdict(console, verdict)
         elif VERDICT_TOPIC in topics:
             console.print("[bold]Verdict[/bold]: none readable")
         else:
             console.print("[bold]Verdict[/bold]: none logged")
-
         if log.problems:
             console.print("[bold yellow]Problems[/bold yellow]")
             for problem in log.problems:
                 console.print(f"  - {problem}", markup=False)
     return 0
+
+
+def _head(log: RunLogReader, topics: dict[str, int], start: int, end: int) -> Table:
+    """File, status, duration, writer and frame counts."""
+    head = Table.grid(padding=(0, 2))
+    head.add_column(style="bold", no_wrap=True)
+    head.add_column(overflow="fold")
+    head.add_row("File", f"{log.path} ({_size(log.path.stat().st_size)})")
+    if log.complete:
+        head.add_row("Status", "[green]complete[/green] (summary and index present)")
+    else:
+        head.add_row("Status", "[yellow]recovered[/yellow]: not finished, read by scanning")
+    if sum(topics.values()):
+        head.add_row("Duration", f"{(end - start) / 1e9:.3f} s")
+        head.add_row("Start", _when(start))
+        head.add_row("End", _when(end))
+    else:
+        head.add_row("Duration", "- (no messages)")
+    if log.profile:
+        head.add_row("MCAP profile", log.profile)
+    head.add_row("Writer", log.library or "-")
+    stats = log.metadata.get("hil.log.stats")
+    if stats:
+        head.add_row("Frames", f"{stats.get('frames', '?')} logged, "
+                               f"{stats.get('undecodable', '?')} not decodable with the DBC")
+    return head
+
+
+def _print_metadata(console: Console, metadata: dict[str, dict[str, str]]) -> None:
+    """The `hil` metadata record key by key, and the names of the others."""
+    hil = metadata.get("hil")
+    console.print()
+    if hil is None:
+        console.print("[bold]Metadata 'hil'[/bold]: none")
+    else:
+        console.print("[bold]Metadata 'hil'[/bold]")
+        table = Table.grid(padding=(0, 2))
+        table.add_column(style="bold", no_wrap=True)
+        table.add_column(overflow="fold")
+        for key in sorted(hil, key=_key_order):
+            table.add_row(f"  {key}", hil[key])
+        console.print(table)
+    others = sorted(k for k in metadata if k not in ("hil", "hil.log", "hil.log.stats"))
+    if others:
+        console.print(f"[bold]Other metadata records[/bold]: {', '.join(others)}", markup=True)
+    console.print()
+
+
+def _print_attachments(console: Console, attachments: list[tuple[str, str, bytes]]) -> None:
+    if not attachments:
+        console.print("[bold]Attachments[/bold]: none")
+        return
+    table = Table(title="attachments", title_justify="left")
+    table.add_column("name")
+    table.add_column("type")
+    table.add_column("size", justify="right")
+    for name, media_type, data in attachments:
+        table.add_row(name, media_type, _size(len(data)))
+    console.print(table)
+
+
+def _topics(topics: dict[str, int], duration_s: float) -> Table:
+    table = Table(title="topics", title_justify="left")
+    table.add_column("topic")
+    table.add_column("messages", justify="right")
+    table.add_column("rate", justify="right")
+    for topic in sorted(topics):
+        count = topics[topic]
+        rate = f"{count / duration_s:.1f} Hz" if duration_s > 0 and count > 1 else "-"
+        table.add_row(topic, str(count), rate)
+    return table
 
 
 def _print_verdict(console: Console, verdict: dict[str, Any]) -> None:
