@@ -183,7 +183,7 @@ def test_hil_run_with_a_bad_override_exits_2_before_starting_anything(tmp_path, 
 
 
 def test_replay_check_reads_the_overrides_from_the_log_metadata(tmp_path):
-    from ecu_sim.replay_check import _logged_overrides
+    from hil.bench.logged_run import logged_overrides as _logged_overrides
     from hil.errors import LogError
 
     assert _logged_overrides({"overrides": '["controller=np", "request.target=300"]'}, tmp_path) == \
