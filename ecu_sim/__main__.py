@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import sys
 
+from ecu_sim.ecu import EcuProcess
+from hil.endpoint_main import run_endpoint
+
 
 def main(argv: list[str] | None = None) -> int:
-    from ecu_sim.ecu import EcuProcess
-    from hil.endpoint_main import run_endpoint
-
     return run_endpoint("ecu", "python -m ecu_sim", __doc__, EcuProcess, section="ecu", argv=argv)
 
 

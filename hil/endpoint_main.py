@@ -19,6 +19,13 @@ import threading
 from collections.abc import Callable
 from typing import Any, Protocol
 
+import can
+
+try:
+    from can_remote.websocket import WebsocketClosed
+except ImportError:  # pragma: no cover - python-can-remote is a dependency, but not every bus needs it
+    WebsocketClosed = None
+
 from hil.can.bus import add_bus_arguments, bus_spec_from_args, default_bus_spec, open_bus
 from hil.can.codec import FrameCodec, load_dbc
 from hil.errors import EXIT_BENCH, HilError
@@ -101,14 +108,8 @@ def _ignore_stop_signals() -> None:
 
 def _bus_errors() -> tuple[type[BaseException], ...]:
     """What a bus raises when it goes away: python-can's errors, OS errors, python-can-remote's close."""
-    import can
-
     errors: list[type[BaseException]] = [can.CanError, OSError]
-    try:
-        from can_remote.websocket import WebsocketClosed
-    except ImportError:  # pragma: no cover - python-can-remote is a dependency, but not every bus needs it
-        pass
-    else:
+    if WebsocketClosed is not None:
         errors.append(WebsocketClosed)
     return tuple(errors)
 
@@ -134,8 +135,6 @@ def close_bus(bus: Any, timeout: float = 2.0) -> bool:
     threading.Thread(target=shutdown, name="bus-shutdown", daemon=True).start()
     ok = done.wait(timeout) and not failed
     if not ok:  # mark it shut down all the same, or python-can tries again (and fails again) at exit
-        import can
-
         if isinstance(bus, can.BusABC):
             can.BusABC.shutdown(bus)
     return ok

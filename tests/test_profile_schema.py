@@ -106,9 +106,10 @@ def test_declared_limits_are_enforced(tmp_path, item, says):
 
 def test_plant_and_ecu_import_no_profile_loader():
     """hil/plant and ecu_sim get their sections from hil.sections; the loader sits above them (their
-    entry, hil/endpoint_main.py, loads the profile and hands each its section)."""
-    code = ("import sys, hil.sections, hil.plant.process, hil.plant.__main__, ecu_sim.core, ecu_sim.ecu, "
-            "ecu_sim.__main__, hil.lockstep;"
+    entries, `python -m hil.plant` and `python -m ecu_sim`, load the profile through hil/endpoint_main.py
+    and hand each its section: a package's __main__ is a program, not a part of the library)."""
+    code = ("import sys, hil.sections, hil.plant, hil.plant.process, ecu_sim, ecu_sim.core, ecu_sim.ecu, "
+            "hil.lockstep;"
             "bad = [m for m in ('hil.profile', 'hil.overrides', 'hil.toml_in') if m in sys.modules];"
             "print(bad); sys.exit(1 if bad else 0)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

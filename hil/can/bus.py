@@ -29,6 +29,7 @@ import can
 import can.cli
 import can.util
 
+from hil.can.remote import BufferedRemoteBus
 from hil.errors import BusError, BusNotFoundError, InputError
 
 DEFAULT_VCAN = "vcan0"
@@ -304,8 +305,6 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
     channel = can.util.cast_from_string(spec.channel)
     try:
         if spec.interface == "remote":  # python-can-remote's protocol, buffered (hil.can.remote)
-            from hil.can.remote import BufferedRemoteBus
-
             bus = BufferedRemoteBus(str(spec.channel), receive_own_messages=receive_own_messages, **config)
         else:
             bus = can.Bus(interface=spec.interface, channel=channel, ignore_config=True,

@@ -37,6 +37,7 @@ import can
 
 from hil.can.remote import batch
 from hil.errors import HilTimeout, InputError, LogError
+from hil.log.reader import RunLogReader
 
 SENDERS = ("ecu", "plant", "bench")
 #: the hybrid clock spins the last 0.1 ms before a deadline (a sleep wakes ~50-60 µs late on Linux).
@@ -222,8 +223,6 @@ def replay_log(log_path: str | os.PathLike[str], bus: can.BusABC, *, speed: floa
                loop: bool = False, max_passes: int | None = None, player: Player | None = None) -> ReplayStats:
     """Replay a run log's frames onto `bus`; a truncated log replays what is readable
     and its `problems` say what was not (LogError only for a file that is not MCAP at all)."""
-    from hil.log.reader import RunLogReader
-
     keep = None if senders is None else frozenset(senders)
     with RunLogReader(log_path) as reader:
         p = player or Player(bus, loop=loop, max_passes=max_passes)

@@ -49,7 +49,7 @@ from typing import Any
 import can
 import cantools
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, IndexType, Writer
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
 from hil import __version__ as HIL_VERSION
 from hil.can.codec import compile_signals, compile_signals_json
@@ -537,8 +537,6 @@ class RunLogWriter:
 
 
 def _mcap_library() -> str:
-    from mcap.writer import LIBRARY_IDENTIFIER
-
     return LIBRARY_IDENTIFIER
 
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import sys
 
+from hil.endpoint_main import run_endpoint
+from hil.plant.process import PlantProcess
+
 
 def main(argv: list[str] | None = None) -> int:
-    from hil.endpoint_main import run_endpoint
-    from hil.plant.process import PlantProcess
-
     return run_endpoint("plant", "python -m hil.plant", __doc__, PlantProcess, section="plant",
                         ready_fields=lambda s: {"actuator": s.actuator}, argv=argv)
 
