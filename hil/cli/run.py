@@ -9,14 +9,15 @@ from rich.console import Console
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from hil.bench.endpoints import INTERNAL, KINDS
     from hil.can.bus import add_bus_arguments
 
     p = subparsers.add_parser("run", help="run a bench profile", description=__doc__)
     p.add_argument("profile", type=Path, help="bench profile (TOML), e.g. bench_profiles/iepb_smc_492.toml")
     p.add_argument("--out", type=Path, default=Path("runs"), help="folder for the MCAP log (default: runs/)")
-    p.add_argument("--ecu", choices=("internal", "external"), default="internal",
+    p.add_argument("--ecu", choices=KINDS, default=INTERNAL,
                    help="internal: start the virtual ECU; external: a real ECU is on the bus")
-    p.add_argument("--plant", choices=("internal", "external"), default="internal",
+    p.add_argument("--plant", choices=KINDS, default=INTERNAL,
                    help="internal: start the plant emulator; external: a real actuator rig is on the bus")
     p.add_argument("--e2e", choices=("on", "off"), default=None,
                    help="off: no alive counters or CRCs generated or checked (an ECU that has none); "
