@@ -4,12 +4,15 @@
 - hil/ never imports ecu_sim (the virtual ECU sits on top of the bench's low modules).
 - No function-local import of a project module: a local import hides an import cycle
   or an upward import; only optional heavy third-party libraries (ALLOWED_LOCAL) are
-  imported late, to keep start-up light when they are not needed (the standard
-  library is not counted).
-
-Where other parts of the code still break a rule, the full rule is a strict xfail (it
-fails once they are fixed, so the mark is removed) and a ratchet test next to it fails
-on any new offender.
+  imported late, to keep start-up light when they are not needed, and the modules whose
+  start-up is what a user waits for import their machinery late on purpose
+  (LATE_IMPORTERS: the CLI's subcommands, the pytest plugin). The standard library is not
+  counted.
+- A program entry (a package's `__main__`, and ENTRIES) is not a part of the library it
+  runs: it sits above its package in the import graph, so it may import what loads the
+  package (hil/endpoint_main.py loads the profile, which imports the plant registry).
+- The plant's and the virtual ECU's libraries import no profile loader (they get their
+  sections; their entries load the profile).
 """
 
 from __future__ import annotations
@@ -33,20 +36,27 @@ ALLOWED_LOCAL: dict[str, str] = {
     "matplotlib": "plotting is optional (the `plot` extra); hil report says how to install it",
 }
 
-#: functions over MAX_LINES when this test was written, each another part's to split (path::qualname)
-KNOWN_LONG = frozenset({
-    "hil/profile.py::_load",                        # the profile as one declared schema
-    "hil/profile.py::_faults",
-    "hil/bench/suite.py::load_suite",
-    "hil/bench/runner.py::BenchRun.run",            # the runner in parts
-    "hil/bench/runner.py::BenchRun._run_on_bus",
-    "hil/bench/metrics.py::compute_metrics",
-    "hil/log/recover.py::scan",
-    "hil/log/recover.py::_write",
-    "hil/log/writer.py::RunLogWriter.__init__",
-    "hil/cli/info.py::run",
-    "ecu_sim/replay_check.py::check",
-})
+#: modules that import project modules (and rich) inside functions on purpose, and why (a prefix ending in
+#: "." names a package's modules). Measured (median of 9 runs, 2 shared and loaded cores, Dec 2026):
+#: `hil --help` imports every subcommand module to build its parser: 1.45 s, 537 modules; with the
+#: subcommands' 27 late imports at the top 1.77 s, 643 modules (`hil info --help` 1.47 -> 2.02 s).
+#: `import pytest, hil.pytest_plugin`: 0.51 s; with the plugin's late imports at the top 1.49 s, paid
+#: by every pytest session where the package is installed.
+LATE_IMPORTERS: dict[str, str] = {
+    "hil.cli.": "each subcommand imports its machinery when it runs: `hil --help` and every subcommand "
+                "start without the others' (the runner, suite, profile loader, log tools, monitor, UDS)",
+    "hil.pytest_plugin": "loaded by every pytest session of whoever installs the package (entry point "
+                         "pytest11): it imports the bench only when a test asks for hil_bench or a bus",
+}
+
+#: program entries that are modules, not `__main__` (run as `python -m NAME`), and who runs them
+ENTRIES: dict[str, str] = {
+    "ecu_sim.replay_check": "python -m ecu_sim.replay_check, run by `hil replay --against-ecu` "
+                            "(hil.log.replay.replay_against_ecu)",
+}
+
+#: the modules that load a profile (what the plant's and the ECU's libraries must not import)
+PROFILE_LOADERS = ("hil.profile", "hil.overrides", "hil.toml_in")
 
 
 @dataclass(frozen=True)
@@ -165,16 +175,9 @@ def _listing(fns: list[Function]) -> str:
     return "\n".join(f"  {f.path}:{f.line} {f.qualname}: {f.length} lines" for f in fns)
 
 
-@pytest.mark.xfail(strict=True, reason="the profile, runner, suite, metrics, log recover/writer, info CLI and "
-                                       "replay_check still have functions over 80 lines (KNOWN_LONG)")
 def test_no_function_is_over_80_lines():
     long = _long_functions()
-    assert not long, f"{len(long)} functions over {MAX_LINES} lines:\n{_listing(long)}"
-
-
-def test_no_new_function_is_over_80_lines():
-    new = [f for f in _long_functions() if f.key not in KNOWN_LONG]
-    assert not new, f"functions over {MAX_LINES} lines (split them):\n{_listing(new)}"
+    assert not long, f"{len(long)} functions over {MAX_LINES} lines (split them):\n{_listing(long)}"
 
 
 def test_the_function_scan_sees_methods_and_nested_functions():
@@ -201,9 +204,21 @@ def _local_imports() -> list[Import]:
             and (_top(i.module) in PROJECT or _top(i.module) not in sys.stdlib_module_names)]
 
 
+def _late_on_purpose(importer: str) -> bool:
+    return any(importer.startswith(p) if p.endswith(".") else importer == p for p in LATE_IMPORTERS)
+
+
+def _is_entry(module: str) -> bool:
+    return module.endswith(".__main__") or module in ENTRIES
+
+
 def _unit(module: str, packages: bool) -> str:
-    """The node of the import graph: the module, or (packages) its subpackage (hil.plant.iepb -> hil.plant)."""
-    return ".".join(module.split(".")[:2]) if packages else module
+    """The node of the import graph: the module, or (packages) its subpackage (hil.plant.iepb -> hil.plant).
+
+    A program entry is a node of its own in both: `python -m hil.plant` runs hil/plant/__main__.py
+    after the package is imported and nothing imports it back, so it is above its package, not in it.
+    """
+    return ".".join(module.split(".")[:2]) if packages and not _is_entry(module) else module
 
 
 def _graph(packages: bool) -> dict[str, set[str]]:
@@ -253,18 +268,37 @@ def test_no_function_local_import_hides_a_cycle_between_modules():
     assert not hidden, f"function-local imports that hide a cycle:\n{_import_listing(hidden)}"
 
 
-@pytest.mark.xfail(strict=True, reason="hil/profile.py imports hil.plant.registry inside functions while "
-                                       "hil.plant.process imports hil.profile (the profile's part)")
 def test_no_function_local_import_hides_a_cycle_between_packages():
     hidden = _hidden(packages=True)
     assert not hidden, f"function-local imports that hide a package cycle:\n{_import_listing(hidden)}"
 
 
-@pytest.mark.xfail(strict=True, reason="the CLI subcommands, endpoint_main, pytest_plugin, profile, runner, suite, "
-                                       "log replay and replay_check still import project modules inside functions")
 def test_no_function_local_import_of_a_project_module_or_a_library_not_allowed():
-    local = _local_imports()
+    local = [i for i in _local_imports() if not _late_on_purpose(i.importer)]
     assert not local, f"{len(local)} function-local imports (move them to the top):\n{_import_listing(local)}"
+
+
+def test_the_late_importers_still_import_late():
+    """Each LATE_IMPORTERS entry names modules that exist and still import something late (else drop it)."""
+    for prefix in LATE_IMPORTERS:
+        late = {i.importer for i in _local_imports() if _late_on_purpose(i.importer) and i.importer.startswith(prefix)}
+        assert late, f"LATE_IMPORTERS[{prefix!r}]: no module of it imports late any more"
+
+
+def test_nothing_imports_a_program_entry():
+    entries = {m for m in MODULES if _is_entry(m)}
+    assert set(ENTRIES) <= entries and "hil.plant.__main__" in entries, "ENTRIES names a module that is gone"
+    into = [i for i in imports() if i.module in entries and not _is_entry(i.importer)]
+    assert not into, "the library imports a program entry:\n" + "\n".join(
+        f"  {i.path}:{i.line} {i.module}" for i in into)
+
+
+def test_the_plant_and_the_ecu_libraries_reach_no_profile_loader():
+    graph = _graph(packages=False)
+    library = [m for m in sorted(MODULES) if not _is_entry(m) and (_top(m) == "ecu_sim" or m.startswith("hil.plant"))]
+    bad = [f"{m} -> {loader}" for m in library for loader in PROFILE_LOADERS if _reaches(graph, m, loader)]
+    assert library and not bad, "imports that load the profile from the plant's or the ECU's library:\n  " + \
+        "\n  ".join(bad)
 
 
 def test_the_import_scan_resolves_relative_and_package_imports():
