@@ -309,18 +309,26 @@ def scan_chunk(buf: Any, pos: int, *, messages: bool = True) -> ChunkScan:
         return cs
     cs.compression = compression
     start = c.pos
-    records_end = start + records_len
+    if not _read_checked(cs, buf, (start, end, start + records_len), usize, crc, messages):
+        _read_damaged(cs, buf, (start, end, start + records_len), messages)
+    return cs
+
+
+def _read_checked(cs: ChunkScan, buf: Any, spans: tuple[int, int, int], usize: int, crc: int,
+                  messages: bool) -> bool:
+    """Fill cs from the chunk's records where a CRC (or, without one, both lengths) vouch for them."""
+    start, end, records_end = spans
     # where the records may end: by the record's length, and by the records' own length
-    candidates = [e for e in dict.fromkeys((end, records_end)) if start <= e <= size]
+    candidates = [e for e in dict.fromkeys((end, records_end)) if start <= e <= len(buf)]
     for stop in candidates:
         data = bytes(buf[start:stop])
         try:
-            raw = _decompress(compression, data, usize)
+            raw = _decompress(cs.compression, data, usize)
         except LookupError:
             if stop == end == records_end:
                 cs.status, cs.next_pos = "unsupported", end
-                cs.detail = f"compressed with {compression!r}, which this Python cannot read"
-                return cs
+                cs.detail = f"compressed with {cs.compression!r}, which this Python cannot read"
+                return True
             continue
         except Exception:  # a decompressor's error: these are not the chunk's bytes
             continue
@@ -332,32 +340,37 @@ def scan_chunk(buf: Any, pos: int, *, messages: bool = True) -> ChunkScan:
         _fill(cs, found)
         cs.next_pos = stop
         cs.crc_checked = bool(crc)
-        why = found.error
-        if why is None:
+        if found.error is None:
             cs.status = "ok"
             if stop != end:
                 cs.detail = "its record length is corrupt; its records' length is right"
         else:
             cs.status = "corrupt"
-            cs.detail = f"its records do not parse: {why}"
-        return cs
+            cs.detail = f"its records do not parse: {found.error}"
+        return True
+    return False
+
+
+def _read_damaged(cs: ChunkScan, buf: Any, spans: tuple[int, int, int], messages: bool) -> None:
+    """A chunk nothing vouches for: failing its CRC (counted, not used), or cut (its complete records)."""
+    start, end, records_end = spans
+    size = len(buf)
     if end <= size and records_end == end:  # both lengths agree: the bytes are there, the CRC says they are wrong
-        if compression == "":
+        if cs.compression == "":
             _fill(cs, parse_records(bytes(buf[start:end]), messages=False))
         cs.status, cs.next_pos = "corrupt", end
         cs.detail = "its CRC does not match its records"
-        return cs
+        return
     # the chunk runs past the end of the file (or its lengths are corrupt): keep its complete records
     cs.status = "truncated" if max(end, records_end) > size else "corrupt"
-    if compression != "":
-        cs.detail = f"compressed ({compression}) and incomplete: nothing in it can be read"
-        return cs
+    if cs.compression != "":
+        cs.detail = f"compressed ({cs.compression}) and incomplete: nothing in it can be read"
+        return
     stop = min(records_end, size) if records_end >= start else min(end, size)
     _fill(cs, parse_records(bytes(buf[start:stop]), messages=messages))
     missing = max(end, records_end) - size
     cs.detail = (f"{missing} of its bytes are missing" if cs.status == "truncated"
                  else "its lengths do not agree")
-    return cs
 
 
 def _fill(cs: ChunkScan, found: Records) -> None:
