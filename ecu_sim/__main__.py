@@ -7,9 +7,9 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     from ecu_sim.ecu import EcuProcess
-    from hil.endpoint_main import run_endpoint
+    from hil.endpoint_main import run_endpoint, uds_ids
 
-    return run_endpoint("ecu", "python -m ecu_sim", __doc__, EcuProcess, section="ecu", argv=argv)
+    return run_endpoint("ecu", "python -m ecu_sim", __doc__, EcuProcess, section="ecu", options=uds_ids, argv=argv)
 
 
 if __name__ == "__main__":

@@ -23,18 +23,27 @@ from hil.can.bus import add_bus_arguments, bus_spec_from_args, default_bus_spec,
 from hil.can.codec import FrameCodec, load_dbc
 from hil.errors import EXIT_BENCH, HilError
 from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report
-from hil.profile import load_profile
+from hil.profile import Profile, load_profile
+from hil.sections import DiagSection
 
 
 class Loop(Protocol):
     def run(self, stop: Any) -> dict[str, Any]: ...
 
 
+def uds_ids(profile: Profile) -> dict[str, Any]:
+    """The virtual ECU's UDS IDs from the profile's [diag] (its defaults without one): make_loop's keywords."""
+    diag = profile.diag or DiagSection()
+    return {"uds_request_id": diag.request_id, "uds_response_id": diag.response_id}
+
+
 def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[..., Loop], *, section: str,
                  ready_fields: Callable[[Any], dict[str, Any]] = lambda s: {},
+                 options: Callable[[Profile], dict[str, Any]] = lambda p: {},
                  argv: list[str] | None = None) -> int:
-    """make_loop(the profile's `section`, its RunContext, bus, codec, lockstep=...) -> an object whose
-    run(stop) returns its statistics; ready_fields(the section) -> extra fields of the HIL-READY line."""
+    """make_loop(the profile's `section`, its RunContext, bus, codec, lockstep=..., **options(profile)) -> an
+    object whose run(stop) returns its statistics; ready_fields(the section) -> extra fields of the HIL-READY
+    line; options: what else of the profile the loop takes (the ECU: `uds_ids`)."""
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument("--profile", required=True, help="bench profile (TOML)")
     add_bus_arguments(parser)
@@ -66,7 +75,7 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
         return exc.exit_code
     try:
         own = getattr(profile, section)
-        loop = make_loop(own, profile.run, bus, codec, lockstep=args.lockstep)
+        loop = make_loop(own, profile.run, bus, codec, lockstep=args.lockstep, **options(profile))
         announce(kind, bus=str(spec), **ready_fields(own))
         sched = raise_priority(args.rt_priority)
         gc.collect()

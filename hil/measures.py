@@ -18,11 +18,13 @@ class MetricDef:
     description: str
     #: (role, field) whose DBC value table labels the metric's values (`equals = "SENSOR_TIMEOUT"`)
     labels: tuple[str, str] | None = None
+    #: "number" (judged by min/max/equals) or "dtcs" (a list of DTC codes, judged by includes/excludes)
+    kind: str = "number"
 
 
 def _m(name: str, unit: str, dimension: str | None, description: str,
-       labels: tuple[str, str] | None = None) -> tuple[str, MetricDef]:
-    return name, MetricDef(name, unit, dimension, description, labels)
+       labels: tuple[str, str] | None = None, kind: str = "number") -> tuple[str, MetricDef]:
+    return name, MetricDef(name, unit, dimension, description, labels, kind)
 
 
 METRICS: dict[str, MetricDef] = dict([
@@ -75,4 +77,6 @@ METRICS: dict[str, MetricDef] = dict([
        "first cut after the first fault's start, by the plant's clock"),
     _m("plant_duty_cuts", "1", None, "times the plant cut the duty for lack of commands during the run"),
     _m("faults_injected", "1", None, "faults of the profile that started during the run"),
+    _m("dtcs", "1", None, "the ECU's DTCs with testFailed or confirmedDTC set, read over UDS (0x19 0x02, mask "
+       "0xFF) at the end of the run (verdicts: includes = \"C1100-87\", excludes = [...])", kind="dtcs"),
 ])

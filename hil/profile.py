@@ -21,6 +21,7 @@ from typing import Any
 from hil.can.codec import DEFAULT_DBC, load_dbc
 from hil.can.roles import DEFAULT_ROLES, MessageRole
 from hil.demand import PERIODIC, SHAPES, DemandSignal
+from hil.diag.dtc import format_dtc, parse_dtcs
 from hil.errors import InputError, ProfileError
 from hil.faults import GAP_PARAMETER, KINDS, SENSOR_DIMENSIONS, FaultSpec, KindDef, unit_of, unused_ids
 from hil.measures import METRICS
@@ -31,6 +32,7 @@ from hil.sections import (
     SIGNAL_KEYS,
     TARGET_LIMITS,
     TARGET_TYPES,
+    DiagSection,
     EcuSection,
     Key,
     PlantSection,
@@ -46,7 +48,7 @@ from hil.toml_in import key_line, parse_toml, read_text
 from hil.units import UnitError, parse_quantity
 
 #: the top-level tables of a profile
-TABLES = ("profile", "station", "roles", "plant", "sensors", "ecu", "requests", "verdicts", "faults")
+TABLES = ("profile", "station", "roles", "plant", "sensors", "ecu", "diag", "requests", "verdicts", "faults")
 _REQUEST_KEYS = {k.name: k for k in declared(RequestStep)}
 _VERDICT_KEYS = {k.name: k for k in declared(VerdictSpec)}
 _SIGNAL_KEYS = {k.name: k for k in SIGNAL_KEYS}
@@ -71,6 +73,8 @@ class Profile:
     overrides: tuple[str, ...] = ()
     #: the faults to inject ([[faults]], hil/faults.py), in profile order, windows in run time
     faults: tuple[FaultSpec, ...] = ()
+    #: [diag]: the ECU's UDS IDs (None: no [diag] section; the virtual ECU then answers on its defaults)
+    diag: DiagSection | None = None
 
     @property
     def actuator(self) -> str:
@@ -177,6 +181,9 @@ class _Reader:
         if k.kind == "number":
             return self.number(k.name, dflt, lo=lo, hi=hi)
         if k.kind == "int":
+            if dflt is None and k.name not in self.table:  # an optional integer (e.g. [diag] padding)
+                self.used.add(k.name)
+                return None
             v = self.int_(k.name, dflt)
             if (lo is not None and v < lo) or (hi is not None and v > hi):
                 raise self.err(k.name, f"got {v}", k.expected or f"{lo}..{hi}")
@@ -399,6 +406,28 @@ def _gains(cr: _Reader) -> dict[str, float]:
     return vals
 
 
+# ---------------------------------------------------------------- [diag]
+
+def _diag(top: _Reader, ld: _Loader, ctx: dict[str, Any]) -> DiagSection | None:
+    """[diag]: the ECU's UDS IDs (each above 0x7FF is 29-bit), padding, fd, timeout; None without the table."""
+    if not top.has("diag"):
+        top.used.add("diag")
+        return None
+    dr = top.table_("diag")
+    diag = DiagSection(**dr.read_declared(DiagSection, ctx, "diag"))
+    if diag.request_id == diag.response_id:
+        raise dr.err("response_id", f"{diag.response_id:#x} is the request ID too", "two different CAN IDs")
+    for k in ("request_id", "response_id"):
+        can_id = getattr(diag, k)
+        clash = [m for m in ld.db().messages
+                 if m.frame_id == can_id and bool(m.is_extended_frame) == (can_id > 0x7FF)]
+        if clash:
+            raise dr.err(k, f"{can_id:#x} is the ID of {clash[0].name} in the DBC",
+                         "an ID no message of the DBC uses (above 0x7FF: 29-bit)")
+    dr.finish()
+    return diag
+
+
 # ---------------------------------------------------------------- [[requests]]
 
 def _requests(top: _Reader, ld: _Loader, duration: float) -> tuple[RequestStep, ...]:
@@ -506,6 +535,13 @@ def _verdicts(top: _Reader, ld: _Loader, station: StationSection) -> tuple[Verdi
         metric = vr.str_("metric", None)
         if metric not in METRICS:
             raise vr.err("metric", f"unknown metric {metric!r}", f"one of {', '.join(sorted(METRICS))}")
+        if METRICS[metric].kind == "dtcs":
+            out.append(_dtcs_verdict(vr, metric))
+            continue
+        for k in ("includes", "excludes"):
+            if vr.has(k):
+                raise vr.err(k, f"{metric} is not a list of DTCs", 'includes/excludes on metric = "dtcs" only; '
+                             "min, max or equals here")
         dim = METRICS[metric].dimension
         if dim is None:
             lo, hi = vr.number("min"), vr.number("max")
@@ -521,6 +557,34 @@ def _verdicts(top: _Reader, ld: _Loader, station: StationSection) -> tuple[Verdi
         out.append(VerdictSpec(metric=metric, min=lo, max=hi, description=desc, equals=equals,
                                equals_labels=labels))
     return tuple(out)
+
+
+def _dtcs_verdict(vr: _Reader, metric: str) -> VerdictSpec:
+    """metric = "dtcs": includes and/or excludes, each a DTC or a list (integers, TOML hex, "C1100-87")."""
+    for k in ("min", "max", "equals"):
+        if vr.has(k):
+            raise vr.err(k, f"a {metric} verdict has no {k}", "includes and/or excludes (DTCs)")
+    codes = {k: _dtc_list(vr, k) for k in ("includes", "excludes")}
+    if codes["includes"] is None and codes["excludes"] is None:
+        raise vr.err("includes", "a dtcs verdict needs the DTCs it checks", "includes and/or excludes (DTCs)")
+    both = set(codes["includes"] or ()) & set(codes["excludes"] or ())
+    if both:
+        raise vr.err("excludes", f"{format_dtc(min(both))} is in includes too", "a DTC in one of them")
+    desc = vr.str_("description", "")
+    vr.finish()
+    return VerdictSpec(metric=metric, description=desc, **codes)
+
+
+def _dtc_list(vr: _Reader, k: str) -> tuple[int, ...] | None:
+    v = vr.raw(k)
+    if v is None:
+        return None
+    if isinstance(v, list) and not v:
+        raise vr.err(k, "an empty list", "a DTC or a list of them")
+    try:
+        return parse_dtcs(v)
+    except InputError as exc:
+        raise vr.err(k, str(exc).split(" (expected")[0], exc.expected) from None
 
 
 def value_labels(db: Any, station: StationSection, role: str, field_: str) -> dict[int, str]:
@@ -734,13 +798,14 @@ def _load(path: Path, text: str, overrides: Sequence[str] = (), allow_outside_pa
     station = _station(top, ld, allow_outside_paths, ctx)
     plant = _plant(top, head.actuator, ctx)
     ecu = _ecu(top, ctx)
+    diag = _diag(top, ld, ctx)
     requests = _requests(top, ld, head.duration)
     verdicts = _verdicts(top, ld, station)
     faults = _faults(top, ld, head.duration, requests, head.actuator, station)
     top.finish()
     return Profile(name=head.name, path=path, description=head.description, duration=head.duration,
                    seed=head.seed, station=station, plant=plant, ecu=ecu, requests=requests, verdicts=verdicts,
-                   text=text, overrides=tuple(overrides), faults=faults)
+                   text=text, overrides=tuple(overrides), faults=faults, diag=diag)
 
 
 __all__ = ["TABLES", "Profile", "load_profile", "value_labels"]

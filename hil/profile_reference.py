@@ -25,6 +25,7 @@ from hil.sections import (
     SIGNAL_KEYS,
     TARGET_LIMITS,
     TARGET_TYPES,
+    DiagSection,
     EcuSection,
     Key,
     PlantSection,
@@ -166,6 +167,10 @@ def reference() -> str:
         *_table("[plant]", "The plant process's settings; `actuator` is in `[profile]`.", declared(PlantSection)),
         *_plant_params(),
         *_sensors_and_ecu(),
+        *_table("[diag]", "UDS diagnostics (docs/diagnostics.md): at the end of a run the bench reads the ECU's "
+                "DTCs (0x19 0x02, mask 0xFF) on these IDs, logs them on `/diag/dtcs` and judges the `dtcs` "
+                "verdicts. Without [diag] the virtual ECU is asked on its own IDs (the defaults) and an "
+                "external ECU is not asked.", declared(DiagSection)),
         *_flow(),
     ]
     return "\n".join(lines).rstrip() + "\n"

@@ -33,6 +33,9 @@ CONTROLLER_LABELS = {"smc": "SMC", "bangbang": "BANGBANG", "np": "NONLINEAR_P", 
 ECU_ONLY_CONTROLLERS = ("release",)
 #: who reads a key (the reference's "read by" column)
 READERS = ("bench", "station", "plant", "ecu", "requests", "faults", "verdicts", "roles")
+#: the virtual ECU's UDS IDs (ecu_sim/uds.py): tester 0xF1 -> ECU 0x10, 29-bit normal fixed addressing
+VIRTUAL_ECU_REQUEST_ID = 0x18DA10F1
+VIRTUAL_ECU_RESPONSE_ID = 0x18DAF110
 #: key kinds that are not a quantity's dimension
 PLAIN_KINDS = ("str", "int", "bool", "number", "path", "table", "tables", "list")
 
@@ -191,6 +194,25 @@ class EcuSection:
 
 
 @dataclass(frozen=True)
+class DiagSection:
+    """[diag]: how the bench asks the ECU for its DTCs over UDS at the end of a run (docs/diagnostics.md).
+
+    Without [diag] the virtual ECU is asked on its own IDs (the defaults); an external ECU is not asked.
+    """
+
+    request_id: int = key(VIRTUAL_ECU_REQUEST_ID, "int", "the tester's CAN ID (above 0x7FF: 29-bit)",
+                          readers=("bench", "ecu"), lo=0, hi=0x1FFFFFFF, expected="a CAN ID 0..0x1FFFFFFF")
+    response_id: int = key(VIRTUAL_ECU_RESPONSE_ID, "int", "the ECU's CAN ID (above 0x7FF: 29-bit)",
+                           readers=("bench", "ecu"), lo=0, hi=0x1FFFFFFF, expected="a CAN ID 0..0x1FFFFFFF")
+    padding: int | None = key(None, "int", "pad every ISO-TP frame to its full length with this byte "
+                              "(default: no padding)", readers=("bench",), lo=0, hi=0xFF,
+                              expected="a byte 0..0xFF")
+    fd: bool = key(False, "bool", "ISO-TP frames as CAN FD (up to 64 bytes)", readers=("bench",))
+    timeout: float = key(2.0, "time", "how long to wait for each UDS answer", readers=("bench",), lo=1e-3,
+                         hi=60.0)
+
+
+@dataclass(frozen=True)
 class RequestStep:
     """[[requests]]: a brake request the bench sends from time `at` on (until the next one)."""
 
@@ -240,6 +262,11 @@ class VerdictSpec:
                                            "limits)", readers=("verdicts",))
     #: the DBC labels `equals` was given as (e.g. ("SENSOR_TIMEOUT",)), for messages
     equals_labels: tuple[str, ...] = ()
+    #: the DTCs a `dtcs` verdict needs among the ECU's (all of them) or must not find there (none of them)
+    includes: tuple[int, ...] | None = key(None, "list", "dtcs only: a DTC or a list of them that must all be "
+                                           "reported (0xC11100, \"C1100-87\")", readers=("verdicts",))
+    excludes: tuple[int, ...] | None = key(None, "list", "dtcs only: a DTC or a list of them none of which may "
+                                           "be reported", readers=("verdicts",))
 
 
 @dataclass(frozen=True)
@@ -254,6 +281,7 @@ class RunContext:
     faults: tuple[FaultSpec, ...] = ()
 
 
-__all__ = ["CONTROLLER_LABELS", "ECU_ONLY_CONTROLLERS", "MODES", "READERS", "SIGNAL_KEYS", "TARGET_LIMITS",
+__all__ = ["CONTROLLER_LABELS", "VIRTUAL_ECU_REQUEST_ID", "VIRTUAL_ECU_RESPONSE_ID", "DiagSection",
+           "ECU_ONLY_CONTROLLERS", "MODES", "READERS", "SIGNAL_KEYS", "TARGET_LIMITS",
            "TARGET_TYPES", "EcuSection", "Key", "PlantSection", "ProfileHead", "RequestStep", "RunContext",
            "SensorSection", "StationSection", "VerdictSpec", "declared", "key"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections.abc import Callable
 from typing import Protocol
 
 import can
@@ -61,6 +62,8 @@ class BusLogger(threading.Thread):
         #: a placed run: drain the bus every `poll` s instead of a wake-up per frame, on these CPUs (hil.affinity)
         self.poll: float | None = None
         self.cpus: frozenset[int] | None = None
+        #: a receiver of every frame from the bus, after it is logged (the end-of-run UDS link's feed)
+        self.tap: Callable[[can.Message], object] | None = None
 
     def stop(self, timeout: float = 2.0) -> None:
         self.running = False
@@ -116,6 +119,9 @@ class BusLogger(threading.Thread):
             self.writer.write_frame(msg, sender or self.senders.get(msg.arbitration_id))
             self.record.add(t, msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
                             rc.name if rc else None, decoded)
+        tap = self.tap
+        if tap is not None and sender is None:
+            tap(msg)
         if decoded is None:
             return
         self._seen(decoded.role, decoded.values, t, sender)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hil.bench.verdicts import ABORTED, ERROR, PASS, VerdictResult, outcome
+from hil.diag.dtc import format_dtc
 from hil.errors import EXIT_BENCH, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_PASS
 from hil.lockstep import REQUEST_PERIOD
 from hil.measures import METRICS
@@ -120,8 +121,11 @@ def metric_entries(result: RunResult) -> list[dict]:
     out = []
     for name, value in sorted(result.metrics.items()):
         unit = METRICS[name].unit if name in METRICS else ("s" if name.endswith("_s") else "1")
-        v = value * 100.0 if unit == "%" else value
-        entry = {"name": name, "value": v if math.isfinite(v) else None, "unit": unit}
+        if isinstance(value, list):  # dtcs: the codes, and in the SAE form
+            entry = {"name": name, "value": list(value), "unit": unit, "codes": [format_dtc(c) for c in value]}
+        else:
+            v = value * 100.0 if unit == "%" else value
+            entry = {"name": name, "value": v if math.isfinite(v) else None, "unit": unit}
         if name in judged:
             entry["passed"] = judged[name]
         out.append(entry)

@@ -33,6 +33,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from hil.affinity import place_process
+from hil.bench.dtc_read import diag_for, read_dtcs
 from hil.bench.endpoints import INTERNAL, Endpoint, make_endpoint
 from hil.bench.flood import FloodThread
 from hil.bench.logger import LOGGER_POLL
@@ -55,6 +56,7 @@ from hil.bench.verdicts import ERROR, FAIL, PASS, evaluate
 from hil.can.bus import BusSpec, default_bus_spec, open_bus
 from hil.can.codec import FrameCodec, enum_value, load_dbc
 from hil.can.e2e import AliveCounter
+from hil.diag.client import DtcReadout
 from hil.can.embedded import start_embedded_bus_process
 from hil.errors import EXIT_BENCH, BusError, HilError, HilTimeout, InputError
 from hil.faults import FaultSpec, Flood, frame_gate, realtime_only
@@ -186,6 +188,11 @@ class BenchRun:
         self.ecu: Endpoint = make_endpoint("ecu", opts.ecu, extra)
         self.plant: Endpoint = make_endpoint("plant", opts.plant, extra)
         self._check_faults(profile, opts)
+        self.diag = diag_for(profile.diag, self.ecu.kind == INTERNAL)
+        self.dtc_readout: DtcReadout | None = None  # the end-of-run DTC read, once done
+        if self.diag is None and any(METRICS[v.metric].kind == "dtcs" for v in profile.verdicts):
+            raise InputError("a dtcs verdict needs the ECU's UDS IDs: an external ECU is asked only with a [diag] "
+                             "section (request_id, response_id)", file=str(profile.path), key="diag")
         self.req_gate = frame_gate(profile.faults, "request", self.codec["request"], profile.seed)
         self.sync = lockstep_sync(profile.faults)
         self.sync_id = sync_id(self.db)
@@ -488,7 +495,20 @@ class BenchRun:
             why = loop.run(watch)
             if why is None:
                 progress.update(task, completed=p.duration, live=self._live_line(logger))
+        if why is None:
+            self._read_dtcs(logger)
         return why
+
+    def _read_dtcs(self, logger: _Logger) -> None:
+        """The ECU's DTCs at the end of the run, the loop still closed (hil.bench.dtc_read)."""
+        if self.diag is None:
+            return
+
+        def log_json(topic: str, t_ns: int, obj: dict) -> None:
+            with self.lock:
+                self.writer.write_json(topic, t_ns, obj)
+
+        self.dtc_readout = read_dtcs(self.diag, logger, lambda m: self._send_frame(m, logger), log_json)
 
     def _progress(self) -> Progress:
         live = self.o.live and self.console.is_terminal
@@ -591,6 +611,7 @@ class BenchRun:
                     return why
                 progress.update(task, completed=min(ls.tick * dt, p.duration), live=self._live_line(logger))
             progress.update(task, completed=p.duration, live=self._live_line(logger))
+        self._read_dtcs(logger)  # after the last compared tick: the run's frames before it are as they were
         return None
 
     # ------------------------------------------------------------ the outcome
@@ -606,7 +627,11 @@ class BenchRun:
                 self._event_at(t, {"kind": "plant_cut", "t": t, "after_s": a,
                                    "detail": "the plant cut the duty: no valid command for its command timeout"})
         result.metrics = self._metrics(result.reports)
-        result.verdicts = evaluate(p.verdicts, result.metrics, {"ecu_fault_code": self._fault_labels})
+        ro = self.dtc_readout
+        if ro is not None and ro.error is None:
+            result.metrics["dtcs"] = ro.codes
+        result.verdicts = evaluate(p.verdicts, result.metrics, {"ecu_fault_code": self._fault_labels},
+                                   dtc_error=None if ro is None else ro.error)
         if error is None and not aborted and not o.lockstep:
             error = self._lost_real_time(result.metrics)
         ls = logger.lockstep
@@ -665,6 +690,8 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
     table.add_column("", justify="center")
     for v in res.verdicts:
         value = f"{v.value:.4g} {v.unit}" if v.value_label is None else f"{v.value:.0f} ({v.value_label})"
+        if v.includes is not None or v.excludes is not None:
+            value = "not read" if v.codes is None else ", ".join(v.codes) or "none"
         table.add_row(v.metric, value, v.limits_text(), "[green]PASS[/]" if v.passed else "[red]FAIL[/]")
     judged = {v.metric for v in res.verdicts}
     for name in ("final_angle_error", "overshoot", "settling_time", "time_to_contact", "power_cut_time",
@@ -688,6 +715,9 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
         else:
             table.add_row(name, f"{v:.4g} {unit}", "", "")
     console.print(table)
+    for v in res.verdicts:
+        if v.detail:
+            console.print(f"[red]{v.metric}:[/] {v.detail}")
     if res.speedup:
         console.print(f"lockstep: {res.sim_s:.3f} s simulated in {res.wall_s:.3f} s of wall time "
                       f"({res.speedup:.1f}x real time)")

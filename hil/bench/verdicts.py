@@ -7,9 +7,11 @@ the bus went away) and ABORTED (Ctrl-C) are the bench's, as in OpenHTF.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
+from typing import Any
 
+from hil.diag.dtc import format_dtc
 from hil.measures import METRICS
 from hil.sections import VerdictSpec
 
@@ -30,6 +32,11 @@ class VerdictResult:
     equals_label: str | None = None  # "SENSOR_TIMEOUT" or "SENSOR_TIMEOUT or FORCE_TIMEOUT"
     #: the DBC label of the value the metric had (a labelled metric such as ecu_fault_code)
     value_label: str | None = None
+    #: a dtcs verdict: the ECU's DTCs (SAE form), those it had to include / must not, why none were read
+    codes: tuple[str, ...] | None = None
+    includes: tuple[str, ...] | None = None
+    excludes: tuple[str, ...] | None = None
+    detail: str | None = None
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -39,17 +46,25 @@ class VerdictResult:
         return d
 
     def limits_text(self) -> str:
+        if self.includes is not None or self.excludes is not None:
+            return "; ".join(f"{k} {', '.join(v)}" for k, v in (("includes", self.includes),
+                                                                 ("excludes", self.excludes)) if v is not None)
         if self.equals is not None:
             return f"= {self.equals_label or ' or '.join(f'{x:g}' for x in self.equals)}"
         return " ".join(x for x in (f">= {self.min:g}" if self.min is not None else "",
                                     f"<= {self.max:g}" if self.max is not None else "") if x)
 
 
-def evaluate(specs: tuple[VerdictSpec, ...], metrics: dict[str, float],
-             labels: Mapping[str, Mapping[int, str]] | None = None) -> list[VerdictResult]:
-    """labels: metric -> {value: DBC label} for the labelled metrics (ecu_fault_code)."""
+def evaluate(specs: tuple[VerdictSpec, ...], metrics: Mapping[str, Any],
+             labels: Mapping[str, Mapping[int, str]] | None = None, dtc_error: str | None = None
+             ) -> list[VerdictResult]:
+    """labels: metric -> {value: DBC label} for the labelled metrics (ecu_fault_code); dtc_error: why the
+    DTCs were not read (the dtcs verdicts fail with it)."""
     out = []
     for v in specs:
+        if METRICS[v.metric].kind == "dtcs":
+            out.append(_judge_dtcs(v, metrics.get(v.metric), dtc_error))
+            continue
         value = metrics.get(v.metric, math.nan)
         ok = math.isfinite(value)
         if ok and v.min is not None and value < v.min:
@@ -67,6 +82,21 @@ def evaluate(specs: tuple[VerdictSpec, ...], metrics: dict[str, float],
                                  v.description or METRICS[v.metric].description, equals=v.equals,
                                  equals_label=" or ".join(v.equals_labels) or None, value_label=vlabel))
     return out
+
+
+def _judge_dtcs(v: VerdictSpec, codes: Sequence[int] | None, error: str | None) -> VerdictResult:
+    """includes: every one reported; excludes: none reported. Not read (no answer): FAIL, with the reason."""
+    def sae(xs: Sequence[int] | None) -> tuple[str, ...] | None:
+        return None if xs is None else tuple(format_dtc(c) for c in xs)
+
+    have = set(codes or ())
+    ok = codes is not None and set(v.includes or ()) <= have and not have & set(v.excludes or ())
+    detail = error if codes is None else None
+    if codes is None and detail is None:
+        detail = "the DTCs were not read (the run did not reach its end, or no [diag] for an external ECU)"
+    return VerdictResult(v.metric, math.nan if codes is None else float(len(codes)), METRICS[v.metric].unit,
+                         None, None, ok, v.description or METRICS[v.metric].description, codes=sae(codes),
+                         includes=sae(v.includes), excludes=sae(v.excludes), detail=detail)
 
 
 def outcome(results: list[VerdictResult]) -> str:
