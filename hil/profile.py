@@ -408,7 +408,7 @@ def _gains(cr: _Reader) -> dict[str, float]:
 
 # ---------------------------------------------------------------- [diag]
 
-def _diag(top: _Reader, ld: _Loader, ctx: dict[str, Any]) -> DiagSection | None:
+def _diag(top: _Reader, ctx: dict[str, Any]) -> DiagSection | None:
     """[diag]: the ECU's UDS IDs (each above 0x7FF is 29-bit), padding, fd, timeout; None without the table."""
     if not top.has("diag"):
         top.used.add("diag")
@@ -417,14 +417,7 @@ def _diag(top: _Reader, ld: _Loader, ctx: dict[str, Any]) -> DiagSection | None:
     diag = DiagSection(**dr.read_declared(DiagSection, ctx, "diag"))
     if diag.request_id == diag.response_id:
         raise dr.err("response_id", f"{diag.response_id:#x} is the request ID too", "two different CAN IDs")
-    for k in ("request_id", "response_id"):
-        can_id = getattr(diag, k)
-        clash = [m for m in ld.db().messages
-                 if m.frame_id == can_id and bool(m.is_extended_frame) == (can_id > 0x7FF)]
-        if clash:
-            raise dr.err(k, f"{can_id:#x} is the ID of {clash[0].name} in the DBC",
-                         "an ID no message of the DBC uses (above 0x7FF: 29-bit)")
-    dr.finish()
+    dr.finish()  # a DBC may declare the diagnostic messages on these IDs (tests/byo_ecu's does): no clash
     return diag
 
 
@@ -798,7 +791,7 @@ def _load(path: Path, text: str, overrides: Sequence[str] = (), allow_outside_pa
     station = _station(top, ld, allow_outside_paths, ctx)
     plant = _plant(top, head.actuator, ctx)
     ecu = _ecu(top, ctx)
-    diag = _diag(top, ld, ctx)
+    diag = _diag(top, ctx)
     requests = _requests(top, ld, head.duration)
     verdicts = _verdicts(top, ld, station)
     faults = _faults(top, ld, head.duration, requests, head.actuator, station)
