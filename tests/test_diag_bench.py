@@ -230,3 +230,22 @@ def test_an_external_ecu_without_diag_cannot_have_a_dtcs_verdict(tmp_path):
     out = res.stdout + res.stderr
     assert res.returncode == 2, out[-1500:]
     assert str(path) in out and "[diag]" in out and "dtcs verdict" in out
+
+
+def test_an_ecu_killed_by_the_profile_is_not_asked_and_its_dtcs_verdict_fails(tmp_path):
+    path = write(tmp_path, """
+        [[faults]]
+        kind = "kill"
+        target = "ecu"
+        start = "0.1 s"
+
+        [[verdicts]]
+        metric = "dtcs"
+        excludes = "C1100-87"
+        """)
+    log = tmp_path / "run.mcap"
+    res = hil("run", str(path), "--log", str(log), "--no-live", cwd=ROOT, timeout=120, logs=tmp_path)
+    out = res.stdout + res.stderr
+    assert res.returncode == 1, out[-1500:]
+    assert "not asked: the ECU was killed (faults[0])" in out
+    assert _dtcs_logged(log) == []

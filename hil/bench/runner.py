@@ -503,6 +503,10 @@ class BenchRun:
         """The ECU's DTCs at the end of the run, the loop still closed (hil.bench.dtc_read)."""
         if self.diag is None:
             return
+        killed = [f for f in self.p.faults if f.kind == "kill" and f.target == "ecu" and f.index in self.fault_starts]
+        if killed:  # nobody to ask: not worth the timeout
+            self.dtc_readout = DtcReadout(error=f"not asked: the ECU was killed (faults[{killed[0].index}])")
+            return
 
         def log_json(topic: str, t_ns: int, obj: dict) -> None:
             with self.lock:
