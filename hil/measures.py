@@ -26,6 +26,8 @@ class MetricDef:
     #: how the metric is measured without a role (docs/profile-reference.md; the description, which the
     #: verdicts in the logs carry, stays as it was)
     without: str = ""
+    #: "number" (judged by min/max/equals) or "dtcs" (a list of DTC codes, judged by includes/excludes)
+    kind: str = "number"
 
     def missing(self, present: Callable[[str], bool]) -> str | None:
         """The first need no present role meets ("force or truth"), or None."""
@@ -37,9 +39,10 @@ class MetricDef:
 
 
 def _m(name: str, unit: str, dimension: str | None, description: str,
-       labels: tuple[str, str] | None = None, needs: tuple[str, ...] = ()) -> tuple[str, MetricDef]:
+       labels: tuple[str, str] | None = None, needs: tuple[str, ...] = (), kind: str = "number"
+       ) -> tuple[str, MetricDef]:
     without = TRUTH_FORCE if needs == FORCE else INFERRED_CUT if name in _FROM_THE_CUT else ""
-    return name, MetricDef(name, unit, dimension, description, labels, needs, without)
+    return name, MetricDef(name, unit, dimension, description, labels, needs, without, kind)
 
 
 #: the clamp force: the force sensor's, or the plant truth's where the ECU has no force sensor
@@ -113,4 +116,6 @@ METRICS: dict[str, MetricDef] = dict([
        "first cut after the first fault's start, by the plant's clock"),
     _m("plant_duty_cuts", "1", None, "times the plant cut the duty for lack of commands during the run"),
     _m("faults_injected", "1", None, "faults of the profile that started during the run"),
+    _m("dtcs", "1", None, "the ECU's DTCs with testFailed or confirmedDTC set, read over UDS (0x19 0x02, mask "
+       "0xFF) at the end of the run (verdicts: includes = \"C1100-87\", excludes = [...])", kind="dtcs"),
 ])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 import sys
 from pathlib import Path
 
@@ -43,7 +44,8 @@ def test_hil_check_of_the_foreign_ecus_profiles(name, capsys):
     assert "CAN FD (every bus opened with fd)" in text
     assert "restbus VCU_Vehicle    VCU_Vehicle          0x18FF0127 29-bit  classic   8 B  20 ms (DBC)" in text
     assert "ACT_Feedback" in text and "FD BRS   16 B" in text
-    assert " force " not in text and "ECU_Status" not in text  # absent roles: not listed
+    assert not re.search(r"^\s+force\s", text, re.M) and "ECU_Status" not in text  # absent roles: not listed
+    assert "PLANT_Truth          0x300" in text  # the bench's own frame beside the foreign DBC
 
 
 def regenerate() -> None:

@@ -13,7 +13,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from hil.can.codec import FrameCodec, RoleCodec, load_dbc
+from hil.can.codec import FrameCodec, RoleCodec, load_station_dbc
+from hil.diag.dtc import format_dtc
 from hil.lockstep import REQUEST_PERIOD
 from hil.measures import METRICS
 from hil.profile import Profile, load_profile
@@ -22,6 +23,7 @@ from hil.profile import Profile, load_profile
 BENCH_ROLES = ("request",)
 PLANT_ROLES = ("sensors", "force", "truth")
 ECU_ROLES = ("command", "status", "internals")
+ROLE_NAMES = (*BENCH_ROLES, *PLANT_ROLES, *ECU_ROLES)
 #: metric name part -> the roles its figures are taken from (the first part found counts)
 _NEEDS = (("dtcs", ("diag",)), ("e2e_rejected_ecu", ("status",)), ("e2e_rejected_bench", ("the bench's E2E check",)),
           ("ecu_", ("status",)), ("power_cut", ("status",)), ("release_time", ("status",)),
@@ -54,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
 def check_lines(p: Profile) -> list[str]:
     """The report of `hil check` (raises what the loader and the bench's start-up checks raise)."""
-    db = load_dbc(p.station.dbc)
+    db = load_station_dbc(p.station.dbc, p.station.role_map())  # with the bench's own frames it lacks
     codec = FrameCodec(db, p.station.role_map(), dbc_path=str(p.station.dbc))
     rest = {name: RoleCodec(name, e.role(p.station.e2e), db.get_message_by_name(name))
             for name, e in p.station.restbus.items()}
@@ -151,10 +153,23 @@ def _verdict(v: Any, codec: FrameCodec) -> str:
     for name in ("includes", "excludes"):  # the DTC verdicts' code lists
         codes = getattr(v, name, None)
         if codes:
-            limits = f"{name} " + ", ".join(f"0x{int(c):06X}" for c in codes)
-    needs = getattr(m, "needs", None) or next((r for part, r in _NEEDS if part in v.metric), ("the bus",))
-    named = ", ".join(f"{r} ({codec.get(r).name})" if codec.get(r) is not None else r for r in needs)
-    return f"  {v.metric:<22} {limits or '-':<28} needs {named}: {m.description}"
+            limits = f"{name} " + ", ".join(format_dtc(int(c)) for c in codes)
+    return f"  {v.metric:<22} {limits or '-':<28} needs {_needs(m, v.metric, codec)}: {m.description}"
+
+
+def _needs(m, metric: str, codec: FrameCodec) -> str:
+    """The roles a metric is measured from (declared, else by its name), or how it is measured without them."""
+    needs = tuple(m.needs) or next((r for part, r in _NEEDS if part in metric), ("the bus",))
+    named, absent = [], False
+    for need in needs:
+        alternatives = need.split("|")
+        there = [r for r in alternatives if codec.get(r) is not None]
+        role = there[0] if there else alternatives[0]
+        absent = absent or (not there and role in ROLE_NAMES)
+        named.append(f"{role} ({codec.get(role).name})" if there else role)
+    if absent and m.without:
+        return f"command, inferred ({m.without})"
+    return ", ".join(named)
 
 
 __all__ = ["check_lines", "register", "run"]
