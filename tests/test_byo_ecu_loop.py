@@ -4,7 +4,8 @@ feedback frame, no status frame, no force sensor, its own request values, a rest
 faults as UDS DTCs), served from its profile and DBC alone, on the embedded bus.
 
 - the apply profile closes the loop and passes its verdicts, including "no DTC stored" read over UDS;
-- the fault profile stops the feedback frames mid-apply: the ECU's DTC C1110-87 is read and judged;
+- the fault profiles stop the feedback frames mid-apply (DTC C1110-87) or the rest-bus frame (U1100-87): the
+  ECU's DTC is read over UDS and judged;
 - the log holds the feedback frames as FD (with their bit-rate switch) and the rest-bus frame at its cycle.
 """
 
@@ -88,12 +89,14 @@ def test_it_closes_the_loop_from_its_profile_and_dbc_alone(tmp_path):
     assert period == pytest.approx(0.020, abs=0.002)
 
 
-def test_feedback_stopped_mid_apply_ends_with_its_dtc_read_and_judged(tmp_path):
-    res, log, ecu_out = _run(tmp_path, "fault_feedback_stop.toml")
+@pytest.mark.parametrize("profile, dtc", [("fault_feedback_stop.toml", 0x511087),  # C1110-87 feedback missing
+                                          ("fault_vehicle_timeout.toml", 0xD10087)])  # U1100-87 vehicle frame
+def test_a_stopped_stream_ends_with_its_dtc_read_and_judged(tmp_path, profile, dtc):
+    res, log, ecu_out = _run(tmp_path, profile)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:] + ecu_out
     verdict = _verdict(log)
     dtcs = next(m for m in verdict["metrics"] if m["name"] == "dtcs")
-    assert 0x511087 in dtcs["value"], dtcs
+    assert dtc in dtcs["value"], dtcs
     with RunLogReader(log) as r:
         read = [o for _t, o in r.iter_json("/diag/dtcs")]
     assert read, "the DTC readout is logged on /diag/dtcs"
