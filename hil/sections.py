@@ -281,6 +281,9 @@ class DiagSection:
     fd: bool = key(False, "bool", "ISO-TP frames as CAN FD (up to 64 bytes)", readers=("bench",))
     timeout: float = key(2.0, "time", "how long to wait for each UDS answer", readers=("bench",), lo=1e-3,
                          hi=60.0)
+    clear_at_start: bool = key(True, "bool", "clear an external ECU's DTCs (0x14) 50 ms into the run, its "
+                               "streams running, so the verdicts judge this run's DTCs (the virtual ECU starts "
+                               "empty and is not asked)", readers=("bench",))
 
 
 @dataclass(frozen=True)

@@ -100,3 +100,23 @@ def test_a_stopped_stream_ends_with_its_dtc_read_and_judged(tmp_path, profile, d
     with RunLogReader(log) as r:
         read = [o for _t, o in r.iter_json("/diag/dtcs")]
     assert read, "the DTC readout is logged on /diag/dtcs"
+
+
+def test_one_ecu_process_serves_run_after_run(tmp_path):
+    """A real ECU stays up between runs and keeps the DTCs the last run's end left (its streams timed out
+    when the bench stopped): the bench clears them once the loop runs ([diag] clear_at_start), so each
+    run's verdicts judge that run's DTCs."""
+    with start_embedded_bus_process() as server:
+        epb = Epb(server.url)
+        try:
+            for i, profile in enumerate(("fault_feedback_stop.toml", "profile.toml")):
+                log = tmp_path / f"{i}.mcap"
+                res = hil("run", str(HERE / profile), "--ecu", "external", "--bus", f"remote:{server.url}",
+                          "--log", str(log), "--no-live", cwd=tmp_path, timeout=120, logs=tmp_path)
+                assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-2000:]
+                with RunLogReader(log) as r:
+                    kinds = [e["kind"] for _t, e in r.iter_json("/bench/events")]
+                assert "dtcs_cleared" in kinds
+        finally:
+            out = epb.stop()
+    assert "uds_requests=" in out and "uds_requests=0" not in out

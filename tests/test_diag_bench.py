@@ -92,7 +92,7 @@ def test_a_dbc_may_declare_the_diagnostic_messages_on_the_uds_ids(tmp_path):
     ("fd = 1", "diag.fd", "true or false"),
     ("timeout = \"0 s\"", "diag.timeout", "at least"),
     ("request_id = 0x7E8\nresponse_id = 0x7E8", "diag.response_id", "two different CAN IDs"),
-    ("addressing = \"normal\"", "diag.addressing", "one of fd, padding, request_id, response_id, timeout"),
+    ("addressing = \"normal\"", "diag.addressing", "one of clear_at_start, fd, padding, request_id, response_id, timeout"),
 ])
 def test_a_bad_diag_section_is_exit_2_naming_the_key(tmp_path, body, key, says):
     path = write(tmp_path, "[diag]\n" + body + "\n")

@@ -17,11 +17,13 @@ from typing import Any
 import can
 
 from hil.bench.logger import BusLogger
-from hil.diag.client import DtcReadout, read_dtc_readout
+from hil.diag.client import DiagClient, DiagRefused, DiagTimeout, DtcReadout, read_dtc_readout
 from hil.diag.transport import FedLink
 from hil.sections import DiagSection
 
 TOPIC = "/diag/dtcs"
+#: run time the DTCs of an external ECU are cleared at (its requests, rest bus and feedback running)
+CLEAR_AT = 0.05
 
 
 def diag_for(diag: DiagSection | None, ecu_internal: bool) -> DiagSection | None:
@@ -44,10 +46,27 @@ def read_dtcs(diag: DiagSection, logger: BusLogger, send: Callable[[can.Message]
     return readout
 
 
+def clear_dtcs(diag: DiagSection, logger: BusLogger, send: Callable[[can.Message], Any],
+               log_event: Callable[..., None]) -> None:
+    """Clear the ECU's DTCs (0x14) through the logger's frames, so that what the run's end reads is this
+    run's: a persistent ECU keeps what the end of the last run left (its streams timing out). Logged as an
+    event; an ECU that does not answer is an event too, not an error (the end-of-run read judges it)."""
+    link = FedLink(diag.request_id, diag.response_id, send, padding=diag.padding, fd=diag.fd)
+    logger.tap = link.feed
+    try:
+        with DiagClient(link, diag.timeout) as client:
+            client.clear_dtcs()
+        log_event("dtcs_cleared", request_id=diag.request_id, response_id=diag.response_id)
+    except (DiagTimeout, DiagRefused) as exc:
+        log_event("dtcs_not_cleared", error=str(exc))
+    finally:
+        logger.tap = None
+
+
 def _lockstep_stamp(logger: BusLogger) -> int:
     """In lockstep the log's times are the ticks': the readout is stamped with the last one."""
     ls = logger.lockstep
     return int((ls.base + ls.tick * ls.dt) * 1e9)
 
 
-__all__ = ["TOPIC", "diag_for", "read_dtcs"]
+__all__ = ["CLEAR_AT", "TOPIC", "clear_dtcs", "diag_for", "read_dtcs"]

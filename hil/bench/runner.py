@@ -34,7 +34,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from hil.affinity import place_process
-from hil.bench.dtc_read import diag_for, read_dtcs
+from hil.bench.dtc_read import CLEAR_AT, clear_dtcs, diag_for, read_dtcs
 from hil.bench.endpoints import INTERNAL, Endpoint, make_endpoint
 from hil.bench.flood import FloodThread
 from hil.bench.logger import LOGGER_POLL
@@ -507,6 +507,7 @@ class BenchRun:
             rb = RestbusThread(self.restbus, t0, lambda m: self._send_frame(m, logger))
             rb.start()
             running.callback(rb.stop)
+        clearing = self._clear_dtcs_soon(logger)
         with self._progress() as progress:
             task = progress.add_task(p.name, total=p.duration, live="")
 
@@ -519,9 +520,22 @@ class BenchRun:
             why = loop.run(watch)
             if why is None:
                 progress.update(task, completed=p.duration, live=self._live_line(logger))
+        if clearing is not None:
+            clearing.join()
         if why is None:
             self._read_dtcs(logger)
         return why
+
+    def _clear_dtcs_soon(self, logger: _Logger) -> threading.Timer | None:
+        """An external ECU's DTCs cleared CLEAR_AT into the run (hil.bench.dtc_read.clear_dtcs), off the
+        request loop's thread; None where there is nothing to clear (no [diag], the virtual ECU)."""
+        if self.diag is None or self.ecu.kind == INTERNAL or not self.diag.clear_at_start:
+            return None
+        timer = threading.Timer(CLEAR_AT, clear_dtcs, (self.diag, logger, lambda m: self._send_frame(m, logger),
+                                                       self._event))
+        timer.daemon = True
+        timer.start()
+        return timer
 
     def _read_dtcs(self, logger: _Logger) -> None:
         """The ECU's DTCs at the end of the run, the loop still closed (hil.bench.dtc_read)."""
