@@ -164,6 +164,8 @@ def test_a_foreign_ecu_closes_the_loop(tmp_path, case):
     names = {m["name"] for m in verdict["metrics"]}
     virtual = _virtual_metric_names(profile, tmp_path)
     judged = {n for n in names if not n.startswith(REAL_TIME_ONLY)}
+    # the virtual ECU is asked for its DTCs on its own IDs; an external one only with a [diag] section
+    virtual = virtual - {"dtcs"}
     assert judged == virtual, (sorted(judged - virtual), sorted(virtual - judged))
     assert {"plant_jitter_p99", "latency_p99", "plant_loop_cpu_s"} <= names
     assert not any(n.startswith("ecu_loop_") for n in names)

@@ -12,6 +12,7 @@ from hil.can.codec import load_dbc
 from hil.lockstep import REQUEST_PERIOD, request_ticks, ticks
 from hil.log.reader import RunLogReader
 from hil.profile import load_profile
+from hil.sections import DiagSection
 from tests.hilrun import hil
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -132,7 +133,9 @@ def test_lockstep_run_follows_the_protocol(tmp_path):
             assert fid != last, "two sensor frames without a command between them, or two commands"
             last = fid
     requests = list(request_ticks(p.requests, p.duration, p.plant.frame_period))
-    assert sum(1 for _i, s in frames if s == "bench") == len(requests)
+    uds = DiagSection().request_id  # after the last tick the bench reads the ECU's DTCs (hil.bench.dtc_read)
+    assert sum(1 for i, s in frames if s == "bench" and i != uds) == len(requests)
+    assert [i for i, s in frames if s == "bench"][-1] == uds
 
 
 def test_lockstep_refuses_an_external_ecu(tmp_path):
