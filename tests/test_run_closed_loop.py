@@ -15,6 +15,7 @@ from hilrun import hil
 from mcap.reader import make_reader
 
 from hil.can.codec import load_dbc
+from hil.sections import DiagSection
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -62,6 +63,9 @@ def test_log_reads_back_and_frames_decode_to_the_decoded_channels(smc_run):
             decoded.setdefault(topic[len("/can/"):], {})[t] = obj
     checked = 0
     by_name = {}
+    uds = {DiagSection().request_id, DiagSection().response_id}  # the end-of-run DTC read: ISO-TP, not the DBC's
+    assert {fr["id"] for _, _, fr in frames if fr["id"] in uds} == uds
+    frames = [f for f in frames if f[2]["id"] not in uds]
     for _, t, fr in frames:
         msg = db.get_message_by_frame_id(fr["id"])
         values = msg.decode(base64.b64decode(fr["data"]), decode_choices=False)

@@ -318,6 +318,8 @@ class BenchRun:
                 logger.handle(msg, "bench")
                 self._bus.send(msg)
             else:
+                if not msg.timestamp:  # a frame built without a time (ISO-TP's): when it went out
+                    msg.timestamp = time.time()
                 self._bus.send(msg)
                 logger.handle(msg, "bench")
 
