@@ -38,6 +38,7 @@ from vcan_helpers import REPO, ip_link, vcan0_up
 from hil.can.bus import BusSpec, default_bus_spec, open_bus, vcan_exists
 from hil.errors import BusError
 from hil.log.reader import RunLogReader
+from hil.sections import DiagSection
 
 PROFILE = REPO / "bench_profiles" / "iepb_smc_492.toml"
 LOCKSTEP_S = 1.0  # s simulated: the profile's verdicts all judge by then (it holds 492 rad from ~0.7 s)
@@ -169,7 +170,11 @@ def test_lockstep_log_holds_every_frame_on_tick_times(lockstep_run, figures):
     sent = {name: rep.get("frames_sent") for name, rep in reports(log).items()}
     bench = topics.get("/can/BENCH_BrakeRequest", 0)
     assert isinstance(sent.get("plant"), int) and isinstance(sent.get("ecu"), int), sent
-    assert n == len(frames) == sent["plant"] + sent["ecu"] + bench, (n, sent, bench)
+    # and the end-of-run DTC read (hil.bench.dtc_read): the bench's request, the ECU's answer (ISO-TP)
+    diag = DiagSection()
+    uds = sum(1 for f in frames if f.arbitration_id in (diag.request_id, diag.response_id))
+    assert uds == 2, uds
+    assert n == len(frames) == sent["plant"] + sent["ecu"] + bench + uds, (n, sent, bench, uds)
     assert int(stats.get("frames", n)) == n and int(metrics["frames_total"]) == n
     # ... and what the profile asks for: 3 frames every 1 ms tick, 4 every 10 ms
     ticks = round(LOCKSTEP_S / 1e-3)
