@@ -709,7 +709,7 @@ def _verdicts(top: _Reader, ld: _Loader, station: StationSection) -> tuple[Verdi
         if METRICS[metric].kind == "dtcs":
             out.append(_dtcs_verdict(vr, metric))
             continue
-        for k in ("includes", "excludes"):
+        for k in ("includes", "includes_any", "excludes"):
             if vr.has(k):
                 raise vr.err(k, f"{metric} is not a list of DTCs", 'includes/excludes on metric = "dtcs" only; '
                              "min, max or equals here")
@@ -740,10 +740,11 @@ def _dtcs_verdict(vr: _Reader, metric: str) -> VerdictSpec:
     for k in ("min", "max", "equals"):
         if vr.has(k):
             raise vr.err(k, f"a {metric} verdict has no {k}", "includes and/or excludes (DTCs)")
-    codes = {k: _dtc_list(vr, k) for k in ("includes", "excludes")}
-    if codes["includes"] is None and codes["excludes"] is None:
+    codes = {k: _dtc_list(vr, k) for k in ("includes", "includes_any", "excludes")}
+    if all(v is None for v in codes.values()):
         raise vr.err("includes", "a dtcs verdict needs the DTCs it checks", "includes and/or excludes (DTCs)")
-    both = set(codes["includes"] or ()) & set(codes["excludes"] or ())
+    both = set(codes["includes"] or ()) | set(codes["includes_any"] or ())
+    both &= set(codes["excludes"] or ())
     if both:
         raise vr.err("excludes", f"{format_dtc(min(both))} is in includes too", "a DTC in one of them")
     desc = vr.str_("description", "")

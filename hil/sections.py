@@ -341,6 +341,9 @@ class VerdictSpec:
                                            "reported (0xC11100, \"C1100-87\")", readers=("verdicts",))
     excludes: tuple[int, ...] | None = key(None, "list", "dtcs only: a DTC or a list of them none of which may "
                                            "be reported", readers=("verdicts",))
+    includes_any: tuple[int, ...] | None = key(None, "list", "dtcs only: DTCs at least one of which must be "
+                                               "reported (a fault that shows as either of two)",
+                                               readers=("verdicts",))
 
 
 @dataclass(frozen=True)

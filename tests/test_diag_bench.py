@@ -150,6 +150,31 @@ def test_includes_needs_every_code_and_excludes_none():
     assert not a.passed and b.passed and a.codes == ()
 
 
+def test_includes_any_needs_one_of_its_codes():
+    any_ = VerdictSpec(metric="dtcs", includes_any=(C1100_87, 0x510187))
+    (a,) = evaluate((any_,), {"dtcs": [0x510187]})
+    (b,) = evaluate((any_,), {"dtcs": [0x510287]})
+    (c,) = evaluate((any_,), {"dtcs": []})
+    assert a.passed and not b.passed and not c.passed
+    assert a.limits_text() == "includes any of C1100-87, C1101-87"
+    assert a.as_dict()["includes_any"] == ("C1100-87", "C1101-87")
+    (d,) = evaluate((VerdictSpec(metric="dtcs", includes=(C1100_87,)),), {"dtcs": [C1100_87]})
+    assert "includes_any" not in d.as_dict()  # the records of other verdicts are as they were
+
+
+def test_includes_any_is_read_and_checked_against_excludes(tmp_path):
+    p = load_profile(write(tmp_path, """
+        [[verdicts]]
+        metric = "dtcs"
+        includes_any = ["C1100-87", 0x510187]
+        """))
+    assert p.verdicts[0].includes_any == (0x510087, 0x510187)
+    path = write(tmp_path, '[[verdicts]]\nmetric = "dtcs"\nincludes_any = 0x510087\nexcludes = "C1100-87"\n')
+    with pytest.raises(ProfileError) as ei:
+        load_profile(path)
+    assert "'verdicts[0].excludes'" in str(ei.value) and "in one of them" in str(ei.value)
+
+
 def test_dtcs_not_read_fail_with_the_reason():
     why = "no UDS response in 0.2 s to read DTCs (0x19 0x02) (request ID 0x700, response ID 0x708)"
     (r,) = evaluate((VerdictSpec(metric="dtcs", excludes=(C1100_87,)),), {}, dtc_error=why)

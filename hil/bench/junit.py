@@ -43,10 +43,11 @@ def _verdict_line(v: dict[str, Any]) -> str:
     unit = "" if unit == "1" else f" {unit}"
     value = v.get("value")
     got = "not measured" if value is None else f"{_fmt(value)}{unit}"
-    if v.get("includes") is not None or v.get("excludes") is not None:  # a dtcs verdict: codes in SAE form
+    lists = ("includes", "includes_any", "excludes")
+    if any(v.get(k) is not None for k in lists):  # a dtcs verdict: codes in SAE form
         codes = v.get("codes")
         got = (v.get("detail") or "not read") if codes is None else ", ".join(codes) or "none"
-        limits = "; ".join(f"{k} {', '.join(v[k])}" for k in ("includes", "excludes") if v.get(k) is not None)
+        limits = "; ".join(f"{k} {', '.join(v[k])}" for k in lists if v.get(k) is not None)
         return f"{v.get('metric') or v.get('name')} = {got}, {limits}"
     limits = " and ".join(x for x in (f">= {_fmt(v['min'])}" if v.get("min") is not None else "",
                                       f"<= {_fmt(v['max'])}" if v.get("max") is not None else "") if x)

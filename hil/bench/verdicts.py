@@ -37,18 +37,21 @@ class VerdictResult:
     includes: tuple[str, ...] | None = None
     excludes: tuple[str, ...] | None = None
     detail: str | None = None
+    includes_any: tuple[str, ...] | None = None
 
     def as_dict(self) -> dict:
         d = asdict(self)
+        if d["includes_any"] is None:  # written only where a verdict has it: the other records as they were
+            del d["includes_any"]
         d["name"] = self.metric
         if not math.isfinite(self.value):
             d["value"] = None
         return d
 
     def limits_text(self) -> str:
-        if self.includes is not None or self.excludes is not None:
-            return "; ".join(f"{k} {', '.join(v)}" for k, v in (("includes", self.includes),
-                                                                 ("excludes", self.excludes)) if v is not None)
+        lists = (("includes", self.includes), ("includes any of", self.includes_any), ("excludes", self.excludes))
+        if any(v is not None for _k, v in lists):
+            return "; ".join(f"{k} {', '.join(v)}" for k, v in lists if v is not None)
         if self.equals is not None:
             return f"= {self.equals_label or ' or '.join(f'{x:g}' for x in self.equals)}"
         return " ".join(x for x in (f">= {self.min:g}" if self.min is not None else "",
@@ -85,18 +88,21 @@ def evaluate(specs: tuple[VerdictSpec, ...], metrics: Mapping[str, Any],
 
 
 def _judge_dtcs(v: VerdictSpec, codes: Sequence[int] | None, error: str | None) -> VerdictResult:
-    """includes: every one reported; excludes: none reported. Not read (no answer): FAIL, with the reason."""
+    """includes: every one reported; includes_any: one of them at least; excludes: none reported. Not read (no
+    answer): FAIL, with the reason."""
     def sae(xs: Sequence[int] | None) -> tuple[str, ...] | None:
         return None if xs is None else tuple(format_dtc(c) for c in xs)
 
     have = set(codes or ())
     ok = codes is not None and set(v.includes or ()) <= have and not have & set(v.excludes or ())
+    ok = ok and (v.includes_any is None or bool(have & set(v.includes_any)))
     detail = error if codes is None else None
     if codes is None and detail is None:
         detail = "the DTCs were not read (the run did not reach its end, or no [diag] for an external ECU)"
     return VerdictResult(v.metric, math.nan if codes is None else float(len(codes)), METRICS[v.metric].unit,
                          None, None, ok, v.description or METRICS[v.metric].description, codes=sae(codes),
-                         includes=sae(v.includes), excludes=sae(v.excludes), detail=detail)
+                         includes=sae(v.includes), excludes=sae(v.excludes), detail=detail,
+                         includes_any=sae(v.includes_any))
 
 
 def outcome(results: list[VerdictResult]) -> str:

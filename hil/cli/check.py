@@ -150,7 +150,7 @@ def _verdict(v: Any, codec: FrameCodec) -> str:
     else:
         limits = " ".join(x for x in (f">= {v.min * scale:g} {m.unit}" if v.min is not None else "",
                                       f"<= {v.max * scale:g} {m.unit}" if v.max is not None else "") if x)
-    for name in ("includes", "excludes"):  # the DTC verdicts' code lists
+    for name in ("includes", "includes_any", "excludes"):  # the DTC verdicts' code lists
         codes = getattr(v, name, None)
         if codes:
             limits = f"{name} " + ", ".join(format_dtc(int(c)) for c in codes)
