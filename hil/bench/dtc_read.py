@@ -10,8 +10,9 @@ an external ECU without `[diag]` is not asked.
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import can
@@ -36,12 +37,8 @@ def diag_for(diag: DiagSection | None, ecu_internal: bool) -> DiagSection | None
 def read_dtcs(diag: DiagSection, logger: BusLogger, send: Callable[[can.Message], Any],
               log_json: Callable[[str, int, dict], None]) -> DtcReadout:
     """Read the DTCs once through the logger's frames; log the readout. Never raises for a silent ECU."""
-    link = FedLink(diag.request_id, diag.response_id, send, padding=diag.padding, fd=diag.fd)
-    logger.tap = link.feed
-    try:
+    with _tapped_link(diag, logger, send) as link:
         readout = read_dtc_readout(link, timeout=diag.timeout)
-    finally:
-        logger.tap = None
     log_json(TOPIC, time.time_ns() if logger.lockstep is None else _lockstep_stamp(logger), readout.as_log())
     return readout
 
@@ -51,14 +48,22 @@ def clear_dtcs(diag: DiagSection, logger: BusLogger, send: Callable[[can.Message
     """Clear the ECU's DTCs (0x14) through the logger's frames, so that what the run's end reads is this
     run's: a persistent ECU keeps what the end of the last run left (its streams timing out). Logged as an
     event; an ECU that does not answer is an event too, not an error (the end-of-run read judges it)."""
+    with _tapped_link(diag, logger, send) as link:
+        try:
+            with DiagClient(link, diag.timeout) as client:
+                client.clear_dtcs()
+            log_event("dtcs_cleared", request_id=diag.request_id, response_id=diag.response_id)
+        except (DiagTimeout, DiagRefused) as exc:
+            log_event("dtcs_not_cleared", error=str(exc))
+
+
+@contextlib.contextmanager
+def _tapped_link(diag: DiagSection, logger: BusLogger, send: Callable[[can.Message], Any]) -> Iterator[FedLink]:
+    """A FedLink on the diag IDs that the logger thread feeds with every frame while it is open."""
     link = FedLink(diag.request_id, diag.response_id, send, padding=diag.padding, fd=diag.fd)
     logger.tap = link.feed
     try:
-        with DiagClient(link, diag.timeout) as client:
-            client.clear_dtcs()
-        log_event("dtcs_cleared", request_id=diag.request_id, response_id=diag.response_id)
-    except (DiagTimeout, DiagRefused) as exc:
-        log_event("dtcs_not_cleared", error=str(exc))
+        yield link
     finally:
         logger.tap = None
 
