@@ -33,11 +33,12 @@ from __future__ import annotations
 import bisect
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import can
 
-from hil.faults import unused_ids
+from hil.can.codec import RoleCodec
+from hil.faults import FaultSpec, unused_ids
 from hil.sections import RequestStep
 
 REQUEST_PERIOD = 0.01  # s, BENCH_BrakeRequest's cycle time
@@ -83,16 +84,6 @@ def request_ticks(steps: Iterable[RequestStep], duration: float, frame_period: f
 
 # ------------------------------------------------------------------ sync frames
 
-class FrameFault(Protocol):
-    """A fault as the sync decision reads it (hil.faults.FaultSpec, by its shape)."""
-
-    @property
-    def klass(self) -> str: ...
-
-    @property
-    def target(self) -> str: ...
-
-
 @dataclass(frozen=True)
 class LockstepSync:
     """Which parties end their lockstep turn with an explicit sync frame (see docs/design-notes.md).
@@ -114,7 +105,7 @@ SYNC_PARTIES = {"bench": 1, "plant": 2, "ecu": 3}
 _PARTY_OF = {v: k for k, v in SYNC_PARTIES.items()}
 
 
-def lockstep_sync(faults: Iterable[FrameFault]) -> LockstepSync:
+def lockstep_sync(faults: Iterable[FaultSpec]) -> LockstepSync:
     frames = [f for f in faults if f.klass == "frames"]
     return LockstepSync(plant=any(f.target in ("sensors", "force") for f in frames),
                         bench=any(f.target == "request" for f in frames))
@@ -142,21 +133,11 @@ REQUEST, COMMAND, SENSORS, OTHER = "request", "command", "sensors", "other"
 SYNC_BENCH, SYNC_PLANT, SYNC_ECU = "sync:bench", "sync:plant", "sync:ecu"
 
 
-class Role(Protocol):
-    """A role's frame as the classifier reads it (hil.can.codec.RoleCodec, by its shape)."""
-
-    @property
-    def frame_id(self) -> int: ...
-
-    @property
-    def is_extended(self) -> bool: ...
-
-
 class FrameKinds:
     """Classifies frames for one party: the roles it follows, a party's sync frame, or OTHER."""
 
-    def __init__(self, sync_arbitration_id: int, *, request: Role | None = None, command: Role | None = None,
-                 sensors: Role | None = None):
+    def __init__(self, sync_arbitration_id: int, *, request: RoleCodec | None = None, command: RoleCodec | None = None,
+                 sensors: RoleCodec | None = None):
         self.sync_id = sync_arbitration_id
         roles = {REQUEST: request, COMMAND: command, SENSORS: sensors}
         self._roles = {(rc.frame_id, rc.is_extended): kind for kind, rc in roles.items() if rc is not None}
