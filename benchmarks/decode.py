@@ -17,7 +17,7 @@ On the same frames, side by side in each round (CPU time, fastest round kept):
   is not compiled). Checked against `codec` on every frame as sent, corrupted, out of
   range and too short: the same DecodedFrame, each value's type and repr included
   (`codec_mismatches`);
-- `logger`: the bench logger's whole per-frame path, `hil.bench.runner._Logger.handle`
+- `logger`: the bench logger's whole per-frame path, `hil.bench.logger.BusLogger.handle`
   with a real `RunLogWriter` (MCAP file: raw frame JSON, the decoded channel's JSON
   from its own compiled function) and a `RunRecord` (series, E2E receivers);
   `logger_generic`: the same with the generic decode in the codec;
@@ -199,11 +199,11 @@ def _senders(db) -> dict[int, str]:
 
 
 def make_logger(codec: FrameCodec, path: Path, decoder=None):
-    """The bench's logger (`_Logger`, never started: its handle() is called directly) on a real MCAP writer.
+    """The bench's logger (`BusLogger`, never started: its handle() is called directly) on a real MCAP writer.
 
     decoder: what the logger decodes with (default: the codec itself)."""
     from hil.bench.record import RunRecord
-    from hil.bench.runner import _Logger
+    from hil.bench.logger import BusLogger
     from hil.log.writer import RunLogWriter
 
     aliases = {codec[r].name: topic for r, topic in (("truth", "/plant/truth"), ("internals", "/ecu/internals"))
@@ -211,7 +211,7 @@ def make_logger(codec: FrameCodec, path: Path, decoder=None):
     writer = RunLogWriter(path, codec.db, topic_aliases=aliases, profile_name="bench-decode")
     record = RunRecord()
     record.t0 = T0
-    return _Logger(None, decoder or codec, writer, record, _senders(codec.db), threading.Lock()), writer
+    return BusLogger(None, decoder or codec, writer, record, _senders(codec.db), threading.Lock()), writer
 
 
 def time_cantools(db, frames: Sequence[can.Message]) -> float:
@@ -384,11 +384,11 @@ def run(size: str) -> Result:
     r.add("codec_not_compiled", len(not_compiled), "roles",
           "roles whose message takes the generic path" + (f": {not_compiled}" if not_compiled else ""))
     r.add("logger_fps", rate["logger"], "frames/s",
-          "_Logger.handle: decode + RunLogWriter.write_frame (MCAP) + RunRecord.add, file finished")
+          "BusLogger.handle: decode + RunLogWriter.write_frame (MCAP) + RunRecord.add, file finished")
     r.add("logger_vs_cantools", rate["logger"] / rate["cantools"], "x", "logger path / cantools frames per second")
     r.add("logger_us_per_frame", 1e6 / rate["logger"], "us", "the logger's CPU per frame")
     r.add("logger_generic_fps", rate["logger_generic"], "frames/s",
-          "_Logger.handle with FrameCodec's generic decode (the writer's compiled JSON kept)")
+          "BusLogger.handle with FrameCodec's generic decode (the writer's compiled JSON kept)")
     r.add("writer_fps", rate["writer"], "frames/s", "RunLogWriter.write_frame alone (its own decode), finished")
     # the bench's bus carries 3,400 frames/s; a 1 Mbit/s bus full of 8-byte frames ~7,400
     r.add("logger_headroom_full_bus", rate["logger"] / 7400.0, "x", "logger frames/s over a full 1 Mbit/s bus")

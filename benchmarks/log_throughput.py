@@ -13,7 +13,7 @@ bytes per frame, and no frame lost at a full 1 Mbit/s bus load on the embedded b
    starts it), a sender process putting 8-byte frames on it at the rate that fills
    1 Mbit/s (rate = 1e6 / the frames' exact bits on the wire, stuff bits included:
    118 bits, so 8,473/s, more than the ~7,400/s of worst-case 135-bit frames), and in
-   this process the bench's logger (`hil.bench.runner._Logger`, its thread, at normal
+   this process the bench's logger (`hil.bench.logger.BusLogger`, its thread, at normal
    priority as in a real-time run) receiving them into a `RunLogWriter`. Each frame carries a sequence
    number; the MCAP file is read back with the plain `mcap` reader and sent, logged,
    lost, duplicated and reordered frames are counted. The logger's lag (receive wall
@@ -213,7 +213,7 @@ def _sender_main(argv: Sequence[str]) -> int:
 
 def full_bus(seconds: float) -> dict[str, float]:
     from hil.bench.record import RunRecord
-    from hil.bench.runner import _Logger
+    from hil.bench.logger import BusLogger
     from hil.can.bus import open_bus
     from hil.can.codec import FrameCodec, load_dbc
     from hil.can.embedded import start_embedded_bus_process
@@ -223,7 +223,7 @@ def full_bus(seconds: float) -> dict[str, float]:
     codec = FrameCodec(load_dbc())
     lags: list[float] = []
 
-    class LagLogger(_Logger):
+    class LagLogger(BusLogger):
         """The bench's logger, noting how late each frame is handled (wall now - the server's timestamp)."""
 
         def handle(self, msg: can.Message, sender: str | None = None) -> None:

@@ -38,7 +38,7 @@ from hil.bench.dtc_read import CLEAR_AT, clear_dtcs, diag_for, read_dtcs
 from hil.bench.endpoints import INTERNAL, Endpoint, make_endpoint
 from hil.bench.flood import FloodThread
 from hil.bench.logger import LOGGER_POLL
-from hil.bench.logger import BusLogger as _Logger  # the name the lockstep code and the benchmarks use
+from hil.bench.logger import BusLogger
 from hil.bench.metrics import compute_metrics
 from hil.bench.outcome import (
     RealTimeFacts,
@@ -220,7 +220,7 @@ class BenchRun:
         self.embedded = None  # the embedded bus's process, where the bench started one
         self._bus: can.BusABC | None = None
         self.writer: RunLogWriter | None = None
-        self._logger: _Logger | None = None
+        self._logger: BusLogger | None = None
         self._plant_cuts: list[tuple[float, float]] = []  # (run time, s without a command) of the plant's cuts
         self.sent_requests: list[tuple[float, str, float, str]] = []  # (t, mode, target, type) per new request
         self.demand: list[tuple[float, float]] = []  # (t, target) of every request frame sent
@@ -309,7 +309,7 @@ class BenchRun:
         self._event_at(t_end, {"kind": "fault_end", "t": t_end, "fault": f.kind, "target": f.target,
                                "index": f.index, **extra})
 
-    def _send_frame(self, msg: can.Message, logger: _Logger) -> None:
+    def _send_frame(self, msg: can.Message, logger: BusLogger) -> None:
         """One frame of the bench onto the bus, and into the log (threads share the bus through this)."""
         with self._send_lock:
             if logger.lockstep is not None:
@@ -323,7 +323,7 @@ class BenchRun:
                 self._bus.send(msg)
                 logger.handle(msg, "bench")
 
-    def _send_request(self, msg: can.Message, t: float, logger: _Logger) -> None:
+    def _send_request(self, msg: can.Message, t: float, logger: BusLogger) -> None:
         if self._last_request_t is not None:  # the bench's own schedule (before any fault on it)
             self.request_gap_max = max(self.request_gap_max, t - self._last_request_t)
         self._last_request_t = t
@@ -374,7 +374,7 @@ class BenchRun:
         with self.lock:
             self.writer.write_json("/bench/events", int(t * 1e9), {"kind": kind, "t": t, **fields})
 
-    def _live_line(self, logger: _Logger) -> str:
+    def _live_line(self, logger: BusLogger) -> str:
         s = logger.latest.get("sensors", {})
         f = logger.latest.get("force", {})
         c = logger.latest.get("command", {})
@@ -443,10 +443,10 @@ class BenchRun:
                                    topic_aliases=aliases, profile_name=p.name)
         stack.callback(self._finish_log, result)
 
-    def _start_logger(self, running: contextlib.ExitStack) -> _Logger:
+    def _start_logger(self, running: contextlib.ExitStack) -> BusLogger:
         # record times are relative to this; the run's t0 comes later (lockstep: simulated time from 0)
         self.record.t0 = 0.0 if self.o.lockstep else time.time()
-        logger = self._logger = _Logger(self._bus, self.codec, self.writer, self.record, self._senders(), self.lock,
+        logger = self._logger = BusLogger(self._bus, self.codec, self.writer, self.record, self._senders(), self.lock,
                                         self.states)
         if self.placement is not None:  # the logger has a CPU of its own: it polls there
             logger.poll, logger.cpus = LOGGER_POLL, self.placement.bench
@@ -459,7 +459,7 @@ class BenchRun:
         if ep.kind == INTERNAL:
             self._event("process_stop", process=ep.role, pid=ep.pid, report=rep)
 
-    def _run_on_bus(self, bus: can.BusABC, spec: BusSpec, logger: _Logger,
+    def _run_on_bus(self, bus: can.BusABC, spec: BusSpec, logger: BusLogger,
                     running: contextlib.ExitStack) -> str | None:
         """The timed part; returns an error text if the bench failed (a process died, no frames)."""
         for ep in (self.plant, self.ecu):  # side by side: each child's start-up is mostly its imports
@@ -474,7 +474,7 @@ class BenchRun:
             return self._run_lockstep(bus, logger)
         return self._await_first_frames(logger) or self._run_realtime(logger, running)
 
-    def _await_first_frames(self, logger: _Logger) -> str | None:
+    def _await_first_frames(self, logger: BusLogger) -> str | None:
         """Until both endpoints' alive frames are on the bus; why not, if a child died meanwhile."""
         o = self.o
         deadline = time.monotonic() + o.first_frames_timeout
@@ -492,7 +492,7 @@ class BenchRun:
             time.sleep(0.01)
         return None
 
-    def _run_realtime(self, logger: _Logger, running: contextlib.ExitStack) -> str | None:
+    def _run_realtime(self, logger: BusLogger, running: contextlib.ExitStack) -> str | None:
         """The requests on their clock for the profile's duration, the run watched between them."""
         p = self.p
         loop = RequestLoop(p.requests, p.duration, lambda t, step, changed: self._send_step(t, step, changed, logger))
@@ -528,7 +528,7 @@ class BenchRun:
             self._read_dtcs(logger)
         return why
 
-    def _clear_dtcs_soon(self, logger: _Logger) -> threading.Timer | None:
+    def _clear_dtcs_soon(self, logger: BusLogger) -> threading.Timer | None:
         """An external ECU's DTCs cleared CLEAR_AT into the run (hil.bench.dtc_read.clear_dtcs), off the
         request loop's thread; None where there is nothing to clear (no [diag], the virtual ECU)."""
         if self.diag is None or self.ecu.kind == INTERNAL or not self.diag.clear_at_start:
@@ -539,7 +539,7 @@ class BenchRun:
         timer.start()
         return timer
 
-    def _read_dtcs(self, logger: _Logger) -> None:
+    def _read_dtcs(self, logger: BusLogger) -> None:
         """The ECU's DTCs at the end of the run, the loop still closed (hil.bench.dtc_read)."""
         if self.diag is None:
             return
@@ -560,7 +560,7 @@ class BenchRun:
                         TimeElapsedColumn(), TextColumn("{task.fields[live]}"), console=self.console,
                         disable=not live, transient=False)
 
-    def _send_step(self, t: float, step: RequestStep, changed: bool, logger: _Logger) -> None:
+    def _send_step(self, t: float, step: RequestStep, changed: bool, logger: BusLogger) -> None:
         """The request in force at run time t; a new one is also kept and logged as an event."""
         target = step.target_at(t)
         self._send_request(self._request_msg(step, target), t, logger)
@@ -570,7 +570,7 @@ class BenchRun:
             self._event("request", t=t, mode=step.mode, target=step.target,
                         target_type=step.target_type, controller=step.controller)
 
-    def _watch(self, t: float, logger: _Logger) -> str | None:
+    def _watch(self, t: float, logger: BusLogger) -> str | None:
         """The bench's faults due at run time t, and why the run must end now (the bus, a child), or None."""
         if logger.error is not None:
             return f"bus failed during the run: {logger.error}"
@@ -597,12 +597,12 @@ class BenchRun:
                         f"{quiet:.2f} s, at {t:.2f} s into the run")
         return None
 
-    def _send_due(self, t: float, logger: _Logger) -> None:
+    def _send_due(self, t: float, logger: BusLogger) -> None:
         """The bench's own frames due at tick time t before its requests: held requests, the rest bus."""
         for m in (*(self.req_gate.due(t) if self.req_gate else ()), *self.restbus.due(t, self._t0_wall + t)):
             self._send_frame(m, logger)
 
-    def _run_lockstep(self, bus: can.BusABC, logger: _Logger) -> str | None:
+    def _run_lockstep(self, bus: can.BusABC, logger: BusLogger) -> str | None:
         """Lockstep: the logger thread drives the requests; here the children are watched and progress shown."""
         p, o = self.p, self.o
         dt = p.plant.frame_period
@@ -662,7 +662,7 @@ class BenchRun:
         return None
 
     # ------------------------------------------------------------ the outcome
-    def _judge(self, result: RunResult, logger: _Logger, error: str | None, aborted: bool) -> None:
+    def _judge(self, result: RunResult, logger: BusLogger, error: str | None, aborted: bool) -> None:
         """Metrics, verdicts and the outcome, once the children and the logger have stopped."""
         p, o = self.p, self.o
         if logger.error is not None and error is None:
