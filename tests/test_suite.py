@@ -470,8 +470,8 @@ def test_jobs_side_by_side_get_their_chains_on_different_cpus(tmp_path, monkeypa
     case = s.cases[0]
     cpus = []
     for slot in (0, 1, 2):
-        argv = run.argv(case, tmp_path / "x.mcap", [], slot)
+        argv = run.run_args(case, [], slot)
         cpus.append(argv[argv.index("--chain-cpu") + 1])
     assert cpus == ["1", "0", "1"]
     monkeypatch.setattr(affinity, "allowed_cpus", lambda: [0])
-    assert "--chain-cpu" not in run.argv(case, tmp_path / "x.mcap", [], 0)  # one CPU: nothing to place
+    assert "--chain-cpu" not in run.run_args(case, [], 0)  # one CPU: nothing to place

@@ -61,7 +61,6 @@ import math
 import os
 import re
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -83,6 +82,7 @@ from rich.progress import (
 from rich.table import Table
 
 from hil.affinity import plan
+from hil.bench.case_launch import LAUNCHERS, CaseFiles, Launcher, RunningCase
 from hil.can.embedded import start_embedded_bus_process
 from hil.errors import (
     EXIT_BENCH,
@@ -434,6 +434,8 @@ class SuiteOptions:
     live: bool = True
     console: Console | None = None
     case_timeout: float | None = None  # None: 60 s + 5 x the profile's duration
+    executor: str = "local"  # where the cases run: a name in hil.bench.case_launch.LAUNCHERS
+    scheduler: str | None = None  # a cluster executor's scheduler address (tcp://HOST:PORT)
     grace: float = 20.0  # after Ctrl-C, how long running cases get to finish their logs before SIGTERM
     kill_wait: float = 5.0  # between SIGINT, SIGTERM and SIGKILL to a case's process group
 
@@ -509,67 +511,6 @@ def _replace(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _interrupt_when_parent_dies() -> None:
-    """In the child before exec (Linux): SIGINT when the suite dies, so a killed suite leaves no run behind
-    (the run finishes its log as ABORTED). Its own session keeps the terminal's Ctrl-C away from it."""
-    import ctypes
-
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGINT, 0, 0, 0)  # PR_SET_PDEATHSIG
-
-
-class _Running:
-    """One case's `hil run` subprocess, in its own process group (pgid = its pid)."""
-
-    def __init__(self, case: Case, proc: subprocess.Popen, log: Path, stderr: Path, timeout: float,
-                 bus: Any = None):
-        self.case, self.proc, self.log, self.stderr_path, self.bus = case, proc, log, stderr, bus
-        self.started = time.monotonic()
-        self.deadline = self.started + timeout
-        self.timeout = timeout
-        self.timed_out = False
-        self.stage = 0  # signals sent so far at the deadline: 1 SIGINT, 2 SIGTERM, 3 SIGKILL
-        self.interrupted = False
-        self.slot = 0  # its job number (hil.affinity: which CPU its lockstep chain gets)
-
-    def exited(self) -> bool:
-        """Has the leader exited? Not reaped yet, so the pgid stays ours while we clean up the group."""
-        if hasattr(os, "waitid"):
-            try:
-                return os.waitid(os.P_PID, self.proc.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
-            except ChildProcessError:  # reaped already
-                return True
-        return self.proc.poll() is not None
-
-    def signal_group(self, sig: int) -> None:
-        """Send sig to this case's process group: only ever the group of a process we started and not yet reaped."""
-        if self.proc.returncode is not None:
-            return
-        try:
-            if hasattr(os, "killpg"):
-                os.killpg(self.proc.pid, sig)
-            else:  # pragma: no cover  (no process groups: the leader alone)
-                self.proc.send_signal(sig)
-        except (ProcessLookupError, PermissionError):
-            pass
-
-    @property
-    def abandoned(self) -> bool:
-        """SIGKILLed and still not gone a while later (a process stuck in the kernel): stop waiting for it."""
-        return self.stage > 4
-
-    def reap(self) -> int | None:
-        self.signal_group(signal.SIGKILL)  # anything the case left behind in its group (the leader is a zombie)
-        try:
-            rc = self.proc.wait(10.0)
-        except subprocess.TimeoutExpired:
-            rc = None
-        if self.bus is not None:
-            with contextlib.suppress(Exception):
-                self.bus.close()
-        return rc
-
-
 class SuiteRun:
     def __init__(self, suite: Suite, opts: SuiteOptions):
         self.suite, self.o = suite, opts
@@ -580,6 +521,7 @@ class SuiteRun:
         self._stopping = False
         self._started_iso = datetime.now(timezone.utc).astimezone().isoformat(timespec="seconds")
         self._t0 = time.monotonic()
+        self.launcher: Launcher = LAUNCHERS[opts.executor](opts)
 
     @property
     def mode(self) -> str:
@@ -588,40 +530,37 @@ class SuiteRun:
     def timeout_for(self, case: Case) -> float:
         return self.o.case_timeout if self.o.case_timeout is not None else 60.0 + 5.0 * case.duration
 
-    def argv(self, case: Case, log: Path, bus_argv: Sequence[str], slot: int = 0) -> list[str]:
-        argv = [sys.executable, "-m", "hil.cli.main", "run", str(case.profile), "--no-live",
-                "--log", str(log), "--out", str(self.cases_dir)]
+    def run_args(self, case: Case, bus_argv: Sequence[str], slot: int = 0) -> list[str]:
+        """The case's `hil run` arguments: the profile first, the bus flags last (the launcher adds the log's place)."""
+        args = [str(case.profile), "--no-live"]
         if self.o.lockstep:
-            argv.append("--lockstep")
+            args.append("--lockstep")
         placement = plan(slot=slot)  # jobs side by side: their chains on different CPUs (hil.affinity)
         if placement is not None:
-            argv += ["--chain-cpu", str(min(placement.chain))]
+            args += ["--chain-cpu", str(min(placement.chain))]
         for item in case.overrides:
-            argv += ["--set", item]
-        return argv + list(bus_argv)  # last: --bus-kwargs takes several values
+            args += ["--set", item]
+        return args + list(bus_argv)  # last: --bus-kwargs takes several values
 
     # ------------------------------------------------------------ one case
-    def _start(self, case: Case, slot: int = 0) -> _Running:
-        log = self.cases_dir / f"{case.name}.mcap"
-        stderr = self.cases_dir / f"{case.name}.stderr.txt"
-        for stale in (log, stderr, self.cases_dir / f"{case.name}.stdout.txt"):
-            with contextlib.suppress(FileNotFoundError):
-                stale.unlink()
+    def _start(self, case: Case, slot: int = 0) -> RunningCase:
+        files = CaseFiles(log=self.cases_dir / f"{case.name}.mcap", stdout=self.cases_dir / f"{case.name}.stdout.txt",
+                          stderr=self.cases_dir / f"{case.name}.stderr.txt")
         bus, bus_argv = None, list(self.o.bus_argv)
         if self.o.own_buses:
             bus = start_embedded_bus_process()
             bus_argv = bus.spec.to_argv()
-        env = dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="120")
-        with open(self.cases_dir / f"{case.name}.stdout.txt", "wb") as out, open(stderr, "wb") as err:
-            proc = subprocess.Popen(self.argv(case, log, bus_argv, slot), stdin=subprocess.DEVNULL, stdout=out,
-                                    stderr=err, env=env, start_new_session=True,
-                                    preexec_fn=_interrupt_when_parent_dies if sys.platform.startswith("linux")
-                                    else None)
-        running = _Running(case, proc, log, stderr, self.timeout_for(case), bus)
-        running.slot = slot
+        try:
+            running = self.launcher.start(case, self.run_args(case, bus_argv, slot), files, self.timeout_for(case),
+                                          slot)
+        except BaseException:
+            if bus is not None:
+                bus.close()
+            raise
+        running.bus = bus
         return running
 
-    def _finish(self, r: _Running) -> CaseResult:
+    def _finish(self, r: RunningCase) -> CaseResult:
         rc = r.reap()
         res = self.results[r.case.name]
         res.wall_s = time.monotonic() - r.started
@@ -665,7 +604,7 @@ class SuiteRun:
             res.error = "interrupted (Ctrl-C)"
         return res
 
-    def _escalate(self, r: _Running, now: float) -> None:
+    def _escalate(self, r: RunningCase, now: float) -> None:
         """Past its deadline: SIGINT (the bench finishes its log), then SIGTERM, then SIGKILL, to the group."""
         if now < r.deadline:
             return
@@ -680,7 +619,7 @@ class SuiteRun:
     def _on_sigint(self, signum: int, frame: Any) -> None:
         self._interrupts += 1
 
-    def _interrupt(self, running: list[_Running], now: float) -> None:
+    def _interrupt(self, running: list[RunningCase], now: float) -> None:
         if not self._stopping:
             self._stopping = True
             self.console.print("[yellow]interrupted:[/] stopping the running cases (they finish their logs); "
@@ -703,7 +642,7 @@ class SuiteRun:
         o = self.o
         self.cases_dir.mkdir(parents=True, exist_ok=True)
         pending = deque(self.suite.cases)
-        running: list[_Running] = []
+        running: list[RunningCase] = []
         total = len(pending)
         done = 0
         previous: dict[int, Any] = {}
@@ -753,6 +692,7 @@ class SuiteRun:
                     r.reap()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+            self.launcher.close()
         wall = time.monotonic() - self._t0
         json_path, csv_path = self._write(complete=True, wall=wall)
         return SuiteResult(suite=self.suite, results=list(self.results.values()), started=self._started_iso,

@@ -22,6 +22,7 @@ from hil.errors import InputError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from hil.bench.case_launch import LAUNCHERS
     from hil.can.bus import add_bus_arguments
 
     p = subparsers.add_parser("suite", help="run a suite of profiles and grids (lockstep by default)",
@@ -42,6 +43,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--list", action="store_true", help="check the suite and list its cases; run nothing")
     p.add_argument("--overwrite", action="store_true", help="reuse an --out folder that holds a summary already")
     p.add_argument("--no-live", action="store_true", help="no progress bar (a line per finished case only)")
+    p.add_argument("--executor", choices=sorted(LAUNCHERS), default="local",
+                   help="where the cases run: local (default: subprocesses here, --jobs at a time)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a cluster executor's scheduler, e.g. tcp://127.0.0.1:8786")
     add_bus_arguments(p)
     p.set_defaults(func=run)
 
@@ -92,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     own_buses = spec is None and jobs > 1 and default_bus_spec() is not None
     opts = SuiteOptions(out_dir=out, jobs=jobs, lockstep=lockstep, bus_argv=tuple(spec.to_argv()) if spec else (),
                         own_buses=own_buses, live=not args.no_live, console=Console(stderr=True),
-                        case_timeout=args.case_timeout)
+                        case_timeout=args.case_timeout, executor=args.executor, scheduler=args.scheduler)
     result = SuiteRun(suite, opts).run()
     if args.junit is not None:
         write_junit(args.junit, result.summary())
