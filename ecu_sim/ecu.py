@@ -59,6 +59,9 @@ class EcuProcess:
         self.received = 0
         self.unknown = 0
         self.last_cmd_time = 0.0
+        self._sid = 0  # lockstep: the sync frames' ID, the turns and the frame classifier (lockstep_begin)
+        self._turns: EcuTurns | None = None
+        self._kinds: FrameKinds | None = None
 
     def _status_nums(self, codec: FrameCodec) -> None:
         """The status frame's numbers of states, fault codes and controllers (none: no status frame)."""
@@ -170,6 +173,25 @@ class EcuProcess:
                 "implausible_samples": self.core.implausible_samples,
                 "transitions": [[t - wall0, s, f] for t, s, f in self.core.transitions]}
 
+    def lockstep_begin(self) -> None:
+        """Start a lockstep run (hil.lockstep.EcuTurns): from here each frame received goes to `lockstep_frame`.
+
+        The process loop (`run_lockstep`) and the bench's in-process lockstep drive the same calls.
+        """
+        self._sid = sync_id(self.codec.db)
+        self._turns = EcuTurns(self.ctx.frame_period, self.ecu.status_period, lockstep_sync(self.ctx.faults))
+        self._kinds = FrameKinds(self._sid, sensors=self.codec["sensors"])
+
+    def lockstep_frame(self, msg: can.Message) -> None:
+        """A frame from the bus: taken if its kind is the turn's, and the turn run where it ends one."""
+        turns = self._turns
+        kind = self._kinds.of(msg)
+        if turns.takes(kind):
+            self.handle(msg, turns.now)
+        turn = turns.frame(kind)
+        if turn is not None:
+            self._lockstep_turn(turns, turn, self._sid)
+
     def run_lockstep(self, stop: StopFlag) -> dict[str, float]:
         """Lockstep (hil.lockstep.EcuTurns): the clock is the count of the ECU's turns; each ends with one frame.
 
@@ -178,9 +200,7 @@ class EcuProcess:
         internals go out before the turn's last frame when due, so the command (synced, else the
         ECU's sync frame) is always the ECU's last frame of a tick: nothing of this tick follows it.
         """
-        sid = sync_id(self.codec.db)
-        turns = EcuTurns(self.ctx.frame_period, self.ecu.status_period, lockstep_sync(self.ctx.faults))
-        kinds = FrameKinds(sid, sensors=self.codec["sensors"])
+        self.lockstep_begin()
         cpu0, wall0 = time.process_time(), time.perf_counter()
         idle = 0
         bus = self.bus
@@ -191,13 +211,8 @@ class EcuProcess:
                 if idle % 10 == 0:
                     stop.check_parent()
                 continue
-            kind = kinds.of(msg)
-            if turns.takes(kind):
-                self.handle(msg, turns.now)
-            turn = turns.frame(kind)
-            if turn is not None:
-                self._lockstep_turn(turns, turn, sid)
-        return self._lockstep_report(turns.tick, cpu0, wall0)
+            self.lockstep_frame(msg)
+        return self.lockstep_report(cpu=time.process_time() - cpu0, wall=time.perf_counter() - wall0)
 
     def _lockstep_turn(self, turns: EcuTurns, turn: EcuTurn, sid: int) -> None:
         """One control period and the ECU's frames of the tick, the command (or its sync frame) last."""
@@ -213,12 +228,12 @@ class EcuProcess:
                 self.bus.send(sync_frame(sid, "ecu"))
                 self.sent += 1
 
-    def _lockstep_report(self, ticks: int, cpu0: float, wall0: float) -> dict:
-        """The closing statistics of a lockstep run."""
+    def lockstep_report(self, *, cpu: float, wall: float) -> dict:
+        """The closing statistics of a lockstep run (cpu, wall: the loop's CPU and wall time)."""
         core = self.core
-        return {"mode": "lockstep", "ticks": ticks, "frames_sent": self.sent, "frames_received": self.received,
-                "frames_unknown": self.unknown, "rejected": core.rejected, "cpu_s": time.process_time() - cpu0,
-                "wall_s": time.perf_counter() - wall0, "final_state": core.state, "fault": core.fault,
+        return {"mode": "lockstep", "ticks": self._turns.tick, "frames_sent": self.sent,
+                "frames_received": self.received, "frames_unknown": self.unknown, "rejected": core.rejected,
+                "cpu_s": cpu, "wall_s": wall, "final_state": core.state, "fault": core.fault,
                 "implausible": core.implausible, "implausible_samples": core.implausible_samples,
                 "transitions": [[t, s, f] for t, s, f in core.transitions]}
 

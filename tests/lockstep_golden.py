@@ -46,10 +46,11 @@ def digest(path: Path) -> dict[str, object]:
             "outcome": verdict["outcome"]}
 
 
-def run_profile(profile: Path, out: Path) -> tuple[int, str, dict[str, object] | None]:
-    """(exit code, output tail, digest or None) of a lockstep run of one shipped profile."""
+def run_profile(profile: Path, out: Path, *flags: str) -> tuple[int, str, dict[str, object] | None]:
+    """(exit code, output tail, digest or None) of a lockstep run of one shipped profile (flags: more `hil run`
+    flags, e.g. the engine)."""
     log = out / f"{profile.stem}.mcap"
-    res = hil("run", str(profile), "--lockstep", "--log", str(log), cwd=ROOT, timeout=300,
+    res = hil("run", str(profile), "--lockstep", "--log", str(log), *flags, cwd=ROOT, timeout=300,
               retry_lost_real_time=False)
     if res.returncode == 2:  # a real-time-only profile: lockstep refuses it
         return res.returncode, (res.stdout + res.stderr)[-400:], None

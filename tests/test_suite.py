@@ -321,16 +321,16 @@ def _alive(pid: int, cmdline: str) -> bool:
         return False
 
 
-def _wait_for_the_chain(root: int, seen: dict[int, str], deadline: float) -> None:
-    """Poll root's descendants into seen until a plant and an ECU process run among them (fail at deadline)."""
+def _wait_for_the_case(root: int, seen: dict[int, str], deadline: float) -> None:
+    """Poll root's descendants into seen until the fork server and a case it forked run among them (fail at
+    deadline). A lockstep case is one process: its plant and ECU run in it (the turns engine)."""
     while time.monotonic() < deadline:
         now = _descendants(root)
         seen.update(now)
-        modules = {m for c in now.values() for m in ("\0-m\0hil.plant\0", "\0-m\0ecu_sim\0") if m in c}
-        if len(modules) == 2:
+        if sum("\0-m\0hil.cli.fork_server" in c for c in now.values()) >= 2:
             return
         time.sleep(0.02)
-    pytest.fail(f"no plant and ECU process under the suite (pid {root}): {sorted(seen.values())}")
+    pytest.fail(f"no case forked under the suite (pid {root}): {sorted(seen.values())}")
 
 
 @pytest.mark.slow
@@ -356,7 +356,7 @@ def test_ctrl_c_stops_cleanly_keeps_finished_cases_and_leaves_no_process(tmp_pat
         while time.monotonic() < deadline and not second_log.exists():  # the second case's bench is up
             seen.update(_descendants(proc.pid))
             time.sleep(0.02)
-        _wait_for_the_chain(proc.pid, seen, deadline)  # and its plant and ECU
+        _wait_for_the_case(proc.pid, seen, deadline)  # forked by the suite's fork server
         os.kill(proc.pid, signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=90)
     finally:
@@ -377,7 +377,7 @@ def test_ctrl_c_stops_cleanly_keeps_finished_cases_and_leaves_no_process(tmp_pat
         verdict, why = read_verdict(out / second["log"])
         assert verdict is not None, why
         assert verdict["outcome"] == "ABORTED"
-    assert any("hil.cli.main run" in c.replace("\0", " ") for c in seen.values())  # we did see its children
+    assert sum("hil.cli.fork_server" in c.replace("\0", " ") for c in seen.values()) >= 3  # server and two cases
     deadline = time.monotonic() + 5  # an orphaned embedded bus notices its parent gone within 0.2 s
     while time.monotonic() < deadline and any(_alive(p, c) for p, c in seen.items()):
         time.sleep(0.1)
@@ -442,8 +442,7 @@ def test_a_killed_suite_leaves_no_run_behind(tmp_path):
         while time.monotonic() < deadline and not (out / "cases" / "long.mcap").exists():
             seen.update(_descendants(proc.pid))
             time.sleep(0.02)
-        _wait_for_the_chain(proc.pid, seen, deadline)
-        assert any("hil.cli.main run" in c.replace("\0", " ") for c in seen.values())
+        _wait_for_the_case(proc.pid, seen, deadline)
     finally:
         proc.kill()  # the suite alone, by its PID
         proc.wait(10)

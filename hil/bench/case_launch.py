@@ -145,7 +145,7 @@ def case_env() -> dict[str, str]:
 
 
 class LocalLauncher:
-    """`hil run` as a subprocess per case on this machine (the default executor, `--jobs N` at a time)."""
+    """`hil run` as a new interpreter per case on this machine (`--executor cold`, `--jobs N` at a time)."""
 
     def start(self, case: Any, run_args: Sequence[str], files: CaseFiles, timeout: float,
               slot: int = 0) -> RunningCase:
@@ -161,8 +161,9 @@ class LocalLauncher:
         return None
 
 
-#: executor name -> a factory of its launcher from the suite's options (hil suite --executor)
-LAUNCHERS: dict[str, Callable[[Any], Launcher]] = {"local": lambda opts: LocalLauncher()}
+#: executor name -> a factory of its launcher from the suite's options (hil suite --executor); "local", the
+#: warm default, is hil.bench.warm_launch's
+LAUNCHERS: dict[str, Callable[[Any], Launcher]] = {"cold": lambda opts: LocalLauncher()}
 
 __all__ = ["CaseFiles", "LAUNCHERS", "Launcher", "LocalLauncher", "PopenCase", "RunningCase", "case_env",
            "hil_run_argv"]

@@ -153,6 +153,8 @@ class ExternalEndpoint(Endpoint):
 
 #: role -> (the internal program's module, the frame role that shows it alive)
 _ROLES = {"ecu": ("ecu_sim", "status"), "plant": ("hil.plant", "sensors")}
+#: role -> the frame role that shows it alive
+ALIVE_ROLE = {role: alive for role, (_, alive) in _ROLES.items()}
 
 
 def make_endpoint(role: str, kind: str, extra_args: list[str] | None = None) -> Endpoint:

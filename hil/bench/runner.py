@@ -22,6 +22,7 @@ import contextlib
 import dataclasses
 import gc
 import math
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -35,7 +36,7 @@ from rich.table import Table
 
 from hil.affinity import place_process
 from hil.bench.dtc_read import CLEAR_AT, clear_dtcs, diag_for, read_dtcs
-from hil.bench.endpoints import INTERNAL, Endpoint, make_endpoint
+from hil.bench.endpoints import ALIVE_ROLE, INTERNAL, Endpoint, make_endpoint
 from hil.bench.flood import FloodThread
 from hil.bench.logger import LOGGER_POLL
 from hil.bench.logger import BusLogger
@@ -54,9 +55,11 @@ from hil.bench.record import RunRecord
 from hil.bench.requests import RequestLoop
 from hil.bench.restbus import RestBus, RestbusThread
 from hil.bench.states import EcuStates
+from hil.bench.turn_parties import TURN_BUS_SPEC, TurnEndpoint
 from hil.bench.verdicts import ERROR, FAIL, PASS, evaluate
 from hil.can.bus import BusSpec, default_bus_spec, open_bus
 from hil.can.codec import FrameCodec, load_dbc, merge_bench_frames
+from hil.can.turn_bus import TurnBus
 from hil.can.e2e import AliveCounter
 from hil.diag.client import DtcReadout
 from hil.can.embedded import start_embedded_bus_process
@@ -65,11 +68,18 @@ from hil.faults import FaultSpec, Flood, frame_gate, realtime_only
 from hil.lockstep import BenchTurns, RequestTick, lockstep_sync, request_ticks, sync_frame, sync_id
 from hil.lockstep import ticks as lockstep_ticks
 from hil.log.writer import RunLogWriter
+from hil.log.writer_process import WriterProcess
 from hil.measures import METRICS
 from hil.profile import Profile, value_labels
 from hil.sections import REQUEST_LABELS, RequestStep
 
 MODE_LABEL = REQUEST_LABELS["mode"]
+#: the lockstep engines (RunOptions.engine)
+ENGINES = ("turns", "processes")
+#: the turns engine: frames pumped between two looks at the progress bar
+LIVE_FRAMES = 2000
+#: the turns engine, while a thread waits for answers: how long the pump waits for that thread's next frame
+PUMP_IDLE = 0.0002
 TTYPE_LABEL = REQUEST_LABELS["target_type"]
 CTRL_LABEL = REQUEST_LABELS["controller"]
 
@@ -99,6 +109,9 @@ class RunOptions:
     chain_cpu: int | None = None
     #: a suite's job number, so that jobs side by side get different CPUs
     cpu_slot: int = 0
+    #: lockstep only: "turns" runs the virtual plant and ECU in this process on a TurnBus, "processes" as child
+    #: processes on a bus; None: turns unless a bus is given (hil.bench.turn_parties)
+    engine: str | None = None
 
 
 @contextlib.contextmanager
@@ -189,11 +202,12 @@ class BenchRun:
             which = "ECU" if opts.ecu != INTERNAL else "plant"
             raise InputError(f"--lockstep needs the virtual ECU and plant: an external {which} keeps its own "
                              "clock and cannot wait for the bench's frames; run it in real time (no --lockstep)")
-        extra = self._child_args()
-        self.ecu: Endpoint = make_endpoint("ecu", opts.ecu, extra)
+        #: the in-process lockstep bus of the turns engine (None: the parties are processes or hardware on a bus)
+        self.hub: TurnBus | None = TurnBus() if self._turns_engine(opts) else None
+        self.ecu: Endpoint = self._endpoint("ecu")
         if "status" in self.absent:  # no status frame: the ECU is there from its first command frame
             self.ecu.alive_role = "command"
-        self.plant: Endpoint = make_endpoint("plant", opts.plant, extra)
+        self.plant: Endpoint = self._endpoint("plant")
         self._check_faults(profile, opts)
         self.diag = diag_for(profile.diag, self.ecu.kind == INTERNAL)
         self.dtc_readout: DtcReadout | None = None  # the end-of-run DTC read, once done
@@ -215,7 +229,7 @@ class BenchRun:
         self.request_gap_max = 0.0  # the longest the bench went without sending its request (run time)
         self.lock = threading.Lock()
         self.record = RunRecord()
-        self.placement = placement_for(opts.ecu, opts.plant, opts.chain_cpu, opts.cpu_slot)
+        self.placement = None if self.hub else placement_for(opts.ecu, opts.plant, opts.chain_cpu, opts.cpu_slot)
         self.torque_per_newton = torque_per_newton(profile)
         self.embedded = None  # the embedded bus's process, where the bench started one
         self._bus: can.BusABC | None = None
@@ -228,6 +242,22 @@ class BenchRun:
         #: request field -> {the bench's value -> the ECU's raw value}, for the fields with a signal (the
         #: profile's value map, else the DBC's labels; the loader checked the requests' labels are there)
         self._request_nums = self._request_numbers()
+
+    @staticmethod
+    def _turns_engine(o: RunOptions) -> bool:
+        """Whether this lockstep run takes the turns engine; a choice that cannot be: InputError (exit 2)."""
+        if o.engine not in (None, *ENGINES):
+            raise InputError(f"unknown engine {o.engine!r}", key="--engine", expected=" or ".join(ENGINES))
+        if o.engine == "turns" and (not o.lockstep or o.bus is not None):
+            why = "a real-time run" if not o.lockstep else f"a bus given ({o.bus})"
+            raise InputError(f"--engine turns runs the lockstep parties in the bench's process, not on {why}",
+                             key="--engine", expected="--lockstep without a bus, or --engine processes")
+        return o.lockstep and o.bus is None and o.engine != "processes"
+
+    def _endpoint(self, role: str) -> Endpoint:
+        if self.hub is not None:
+            return TurnEndpoint(role, ALIVE_ROLE[role], self.p, self.hub, self.codec)
+        return make_endpoint(role, getattr(self.o, role), self._child_args())
 
     def _child_args(self) -> list[str]:
         """The flags the internal endpoints' programs get beyond the profile and the bus."""
@@ -415,6 +445,11 @@ class BenchRun:
 
     def _open_bus(self, stack: contextlib.ExitStack) -> BusSpec:
         """The bus given, else vcan0, else an embedded bus in a process of its own; opened (closed by stack)."""
+        if self.hub is not None:  # the turns engine: the bench is a node of its in-process bus
+            spec = dataclasses.replace(TURN_BUS_SPEC, fd=self.p.station.fd)
+            self._bus = self.hub.node("bench", fd=spec.fd)
+            stack.callback(self.hub.close)  # every node, the parties' too, on every path
+            return spec
         spec = self.o.bus or default_bus_spec()
         if spec is None:
             self.embedded = start_embedded_bus_process()
@@ -439,8 +474,10 @@ class BenchRun:
                        (p.path.name, "application/toml", p.text.encode())]
         aliases = {self.codec[r].name: topic for r, topic in (("truth", "/plant/truth"),
                                                                ("internals", "/ecu/internals")) if self.codec.get(r)}
-        self.writer = RunLogWriter(log_path, self.db, metadata=metadata, attachments=attachments,
-                                   topic_aliases=aliases, profile_name=p.name)
+        # the turns engine's thread runs the parties: the log is written on another CPU (hil.log.writer_process)
+        make = WriterProcess if self.hub is not None and hasattr(os, "fork") else RunLogWriter
+        self.writer = make(log_path, self.db, metadata=metadata, attachments=attachments, topic_aliases=aliases,
+                           profile_name=p.name)
         stack.callback(self._finish_log, result)
 
     def _start_logger(self, running: contextlib.ExitStack) -> BusLogger:
@@ -448,6 +485,9 @@ class BenchRun:
         self.record.t0 = 0.0 if self.o.lockstep else time.time()
         logger = self._logger = BusLogger(self._bus, self.codec, self.writer, self.record, self._senders(), self.lock,
                                         self.states)
+        if self.hub is not None:  # the turns engine: the bus hands it every frame, no thread
+            self._bus.on_frame = logger.handle
+            return logger
         if self.placement is not None:  # the logger has a CPU of its own: it polls there
             logger.poll, logger.cpus = LOGGER_POLL, self.placement.bench
         logger.start()
@@ -638,28 +678,74 @@ class BenchRun:
         progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                             TimeElapsedColumn(), TextColumn("{task.fields[live]}"), console=self.console,
                             disable=not live, transient=False)
-        stall = max(5.0, 5 * o.silence_timeout)
         with progress:
             task = progress.add_task(f"{p.name} (lockstep)", total=p.duration, live="")
-            while not ls.done.wait(0.05):
-                if logger.error is not None:
-                    return f"bus failed during the run: {logger.error}"
-                for ep in (self.plant, self.ecu):
-                    why = ep.dead()
-                    if why:
-                        self._event("process_died", process=ep.role, pid=ep.pid, t=ls.tick * dt, detail=why)
-                        return f"{why}; noticed {ls.tick * dt:.3f} s into the run (tick {ls.tick})"
-                quiet = time.time() - logger.last_rx_wall
-                if quiet > stall:
-                    waiting = "command" if logger.latest_bus_time >= ls.tick * dt else "sensor"
-                    why = (f"the lockstep run stalled at tick {ls.tick} ({ls.tick * dt:.3f} s): no frame on the "
-                           f"bus for {quiet:.1f} s (waiting for a {waiting} frame)")
-                    self._event("lockstep_stalled", t=ls.tick * dt, quiet_s=quiet)
-                    return why
-                progress.update(task, completed=min(ls.tick * dt, p.duration), live=self._live_line(logger))
+            error = self._pump_turns(ls, logger, progress, task) if self.hub else self._watch_lockstep(
+                ls, logger, progress, task)
+            if error is not None:
+                return error
             progress.update(task, completed=p.duration, live=self._live_line(logger))
-        self._read_dtcs(logger)  # after the last compared tick: the run's frames before it are as they were
+        # after the last compared tick: the run's frames before it are as they were
+        if self.hub is None:
+            self._read_dtcs(logger)
+        else:
+            self._pumped(self._read_dtcs, logger)
         return None
+
+    def _watch_lockstep(self, ls: _LockstepDriver, logger: BusLogger, progress: Progress, task) -> str | None:
+        """The processes engine: the logger thread drives the turns; here the children are watched."""
+        dt = ls.dt
+        stall = max(5.0, 5 * self.o.silence_timeout)
+        while not ls.done.wait(0.05):
+            if logger.error is not None:
+                return f"bus failed during the run: {logger.error}"
+            for ep in (self.plant, self.ecu):
+                why = ep.dead()
+                if why:
+                    self._event("process_died", process=ep.role, pid=ep.pid, t=ls.tick * dt, detail=why)
+                    return f"{why}; noticed {ls.tick * dt:.3f} s into the run (tick {ls.tick})"
+            quiet = time.time() - logger.last_rx_wall
+            if quiet > stall:
+                return self._stalled(ls, logger, quiet)
+            progress.update(task, completed=min(ls.tick * dt, self.p.duration), live=self._live_line(logger))
+        return None
+
+    def _stalled(self, ls: _LockstepDriver, logger: BusLogger, quiet: float) -> str:
+        t = ls.tick * ls.dt
+        waiting = "command" if logger.latest_bus_time >= t else "sensor"
+        self._event("lockstep_stalled", t=t, quiet_s=quiet)
+        return (f"the lockstep run stalled at tick {ls.tick} ({t:.3f} s): no frame on the bus for {quiet:.1f} s "
+                f"(waiting for a {waiting} frame)")
+
+    def _pump_turns(self, ls: _LockstepDriver, logger: BusLogger, progress: Progress, task) -> str | None:
+        """The turns engine: this thread hands the TurnBus's frames to the parties until the last tick.
+
+        An empty queue before the end is a stall: every party waits for a frame nobody will send."""
+        hub, step = self.hub, max(1, LIVE_FRAMES)
+        while not ls.done.is_set():
+            if hub.pump(step) == 0:
+                return self._stalled(ls, logger, 0.0)
+            self.writer.flush()  # what ran so far is in the log, whatever happens next
+            progress.update(task, completed=min(ls.tick * ls.dt, self.p.duration), live=self._live_line(logger))
+        return None
+
+    def _pumped(self, work: Callable[[BusLogger], None], logger: BusLogger) -> None:
+        """Run work (the end-of-run DTC read, which waits for answers) in a thread while this one pumps the TurnBus."""
+        failed: list[BaseException] = []
+
+        def target() -> None:
+            try:
+                work(logger)
+            except BaseException as exc:  # handed to the caller's thread below
+                failed.append(exc)
+
+        worker = threading.Thread(target=target, name="hil-turns-work", daemon=True)
+        worker.start()
+        while worker.is_alive():
+            if not self.hub.pump():
+                worker.join(PUMP_IDLE)
+        if failed:
+            raise failed[0]
 
     # ------------------------------------------------------------ the outcome
     def _judge(self, result: RunResult, logger: BusLogger, error: str | None, aborted: bool) -> None:

@@ -83,6 +83,7 @@ from rich.table import Table
 
 from hil.affinity import plan
 from hil.bench.case_launch import LAUNCHERS, CaseFiles, Launcher, RunningCase
+from hil.bench import warm_launch  # noqa: F401  (registers the "local" executor in LAUNCHERS)
 from hil.can.embedded import start_embedded_bus_process
 from hil.errors import (
     EXIT_BENCH,

@@ -25,6 +25,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--lockstep", action="store_true",
                    help="virtual ECU only: the plant advances one frame period when the ECU's command for the "
                         "last sensor frame has arrived; deterministic, faster than real time")
+    p.add_argument("--engine", choices=("turns", "processes"), default=None,
+                   help="lockstep only: turns (the default without a bus given) runs the virtual plant and ECU in "
+                        "this process on an in-process bus, the same frames and log; processes starts them as "
+                        "child processes on the bus (the default with a bus given)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="override a profile key, e.g. --set request.target=450rad --set plant.screw_friction=0.4 "
                         "(repeatable; checked like the file)")
@@ -54,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     opts = RunOptions(out_dir=args.out, bus=bus_spec_from_args(args), ecu=args.ecu, plant=args.plant,
                       live=not args.no_live, console=console,
                       e2e=None if args.e2e is None else args.e2e == "on", lockstep=args.lockstep,
-                      log_path=args.log, allow_outside_paths=args.allow_outside_paths, chain_cpu=chain_cpu)
+                      log_path=args.log, allow_outside_paths=args.allow_outside_paths, chain_cpu=chain_cpu,
+                      engine=args.engine)
     result = BenchRun(profile, opts).run()
     print_result(Console(), profile, result)
     return result.exit_code

@@ -23,6 +23,7 @@ from hil.errors import InputError
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     from hil.bench.case_launch import LAUNCHERS
+    from hil.bench import warm_launch  # noqa: F401  (registers the "local" executor in LAUNCHERS)
     from hil.can.bus import add_bus_arguments
 
     p = subparsers.add_parser("suite", help="run a suite of profiles and grids (lockstep by default)",
@@ -44,7 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="reuse an --out folder that holds a summary already")
     p.add_argument("--no-live", action="store_true", help="no progress bar (a line per finished case only)")
     p.add_argument("--executor", choices=sorted(LAUNCHERS), default="local",
-                   help="where the cases run: local (default: subprocesses here, --jobs at a time)")
+                   help="where the cases run: local (default): here, --jobs at a time, each forked from a process "
+                        "that imported the bench once; cold: a new interpreter per case")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="a cluster executor's scheduler, e.g. tcp://127.0.0.1:8786")
     add_bus_arguments(p)

@@ -89,6 +89,7 @@ class PlantProcess:
         #: (run time, seconds since the last accepted command) of every duty cut for lack of commands
         self.cuts: list[tuple[float | None, float]] = []
         self._sync_id = sync_id(codec.db)
+        self._ls: _LockstepRun | None = None  # a lockstep run's turns, from lockstep_begin
 
     def run_time(self, now: float) -> float | None:
         """Real time: seconds since the bench's t0 (None before its first request)."""
@@ -237,28 +238,18 @@ class PlantProcess:
         return out
 
     # ------------------------------------------------------------------ lockstep
-    def _wait_turn(self, stop: StopFlag, turns: PlantTurns, kinds: FrameKinds, now: float) -> bool:
-        """Receive until `turns` stops waiting (the bench's turns are in, or the ECU's is over); False on stop."""
-        polls = 0
-        while turns.waiting:
-            if stop.set:
-                return False
-            msg = self.bus.recv(0.1)
-            if msg is None:
-                polls += 1
-                if polls % 10 == 0:
-                    stop.check_parent()
-                continue
-            kind = kinds.of(msg)
-            accepted = False
-            if kind == REQUEST:
-                self.requests += 1
-            elif kind == COMMAND:
-                accepted = self._receive_command(msg, now)
-            elif kind not in (SYNC_BENCH, SYNC_ECU):
-                self.unknown += 1
-            turns.frame(kind, accepted)
-        return True
+    def _lockstep_feed(self, msg: can.Message) -> None:
+        """One frame off the bus while the turns wait for it (hil.lockstep.PlantTurns)."""
+        ls = self._ls
+        kind = ls.kinds.of(msg)
+        accepted = False
+        if kind == REQUEST:
+            self.requests += 1
+        elif kind == COMMAND:
+            accepted = self._receive_command(msg, ls.turns.tick * self.s.frame_period)
+        elif kind not in (SYNC_BENCH, SYNC_ECU):
+            self.unknown += 1
+        ls.turns.frame(kind, accepted)
 
     def _receive_command(self, msg: can.Message, now: float) -> bool:
         """A command frame off the bus, through the faults' gateway if there is one; True if one was taken."""
@@ -297,48 +288,105 @@ class PlantProcess:
             faults.update_plant(self.plant, t - dt)
         return self.plant.step(u, dt)
 
-    def run_lockstep(self, stop: StopFlag) -> dict[str, float]:
-        """One period per exchange (hil.lockstep): step, wait for the tick's request, send, wait for the command.
+    def lockstep_begin(self) -> None:
+        """Start a lockstep run (hil.lockstep): its turns, then as far as the first wait for a frame.
 
-        A rejected command counts and is waited past: the ECU answers every sensor frame, so
-        a missing one is a broken ECU, and the bench reports the stall.
+        From here each frame received goes to `lockstep_frame`; the run is over at `lockstep_done`.
+        The process loop (`run_lockstep`) and the bench's in-process lockstep drive the same calls.
         """
         dt = self.s.frame_period
-        truth_every = max(1, round(self.s.truth_period / dt))
         n = ticks(self.ctx.duration, dt)
         sync = lockstep_sync(self.faults.specs)
         turns = PlantTurns(n, request_ticks(self.ctx.requests, self.ctx.duration, dt), sync,
                            any_command=bool(self.faults.command))
-        kinds = FrameKinds(self._sync_id, request=self._req, command=self._cmd)
+        self._ls = _LockstepRun(turns, FrameKinds(self._sync_id, request=self._req, command=self._cmd), sync,
+                                max(1, round(self.s.truth_period / dt)), self.plant.state)
         self.requests = 0
-        wall0, cpu0 = time.perf_counter(), time.process_time()
         self.u = SAFE_INPUT
         self.last_cmd = None
         self._timed_out = True
-        state = self.plant.state
-        while not turns.done and not stop.set:
-            t = turns.tick * dt
-            state = self._lockstep_tick(turns, state)
-            if not self._wait_turn(stop, turns, kinds, t):
-                break
-            with batch(self.bus):  # the tick's frames in one write where the bus can
-                if turns.tick % truth_every == 0:
-                    self.send_truth()
-                self._send_measurements(state, 1, t)
-                if sync.plant:
-                    self.bus.send(sync_frame(self._sync_id, "plant"))
-            turns.sent()
-            if not self._wait_turn(stop, turns, kinds, t):
-                break
+        self._lockstep_advance()
+
+    @property
+    def lockstep_done(self) -> bool:
+        return self._ls.turns.done
+
+    def lockstep_frame(self, msg: can.Message) -> None:
+        """A frame from the bus: fed to the turns if the run is on, then on as far as the next wait."""
+        if self._ls.turns.done:
+            return  # the run is over: the bus stays quiet until the bench stops us
+        self._lockstep_feed(msg)
+        self._lockstep_advance()
+
+    def _lockstep_advance(self) -> None:
+        """Step, wait for the tick's request, send, wait for the command: as far as the turns allow."""
+        ls = self._ls
+        turns = ls.turns
+        while not turns.done:
+            if ls.phase == _START:
+                ls.state = self._lockstep_tick(turns, ls.state)
+                ls.phase = _BEFORE_SEND
+            if ls.phase == _BEFORE_SEND:
+                if turns.waiting:
+                    return
+                self._lockstep_send(ls, turns.tick * self.s.frame_period)
+                turns.sent()
+                ls.phase = _AFTER_SEND
+            if turns.waiting:
+                return
             turns.next()
-        k = turns.tick
-        wall = time.perf_counter() - wall0
-        while not stop.set:  # the run is over: the bus stays quiet until the bench stops us
-            if self.bus.recv(0.1) is None:
-                stop.check_parent()
+            ls.phase = _START
+
+    def _lockstep_send(self, ls: _LockstepRun, t: float) -> None:
+        with batch(self.bus):  # the tick's frames in one write where the bus can
+            if ls.turns.tick % ls.truth_every == 0:
+                self.send_truth()
+            self._send_measurements(ls.state, 1, t)
+            if ls.sync.plant:
+                self.bus.send(sync_frame(self._sync_id, "plant"))
+
+    def lockstep_report(self, *, cpu: float, wall: float) -> dict[str, float]:
+        """The closing statistics of a lockstep run (wall: the loop's wall time, cpu: its CPU time)."""
+        k = self._ls.turns.tick
+        truth_every = self._ls.truth_every
         sent = (1 + (self._force is not None)) * k + (k + truth_every - 1) // truth_every
         return {"mode": "lockstep", "ticks": k, "frames_sent": sent,
                 "commands": self.commands, "requests": self.requests, "rejected": self.rejected,
-                "command_timeouts": self.timeouts, "frames_unknown": self.unknown, "cpu_s": time.process_time() - cpu0,
+                "command_timeouts": self.timeouts, "frames_unknown": self.unknown, "cpu_s": cpu,
                 "wall_s": wall, "sim_time_s": self.plant.t, "speedup": self.plant.t / wall if wall > 0 else 0.0,
                 **self._fault_report()}
+
+    def run_lockstep(self, stop: StopFlag) -> dict[str, float]:
+        """One period per exchange (hil.lockstep) on this process's bus connection.
+
+        A rejected command counts and is waited past: the ECU answers every sensor frame, so
+        a missing one is a broken ECU, and the bench reports the stall.
+        """
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        self.lockstep_begin()
+        polls = 0
+        while not self.lockstep_done and not stop.set:
+            msg = self.bus.recv(0.1)
+            if msg is None:
+                polls += 1
+                if polls % 10 == 0:
+                    stop.check_parent()
+                continue
+            self.lockstep_frame(msg)
+        wall = time.perf_counter() - wall0
+        cpu = time.process_time() - cpu0
+        while not stop.set:  # the run is over: the bus stays quiet until the bench stops us
+            if self.bus.recv(0.1) is None:
+                stop.check_parent()
+        return self.lockstep_report(cpu=cpu, wall=wall)
+
+
+_START, _BEFORE_SEND, _AFTER_SEND = range(3)
+
+
+class _LockstepRun:
+    """Where a lockstep run of the plant is: its turns, the phase of the tick and the model's state."""
+
+    def __init__(self, turns: PlantTurns, kinds: FrameKinds, sync, truth_every: int, state):
+        self.turns, self.kinds, self.sync, self.truth_every, self.state = turns, kinds, sync, truth_every, state
+        self.phase = _START

@@ -1,0 +1,61 @@
+"""The two lockstep engines give the same log: the parties as processes on a bus, or in the bench on a TurnBus.
+
+The golden test (test_lockstep_golden.py) runs every shipped profile on the default engine, the
+turns engine, against digests made on the processes engine; here both engines run side by side on
+profiles that exercise each part of the protocol (plain, frame faults with sync frames, plant and
+sensor faults, the FIXEWB cascade, a rest bus and UDS), and the engine's choice is checked.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hil.bench.runner import BenchRun, RunOptions
+from hil.can.bus import BusSpec
+from hil.errors import InputError
+from hil.profile import load_profile
+from tests.hilrun import hil
+from tests.lockstep_golden import PROFILES, ROOT, run_profile
+
+SIDE_BY_SIDE = [PROFILES / "iepb_smc_492.toml", PROFILES / "fault_frames_lossy.toml",
+                PROFILES / "fault_frames_stop_sensors.toml", PROFILES / "fault_sensor_spikes.toml",
+                PROFILES / "fixewb_square_400.toml", ROOT / "tests" / "restbus" / "restbus.toml"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("profile", SIDE_BY_SIDE, ids=lambda p: p.stem)
+def test_both_engines_log_the_same_bytes(profile, tmp_path):
+    (tmp_path / "t").mkdir()
+    (tmp_path / "p").mkdir()
+    rc_t, tail_t, turns = run_profile(profile, tmp_path / "t", "--engine", "turns")
+    rc_p, tail_p, procs = run_profile(profile, tmp_path / "p", "--engine", "processes")
+    assert turns is not None and procs is not None, tail_t + tail_p
+    assert (rc_t, turns) == (rc_p, procs), tail_t + tail_p
+
+
+def test_the_turns_engine_is_the_lockstep_default_without_a_bus():
+    p = load_profile(PROFILES / "iepb_smc_492.toml")
+    assert BenchRun(p, RunOptions(lockstep=True)).hub is not None
+    assert BenchRun(p, RunOptions(lockstep=True, engine="processes")).hub is None
+    assert BenchRun(p, RunOptions(lockstep=True, bus=BusSpec("virtual", "x"))).hub is None
+    assert BenchRun(p, RunOptions(lockstep=False)).hub is None
+
+
+@pytest.mark.parametrize("opts, says", [
+    (dict(lockstep=False, engine="turns"), "a real-time run"),
+    (dict(lockstep=True, engine="turns", bus=BusSpec("virtual", "x")), "a bus given"),
+    (dict(lockstep=True, engine="threads"), "unknown engine"),
+])
+def test_an_engine_that_cannot_be_is_bad_input(opts, says):
+    with pytest.raises(InputError, match=says) as exc:
+        BenchRun(load_profile(PROFILES / "iepb_smc_492.toml"), RunOptions(**opts))
+    assert exc.value.exit_code == 2
+
+
+def test_hil_run_refuses_the_turns_engine_in_real_time(tmp_path):
+    res = hil("run", str(PROFILES / "iepb_smc_492.toml"), "--engine", "turns", "--out", str(tmp_path), cwd=ROOT,
+              timeout=60, retry_lost_real_time=False)
+    assert res.returncode == 2 and "--engine turns" in res.stderr and "real-time run" in res.stderr, res.stderr
+    assert not list(Path(tmp_path).glob("*.mcap"))  # refused before anything was written
