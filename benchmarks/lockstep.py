@@ -45,7 +45,8 @@ class _Stop:
 
 
 def embedded_run(overrides: tuple[str, ...], chain_cpu: int | None = None) -> tuple[float, float, float]:
-    """(simulated s, loop wall s, whole run wall s) of one lockstep `hil run` in-process (BenchRun).
+    """(simulated s, loop wall s, whole run wall s) of one lockstep run on the embedded bus (BenchRun, the processes
+    engine: plant and ECU as child processes; suite_throughput measures the turns engine).
 
     chain_cpu as `hil run --chain-cpu`: None (auto) places the plant, ECU and bus on one CPU, -1 does not.
     """
@@ -55,7 +56,8 @@ def embedded_run(overrides: tuple[str, ...], chain_cpu: int | None = None) -> tu
     p = load_profile(PROFILE, overrides)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        res = BenchRun(p, RunOptions(out_dir=Path(tmp), live=False, lockstep=True, chain_cpu=chain_cpu)).run()
+        res = BenchRun(p, RunOptions(out_dir=Path(tmp), live=False, lockstep=True, chain_cpu=chain_cpu,
+                                     engine="processes")).run()
         whole = time.perf_counter() - t0
     if res.error:
         raise RuntimeError(f"lockstep run failed: {res.error}")

@@ -474,3 +474,36 @@ def test_jobs_side_by_side_get_their_chains_on_different_cpus(tmp_path, monkeypa
     assert cpus == ["1", "0", "1"]
     monkeypatch.setattr(affinity, "allowed_cpus", lambda: [0])
     assert "--chain-cpu" not in run.run_args(case, [], 0)  # one CPU: nothing to place
+
+
+@pytest.mark.slow
+def test_a_warm_case_logs_the_same_bytes_first_or_after_others_and_as_a_cold_one(tmp_path):
+    """Each case is a fresh fork of the suite's fork server: nothing of the cases before it is in it."""
+    from tests.lockstep_golden import digest
+
+    fixewb = PROFILES / "fixewb_step_400.toml"
+    suite = write_suite(tmp_path, f"""
+        [suite]
+        set = {{ duration = "0.8 s" }}
+        [[cases]]
+        name = "first"
+        profile = "{IEPB}"
+        set = {{ seed = 3 }}
+        [[cases]]
+        name = "other"
+        profile = "{fixewb}"
+        [[cases]]
+        name = "again"
+        profile = "{IEPB}"
+        set = {{ seed = 3 }}
+        """)
+    runs = {}
+    for executor in ("local", "cold"):
+        out = tmp_path / executor
+        res = hil("suite", str(suite), "--out", str(out), "--jobs", "1", "--executor", executor, "--no-live",
+                  cwd=tmp_path, timeout=300, retry_lost_real_time=False)
+        assert res.returncode == 1, res.stdout + res.stderr  # 0.8 s is too short for their verdicts: FAIL, no ERROR
+        runs[executor] = {n: digest(out / "cases" / f"{n}.mcap") for n in ("first", "other", "again")}
+    warm, cold = runs["local"], runs["cold"]
+    assert warm["first"] == warm["again"] == cold["first"] == cold["again"]
+    assert warm["other"] == cold["other"] != warm["first"]

@@ -78,6 +78,7 @@ from rich.progress import (
     Progress,
     TextColumn,
     TimeElapsedColumn,
+    TimeRemainingColumn,
 )
 from rich.table import Table
 
@@ -437,6 +438,7 @@ class SuiteOptions:
     case_timeout: float | None = None  # None: 60 s + 5 x the profile's duration
     executor: str = "local"  # where the cases run: a name in hil.bench.case_launch.LAUNCHERS
     scheduler: str | None = None  # a cluster executor's scheduler address (tcp://HOST:PORT)
+    engine: str | None = None  # every case's `hil run --engine` (None: its default)
     grace: float = 20.0  # after Ctrl-C, how long running cases get to finish their logs before SIGTERM
     kill_wait: float = 5.0  # between SIGINT, SIGTERM and SIGKILL to a case's process group
 
@@ -536,6 +538,8 @@ class SuiteRun:
         args = [str(case.profile), "--no-live"]
         if self.o.lockstep:
             args.append("--lockstep")
+        if self.o.engine is not None:
+            args += ["--engine", self.o.engine]
         placement = plan(slot=slot)  # jobs side by side: their chains on different CPUs (hil.affinity)
         if placement is not None:
             args += ["--chain-cpu", str(min(placement.chain))]
@@ -650,13 +654,11 @@ class SuiteRun:
         if threading.current_thread() is threading.main_thread():
             previous = {sig: signal.signal(sig, self._on_sigint) for sig in (signal.SIGINT, signal.SIGTERM)}
         live = o.live and self.console.is_terminal
-        progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                            TimeElapsedColumn(), TextColumn("{task.fields[running]}"), console=self.console,
-                            disable=not live, transient=False)
+        progress = suite_progress(self.console, disable=not live)
         self._write(complete=False)
         try:
             with progress:
-                task = progress.add_task(self.suite.name, total=total, running="")
+                task = progress.add_task(self.suite.name, total=total, running="", counts="")
                 while pending or running:
                     now = time.monotonic()
                     if self._interrupts:
@@ -684,7 +686,8 @@ class SuiteRun:
                         else:
                             self._escalate(r, now)
                     names = ", ".join(r.case.name for r in running)
-                    progress.update(task, completed=done, running=names[:80] + ("..." if len(names) > 80 else ""))
+                    progress.update(task, completed=done, counts=self._counts_text(),
+                                    running=names[:60] + ("..." if len(names) > 60 else ""))
                     time.sleep(0.05)
         finally:
             for r in running:  # only after an unexpected error of the suite itself: nothing is left behind
@@ -707,12 +710,27 @@ class SuiteRun:
                                complete=complete)
         return write_summary(self.o.out_dir, summary)
 
+    def _counts_text(self) -> str:
+        """The live bar's tally: passed, failed, errors (ERROR and ABORTED)."""
+        outcomes = [r.outcome for r in self.results.values()]
+        bad = sum(o in (ERROR, ABORTED) for o in outcomes)
+        return (f"[green]{outcomes.count(PASS)} pass[/] [red]{outcomes.count(FAIL)} fail[/]"
+                + (f" [red]{bad} error[/]" if bad else ""))
+
     def _report(self, progress: Progress, res: CaseResult, done: int, total: int) -> None:
         style = {PASS: "green", FAIL: "red", ERROR: "red", ABORTED: "yellow"}.get(res.outcome, "dim")
         wall = "" if res.wall_s is None else f" ({res.wall_s:.1f} s)"
         why = f": {res.error}" if res.error and res.outcome != PASS else ""
         progress.console.print(f"[{done:>{len(str(total))}}/{total}] [{style}]{res.outcome:<7}[/] "
                                f"{res.case.name}{wall}{why}", highlight=False, markup=True, soft_wrap=True)
+
+
+def suite_progress(console: Console, disable: bool) -> Progress:
+    """The live bar of a suite: done/total, the tally, elapsed and the time left (from the cases done so far)."""
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("{task.fields[counts]}"), TimeElapsedColumn(), TextColumn("eta"),
+                    TimeRemainingColumn(), TextColumn("{task.fields[running]}"), console=console, disable=disable,
+                    transient=False)
 
 
 # ---------------------------------------------------------------- the table

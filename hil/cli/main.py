@@ -15,7 +15,9 @@ _SUBCOMMANDS = ("run", "suite", "tune", "info", "report", "export", "import_log"
                 "log", "diag", "check")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The whole CLI; given the command line, only its subcommand's module is imported (a command's start-up is
+    its own imports, not every other command's: `hil run` does not load the report's plotting)."""
     import importlib
 
     parser = argparse.ArgumentParser(
@@ -26,13 +28,27 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     subparsers = parser.add_subparsers(title="subcommands", dest="command", metavar="COMMAND")
     subparsers.required = True
+    wanted = _subcommand_of(argv)
     for name in _SUBCOMMANDS:
-        importlib.import_module(f"hil.cli.{name}").register(subparsers)
+        if wanted is None or name == wanted:
+            importlib.import_module(f"hil.cli.{name}").register(subparsers)
     return parser
 
 
+def _subcommand_of(argv: Sequence[str] | None) -> str | None:
+    """The subcommand the command line names (its module file name), or None: every one is registered (help, a
+    mistyped command: the full list)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    while args and args[0] in ("--debug",):
+        args.pop(0)
+    if not args:
+        return None
+    name = args[0].replace("-", "_")
+    return name if name in _SUBCOMMANDS and name != "import_log" else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))

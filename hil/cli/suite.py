@@ -44,6 +44,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--list", action="store_true", help="check the suite and list its cases; run nothing")
     p.add_argument("--overwrite", action="store_true", help="reuse an --out folder that holds a summary already")
     p.add_argument("--no-live", action="store_true", help="no progress bar (a line per finished case only)")
+    p.add_argument("--engine", choices=("turns", "processes"), default=None,
+                   help="lockstep engine of every case (hil run --engine; default: turns without a bus given)")
     p.add_argument("--executor", choices=sorted(LAUNCHERS), default="local",
                    help="where the cases run: local (default): here, --jobs at a time, each forked from a process "
                         "that imported the bench once; cold: a new interpreter per case")
@@ -75,6 +77,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--jobs {jobs} with a bus given ({spec}): the cases would share that one bus",
                          key="--jobs", expected="--jobs 1 with a bus, or no bus flags (each case then runs on "
                                                 "its own embedded bus)")
+    if args.realtime and args.engine == "turns":
+        raise InputError("--engine turns with --realtime: the turns engine is lockstep's", key="--engine",
+                         expected="no --engine in real time, or lockstep (no --realtime)")
     if args.case_timeout is not None and not args.case_timeout > 0:
         raise InputError(f"--case-timeout {args.case_timeout:g}", key="--case-timeout", expected="seconds > 0")
     suite = load_suite(args.suite, args.overrides)  # every case checked before anything runs
@@ -99,7 +104,8 @@ def run(args: argparse.Namespace) -> int:
     own_buses = spec is None and jobs > 1 and default_bus_spec() is not None
     opts = SuiteOptions(out_dir=out, jobs=jobs, lockstep=lockstep, bus_argv=tuple(spec.to_argv()) if spec else (),
                         own_buses=own_buses, live=not args.no_live, console=Console(stderr=True),
-                        case_timeout=args.case_timeout, executor=args.executor, scheduler=args.scheduler)
+                        case_timeout=args.case_timeout, executor=args.executor, scheduler=args.scheduler,
+                        engine=args.engine)
     result = SuiteRun(suite, opts).run()
     if args.junit is not None:
         write_junit(args.junit, result.summary())
