@@ -524,7 +524,7 @@ class SuiteRun:
         self._stopping = False
         self._started_iso = datetime.now(timezone.utc).astimezone().isoformat(timespec="seconds")
         self._t0 = time.monotonic()
-        self.launcher: Launcher = LAUNCHERS[opts.executor](opts)
+        self.launcher: Launcher | None = None  # made by run(): a launcher may start processes or connect
 
     @property
     def mode(self) -> str:
@@ -646,6 +646,7 @@ class SuiteRun:
     def run(self) -> SuiteResult:
         o = self.o
         self.cases_dir.mkdir(parents=True, exist_ok=True)
+        self.launcher = LAUNCHERS[o.executor](o)
         pending = deque(self.suite.cases)
         running: list[RunningCase] = []
         total = len(pending)

@@ -38,35 +38,41 @@ def _int_bits(value: int, width: int) -> list[int]:
     return [(value >> (width - 1 - i)) & 1 for i in range(width)]
 
 
-def frame_bits(arbitration_id: int, data: bytes, is_extended: bool = False, is_rtr: bool = False) -> int:
-    """Exact length on the wire of one classical CAN frame incl. stuff bits and interframe space."""
-    dlc = len(data)
-    if is_extended:
-        head = ([0] + _int_bits(arbitration_id >> 18, 11) + [1, 1] + _int_bits(arbitration_id & 0x3FFFF, 18)
-                + [int(is_rtr), 0, 0])
-    else:
-        head = [0] + _int_bits(arbitration_id, 11) + [int(is_rtr), 0, 0]
-    bits = head + _int_bits(dlc, 4)
-    if not is_rtr:
-        for byte in data:
-            bits += _int_bits(byte, 8)
-    bits += _int_bits(_crc15(bits), 15)
-    stuffed = 0
-    run_bit, run_len = bits[0], 1
-    i = 1
-    while i < len(bits):
-        b = bits[i]
-        if b == run_bit:
+_BYTE_BITS = tuple(format(b, "08b") for b in range(256))
+
+
+def _crc15_of(bits: str) -> int:
+    crc = 0
+    for ch in bits:
+        crc = ((crc << 1) & 0x7FFF) ^ (0x4599 if (ch == "1") ^ (crc >> 14) else 0)
+    return crc
+
+
+def _stuff_count(bits: str) -> int:
+    """Stuff bits a classical frame gets: one after 5 equal bits, the complement, which starts a new run."""
+    stuffed, run_bit, run_len = 0, bits[0], 1
+    for ch in bits[1:]:
+        if ch == run_bit:
             run_len += 1
             if run_len == 5:
                 stuffed += 1
-                # the stuff bit is the complement and starts a new run
-                run_bit, run_len = 1 - b, 1
+                run_bit, run_len = ("1" if ch == "0" else "0"), 1
         else:
-            run_bit, run_len = b, 1
-        i += 1
+            run_bit, run_len = ch, 1
+    return stuffed
+
+
+def frame_bits(arbitration_id: int, data: bytes, is_extended: bool = False, is_rtr: bool = False) -> int:
+    """Exact length on the wire of one classical CAN frame incl. stuff bits and interframe space."""
+    rtr = "1" if is_rtr else "0"
+    if is_extended:  # SOF, base ID, SRR, IDE, extension, RTR, r1, r0
+        head = f"0{arbitration_id >> 18:011b}11{arbitration_id & 0x3FFFF:018b}{rtr}00"
+    else:  # SOF, ID, RTR, IDE, r0
+        head = f"0{arbitration_id:011b}{rtr}00"
+    bits = head + f"{len(data):04b}" + ("" if is_rtr else "".join([_BYTE_BITS[b] for b in data]))
+    bits += f"{_crc15_of(bits):015b}"
     # CRC delimiter, ACK slot, ACK delimiter, 7-bit EOF, 3-bit interframe space
-    return len(bits) + stuffed + 1 + 2 + 7 + 3
+    return len(bits) + _stuff_count(bits) + 1 + 2 + 7 + 3
 
 
 def _stuff_bits(bits: list[int]) -> list[int]:

@@ -1,7 +1,8 @@
 """The socketcan path on a real vcan0 (issue 5, item 5), run inside the qemu guest.
 
 1. default-bus detection picks socketcan:vcan0;
-2. a lockstep `hil run` of iepb_smc_492 on it (no bus named: the default) completes, and its
+2. a lockstep `hil run --engine processes` of iepb_smc_492 on it (no bus named: the default; the
+   turns engine, lockstep's default, would keep the parties off the bus) completes, and its
    log holds every frame the run sent; a short real-time run's log holds the frames with the
    kernel's timestamps (a lockstep log stamps each frame with its tick's time instead);
 3. `hil replay` of the lockstep log onto vcan0, captured by python-can's own `can.logger` in
@@ -132,11 +133,12 @@ def test_default_bus_is_socketcan_vcan0():
 
 @pytest.fixture(scope="module")
 def lockstep_run(tmp_path_factory, figures):
-    """`hil run iepb_smc_492 --lockstep` with no bus named: the default, socketcan:vcan0."""
+    """`hil run iepb_smc_492 --lockstep --engine processes` with no bus named: the default, socketcan:vcan0."""
     vcan0_up()
     log = tmp_path_factory.mktemp("lockstep") / "iepb_smc_492.mcap"
     t0 = time.time()
-    res = hil("run", str(PROFILE), "--lockstep", "--no-live", "--set", f"duration={LOCKSTEP_S}", "--log", str(log))
+    res = hil("run", str(PROFILE), "--lockstep", "--engine", "processes", "--no-live", "--set",
+              f"duration={LOCKSTEP_S}", "--log", str(log))
     figures.add("hil run --lockstep wall time (children's start-up included)", round(res.wall_s, 1), "s")
     return res, log, t0, time.time()
 
