@@ -93,6 +93,7 @@ from hil.errors import (
     LogError,
     ProfileError,
 )
+from hil.bench.montecarlo import MonteCarlo, read_vary, summary_block, vary_line, yield_text
 from hil.log.reader import RunLogReader
 from hil.overrides import parse_override
 from hil.profile import load_profile
@@ -118,6 +119,7 @@ class Case:
     profile_name: str = ""
     actuator: str = ""
     duration: float = 0.0  # the profile's, with the overrides
+    group: str = ""  # the [[montecarlo]] entry it was drawn for ("" for none)
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,7 @@ class Suite:
     path: Path
     description: str
     cases: tuple[Case, ...]
+    montecarlo: tuple[MonteCarlo, ...] = ()  # its [[montecarlo]] entries (their cases are in cases)
 
 
 def value_text(v: Any) -> str:
@@ -158,8 +161,16 @@ class _SuiteReader:
     def __init__(self, path: Path, text: str):
         self.path, self.text = path, text
 
-    def err(self, key: str, message: str, expected: str | None = None) -> SuiteError:
-        return SuiteError(message, file=str(self.path), key=key, expected=expected, line=key_line(self.text, key))
+    def err(self, key: str, message: str, expected: str | None = None, line: int | None = None) -> SuiteError:
+        return SuiteError(message, file=str(self.path), key=key, expected=expected,
+                          line=line or key_line(self.text, key))
+
+    def integer(self, obj: dict, key: str, k: str, lo: int) -> int:
+        v = obj.get(k)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise self.err(f"{key}.{k}", "missing" if v is None else f"got {type(v).__name__} {v!r}",
+                           f"an integer >= {lo}")
+        return v
 
     def table(self, obj: Any, key: str, allowed: tuple[str, ...]) -> dict[str, Any]:
         if not isinstance(obj, dict):
@@ -217,7 +228,7 @@ def load_suite(path: str | Path, extra: Sequence[str] = (), *, check: bool = Tru
     text, data = read_toml(path, SuiteError, what="suite file", example="suites/example.toml")
     path = path.resolve()
     r = _SuiteReader(path, text)
-    r.table(data, "", ("suite", "cases", "grids"))
+    r.table(data, "", ("suite", "cases", "grids", "montecarlo"))
     head = r.table(data.get("suite", {}), "suite", ("name", "description", "set"))
     name = r.string(head, "suite", "name", path.stem)
     description = r.string(head, "suite", "description", "")
@@ -225,11 +236,13 @@ def load_suite(path: str | Path, extra: Sequence[str] = (), *, check: bool = Tru
     found = _Cases(r, common, list(extra))
     found.cases_of(r.array(data, "cases"))
     found.grids_of(r.array(data, "grids"))
+    mc = found.montecarlo_of(r.array(data, "montecarlo"), check)
     if not found.cases:
-        raise r.err("cases", "the suite has no cases", "[[cases]] and/or [[grids]] entries")
+        raise r.err("cases", "the suite has no cases", "[[cases]], [[grids]] and/or [[montecarlo]] entries")
     if not check:
-        return Suite(name=name, path=path, description=description, cases=tuple(c for c, _ in found.cases))
-    return Suite(name=name, path=path, description=description, cases=_checked(found.cases, path))
+        return Suite(name=name, path=path, description=description, cases=tuple(c for c, _ in found.cases),
+                     montecarlo=mc)
+    return Suite(name=name, path=path, description=description, cases=_checked(found.cases, path), montecarlo=mc)
 
 
 class _Cases:
@@ -240,7 +253,8 @@ class _Cases:
         self.cases: list[tuple[Case, str]] = []
         self.names: dict[str, str] = {}  # case name -> where it came from
 
-    def add(self, case_name: str | None, base: str, profile: Path, params: dict[str, Any], where: str) -> None:
+    def add(self, case_name: str | None, base: str, profile: Path, params: dict[str, Any], where: str,
+            group: str = "") -> None:
         if case_name is None:
             case_name, n = base, 1
             while case_name in self.names:
@@ -252,7 +266,7 @@ class _Cases:
         self.names[case_name] = where
         overrides = (*self.common, *(f"{k}={value_text(v)}" for k, v in params.items()), *self.extra)
         self.cases.append((Case(name=case_name, profile=profile, params={k: _param(v) for k, v in params.items()},
-                                overrides=overrides), where))
+                                overrides=overrides, group=group), where))
 
     def name_of(self, obj: dict, key: str) -> str | None:
         v = obj.get("name")
@@ -308,6 +322,43 @@ class _Cases:
                 raise r.err(f"{key}.axes.{k}", "the key is also in the grid's set", "each key in set or in axes")
         return axes
 
+    def montecarlo_of(self, raw_entries: list[Any], check: bool) -> tuple[MonteCarlo, ...]:
+        """[[montecarlo]]: `samples` cases each, drawn here (hil.bench.montecarlo), named <name>-<i>."""
+        r, entries = self.r, []
+        for j, m in enumerate(raw_entries):
+            key = f"montecarlo[{j}]"
+            r.table(m, key, ("profile", "name", "samples", "seed", "set", "vary"))
+            if isinstance(m.get("profile"), list):
+                raise r.err(f"{key}.profile", "a Monte Carlo entry runs one profile", "a path")
+            (profile,) = r.profiles(m, key)
+            name = self.name_of(m, key)
+            if name is None:
+                raise r.err(f"{key}.name", "missing", "a file name: the cases are <name>-<i>")
+            samples, seed = r.integer(m, key, "samples", 1), r.integer(m, key, "seed", 0)
+            sets = r.overrides(m, key)
+            vary = read_vary(m.get("vary"), f"{key}.vary", lambda k, j=j: (
+                lambda at, message, expected: r.err(at, message, expected, line=vary_line(r.text, j, k))))
+            for k, dist in vary.items():
+                line = vary_line(r.text, j, k)
+                if k in sets:
+                    raise r.err(f"{key}.vary.{k}", "the key is also in the entry's set", "each key in set or in vary",
+                                line)
+                if check:  # the key and the unit its numbers are written in, against the profile
+                    try:
+                        load_profile(profile, [*self.common, *(f"{a}={value_text(v)}" for a, v in sets.items()),
+                                               f"{k}={value_text(dist.probe)}"])
+                    except ProfileError as exc:
+                        raise r.err(f"{key}.vary.{k}", str(exc), line=line) from None
+            entry = MonteCarlo(name=name, index=j, samples=samples, seed=seed, vary=vary)
+            try:
+                draws = entry.draws()
+            except ValueError as exc:
+                raise r.err(f"{key}.vary", str(exc), "bounds that keep more of the distribution") from None
+            for case_name, point in zip(entry.case_names(), draws):
+                self.add(case_name, case_name, profile, {**sets, **point}, f"{key} ({case_name})", group=name)
+            entries.append(entry)
+        return tuple(entries)
+
 
 def _label(prefix: str, values: dict[str, Any], short: dict[str, str]) -> str:
     return "-".join([prefix, *(f"{short[k]}={_slug(v)}" for k, v in values.items())])
@@ -323,7 +374,7 @@ def _checked(cases: list[tuple[Case, str]], path: Path) -> tuple[Case, ...]:
             problems.append(f"case '{case.name}' ({where}): {exc}")
             continue
         checked.append(Case(name=case.name, profile=case.profile, params=case.params, overrides=case.overrides,
-                            profile_name=p.name, actuator=p.actuator, duration=p.duration))
+                            profile_name=p.name, actuator=p.actuator, duration=p.duration, group=case.group))
     if problems:
         more = f" (and {len(problems) - 1} more cases that do not load)" if len(problems) > 1 else ""
         raise SuiteError(problems[0] + more, file=str(path))
@@ -361,7 +412,8 @@ class CaseResult:
         if self.log is not None and self.log.exists():
             log = os.path.relpath(self.log, base)
         return {"name": c.name, "profile": str(c.profile), "profile_name": c.profile_name, "actuator": c.actuator,
-                "params": dict(c.params), "overrides": list(c.overrides), "outcome": self.outcome,
+                "params": dict(c.params), "overrides": list(c.overrides), "group": c.group or None,
+                "outcome": self.outcome,
                 "exit_code": self.exit_code, "error": self.error, "log": log,
                 "wall_s": None if self.wall_s is None else round(self.wall_s, 3),
                 "metrics": {k: _finite(v) for k, v in self.metrics.items()}, "units": dict(self.units),
@@ -472,11 +524,14 @@ def suite_exit_code(outcomes: list[str], interrupted: bool) -> int:
 def summary_dict(suite: Suite, results: list[CaseResult], *, started: str, wall_s: float, interrupted: bool,
                  mode: str, base: Path, complete: bool) -> dict[str, Any]:
     counts = {o: sum(r.outcome == o for r in results) for o in (PASS, FAIL, ERROR, ABORTED, NOT_RUN)}
-    return {"suite": suite.name, "suite_path": str(suite.path), "description": suite.description, "mode": mode,
-            "started": started, "wall_s": round(wall_s, 3), "interrupted": interrupted, "complete": complete,
-            "counts": counts, "exit_code": suite_exit_code([r.outcome for r in results], interrupted)
-            if complete else None,
-            "cases": [r.as_dict(base) for r in results]}
+    out = {"suite": suite.name, "suite_path": str(suite.path), "description": suite.description, "mode": mode,
+           "started": started, "wall_s": round(wall_s, 3), "interrupted": interrupted, "complete": complete,
+           "counts": counts, "exit_code": suite_exit_code([r.outcome for r in results], interrupted)
+           if complete else None,
+           "cases": [r.as_dict(base) for r in results]}
+    if suite.montecarlo:  # per entry: yield, its interval, percentiles (hil.bench.montecarlo)
+        out["montecarlo"] = summary_block(suite.montecarlo, out["cases"])
+    return out
 
 
 def write_summary(out_dir: Path, summary: dict[str, Any]) -> tuple[Path, Path]:
@@ -809,6 +864,10 @@ def print_summary(console: Console, result: SuiteResult) -> None:
                       *(str(r.case.params.get(k, "")) for k in params), *vals,
                       "" if r.wall_s is None else f"{r.wall_s:.1f} s", why)
     console.print(table)
+    if result.suite.montecarlo:
+        cases = [{"group": r.case.group, "outcome": r.outcome, "metrics": r.metrics} for r in rs]
+        for name, block in summary_block(result.suite.montecarlo, cases).items():
+            console.print(yield_text(name, block), highlight=False)
     console.print(f"summary: {result.summary_path} and {result.csv_path.name}; logs in {result.out_dir / 'cases'}; "
                   f"wall {result.wall_s:.1f} s")
 
