@@ -22,6 +22,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from hil.bench.montecarlo import yield_text
 from hil.errors import InputError
 from hil.log.reader import MAGIC
 from hil.report.series import RunData, load_run
@@ -105,11 +106,14 @@ def _report_summary(path: Path, out: Path, args: argparse.Namespace, console: Co
                       f"--metric NAME, shows them)[/dim]")
     for line in suite_failures(the_plan):
         console.print(line)
+    for name, block in summary.montecarlo.items():
+        console.print(yield_text(name, block), highlight=False)
     _print_problems(console, [], the_plan.notes)
     if args.no_figures:
         return 0
     shown = len(the_plan.notes)
     from hil.report.figures import require_matplotlib, suite_figures
+    from hil.report.montecarlo import montecarlo_figures
 
     require_matplotlib()
     cache: dict[str, RunData | None] = {}
@@ -125,6 +129,7 @@ def _report_summary(path: Path, out: Path, args: argparse.Namespace, console: Co
         return cache[name]
 
     written = suite_figures(the_plan, summary.suite or path.stem, out, load_series)
+    written += montecarlo_figures(summary, out)
     _print_problems(console, [], the_plan.notes[shown:])
     _print_written(console, written)
     return 0

@@ -238,6 +238,8 @@ def plan(summary: Summary, load: Callable[[Case], RunData]) -> Plan:
                            "read is shown")
     groups: dict[tuple, list[CaseInfo]] = {}
     for i in infos:
+        if i.case.group is not None and i.case.group in summary.montecarlo:
+            continue  # a Monte Carlo entry's cases: its own figures (hil.report.montecarlo)
         keys = tuple(sorted(k for k in i.case.params if k not in CONTROLLER_KEYS and not is_seed_key(k)))
         groups.setdefault((i.case.actuator, keys, family(i.case.profile_name)), []).append(i)
     several = sum(1 for g in groups.values() if len(g) > 1) > 1

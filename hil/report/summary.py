@@ -10,7 +10,12 @@ The format (the contract between `hil suite` and `hil report`):
                 "outcome": "PASS"|"FAIL"|"ERROR"|"ABORTED"|"NOT_RUN", "exit_code": int|null,
                 "error": str|null, "log": str|null (relative to the summary's folder),
                 "wall_s": float|null, "metrics": {name: number|null}, "units": {name: unit},
-                "verdicts": [verdict dicts as in /bench/verdict]}]}
+                "verdicts": [verdict dicts as in /bench/verdict],
+                "group": str|null (optional: the [[montecarlo]] entry the case was drawn for)}],
+     "montecarlo": {NAME: {"samples", "passed", "judged", "yield": number|null,
+                           "yield_ci95": [lo, hi]|null, "metrics": {name: {"p5", "p50", "p95", "min", "max"}},
+                           "vary": {KEY: the distribution as written}, "units": {KEY: SI unit}}}
+                   (optional: summaries without it, or written before it, still read)}
 
 A file that is not this (not JSON, a key missing, a value of the wrong type) is an
 InputError naming the file, the key and what was expected; keys the format does not
@@ -48,6 +53,7 @@ class Case:
     metrics: Mapping[str, float | None]
     units: Mapping[str, str]
     verdicts: tuple[Mapping[str, Any], ...]
+    group: str | None = None  # the Monte Carlo entry it was drawn for
 
     def metric(self, name: str) -> float | None:
         v = self.metrics.get(name)
@@ -67,6 +73,7 @@ class Summary:
     wall_s: float
     interrupted: bool
     cases: tuple[Case, ...] = field(default_factory=tuple)
+    montecarlo: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # NAME -> its block
 
 
 class _Check:
@@ -166,12 +173,27 @@ def parse_summary(data: Any, path: Path) -> Summary:
             exit_code=exit_code, error=c.str_("error", null=True),
             log=None if log is None else (path.parent / log), wall_s=c.number("wall_s", null=True),
             metrics={k: (None if v is None else float(v)) for k, v in metrics.items()},
-            units={str(k): str(v) for k, v in units.items()}, verdicts=tuple(verdicts)))
+            units={str(k): str(v) for k, v in units.items()}, verdicts=tuple(verdicts),
+            group=c.str_("group", null=True) if "group" in c.obj else None))
     return Summary(path=path, suite=top.str_("suite") or "", suite_path=top.str_("suite_path") or "",
                    mode=top.str_("mode", MODES) or "", started=top.str_("started") or "",
                    wall_s=top.number("wall_s") or 0.0,
                    interrupted=bool(top.get("interrupted", (bool,), "true or false")),
-                   cases=tuple(summary_cases))
+                   cases=tuple(summary_cases), montecarlo=_montecarlo(top, path))
+
+
+def _montecarlo(top: _Check, path: Path) -> dict[str, Mapping[str, Any]]:
+    """The optional "montecarlo" object: NAME -> an object with its "vary" object and its "yield"."""
+    raw = top.obj.get("montecarlo")
+    if raw is None:
+        return {}
+    blocks = _Check(path, raw, "montecarlo").obj
+    for name, block in blocks.items():
+        b = _Check(path, block, f"montecarlo.{name}")
+        b.get("vary", (dict,), "an object of the varied keys' distributions")
+        b.number("yield", null=True)
+        b.get("metrics", (dict,), "an object of metric percentiles")
+    return dict(blocks)
 
 
 __all__ = ["Case", "Summary", "load_summary", "parse_summary", "OUTCOMES"]
