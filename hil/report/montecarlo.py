@@ -100,10 +100,25 @@ def _label(j: Judged) -> str:
     return j.metric.replace("_", " ").capitalize() + (f" [{unit}]" if unit else "")
 
 
-def _limits(ax: Any, j: Judged, *, vertical: bool) -> None:
+def view(values: Sequence[float], j: Judged) -> tuple[float, float]:
+    """The metric's axis range: its values, and a limit only where it is near them (within twice their
+    spread): a limit far off would squeeze the cases into a line."""
+    lo, hi = float(min(values)), float(max(values))
+    span = hi - lo or max(abs(hi), 1.0) * 0.1
+    for lim in (j.lo, j.hi):
+        if lim is not None and lo - 2 * span <= lim <= hi + 2 * span:
+            lo, hi = min(lo, lim), max(hi, lim)
+    pad = 0.08 * (hi - lo or span)
+    return lo - pad, hi + pad
+
+
+def _limits(ax: Any, j: Judged, shown: tuple[float, float], *, vertical: bool) -> None:
+    """The verdict's limits dashed; one beyond the axis range is named in the legend as such."""
     for lim, text in ((j.lo, "min"), (j.hi, "max")):
         if lim is not None:
-            (ax.axvline if vertical else ax.axhline)(lim, label=f"limit ({text} {lim:g})", **LIMIT_STYLE)
+            off = "" if shown[0] <= lim <= shown[1] else ", beyond the axis"
+            (ax.axvline if vertical else ax.axhline)(lim, label=f"limit ({text} {lim:g}{off})", **LIMIT_STYLE)
+    (ax.set_xlim if vertical else ax.set_ylim)(*shown)
 
 
 def distribution_figure(name: str, block: Mapping[str, Any], cases: Sequence[Case], j: Judged) -> Any:
@@ -113,16 +128,17 @@ def distribution_figure(name: str, block: Mapping[str, Any], cases: Sequence[Cas
     every = np.sort(np.concatenate([ok, bad]))
     fig = _new_figure(10.0, 4.0)
     ax_h, ax_c = fig.subplots(1, 2)
+    shown = view(every, j)
     span = float(every[-1] - every[0])
     bins = np.linspace(every[0] - 0.5, every[0] + 0.5, 11) if span == 0 else min(30, max(5, int(every.size ** 0.5) * 2))
     ax_h.hist([ok, bad], bins=bins, stacked=True, color=["tab:green", "tab:red"], label=["PASS", "FAIL"])
-    _limits(ax_h, j, vertical=True)
+    _limits(ax_h, j, shown, vertical=True)
     ax_h.set_xlabel(_label(j))
     ax_h.set_ylabel("Cases")
     ax_h.set_title("(a) histogram")
     ax_h.legend(loc="best")
     ax_c.step(every, np.arange(1, every.size + 1) / every.size, where="post", color="tab:blue", label="CDF")
-    _limits(ax_c, j, vertical=True)
+    _limits(ax_c, j, shown, vertical=True)
     ax_c.set_xlabel(_label(j))
     ax_c.set_ylabel("Fraction of cases <= x")
     ax_c.set_ylim(0.0, 1.02)
@@ -147,10 +163,12 @@ def scatter_figure(name: str, cases: Sequence[Case], j: Judged, key: str, unit: 
     xs, names = key_values(cases, key)
     groups: dict[str, tuple[list[float], list[float]]] = {"PASS": ([], []), "FAIL": ([], []),
                                                           f"FAIL ({j.metric})": ([], [])}
+    ys = []
     for c, x in zip(cases, xs):
         y = c.metric(j.metric)
         if x is None or y is None:
             continue
+        ys.append(y)
         g = "PASS" if c.outcome == "PASS" else (f"FAIL ({j.metric})" if failed_metric(c, j.metric) else "FAIL")
         groups[g][0].append(x)
         groups[g][1].append(y)
@@ -161,7 +179,7 @@ def scatter_figure(name: str, cases: Sequence[Case], j: Judged, key: str, unit: 
     for g, (gx, gy) in groups.items():
         if gx:
             ax.scatter(gx, gy, label=f"{g} ({len(gx)})", **styles[g])
-    _limits(ax, j, vertical=False)
+    _limits(ax, j, view(ys or [0.0], j), vertical=False)
     if names:
         ax.set_xticks(range(len(names)), names)
     u = unit_text(unit)
