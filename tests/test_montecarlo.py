@@ -27,6 +27,7 @@ from hil.cli.main import main
 from hil.overrides import parse_override
 from hil.profile import load_profile
 from hil.report.montecarlo import distribution_figure, entry_cases, judged_metrics, scatter_figure
+from hil.report.suite import plan
 from hil.report.summary import load_summary, parse_summary
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -294,6 +295,11 @@ def test_summary_block_counts_yield_interval_and_percentiles(tmp_path):
     json.dumps(s, allow_nan=False)
     parsed = parse_summary(s, tmp_path / "summary.json")
     assert parsed.montecarlo["mc"]["yield"] == 0.75 and parsed.cases[1].group == "mc"
+    the_plan = plan(parsed, lambda case: None)  # the samples: their own figures, their drawn values as condition
+    assert [i.case.name for e in the_plan.experiments for i in e.infos] == ["plain"]
+    drawn = parsed.cases[1].params
+    assert the_plan.condition(the_plan.infos[1]) == (f"screw friction={drawn['plant.screw_friction']:.4g}, "
+                                                     f"supply={drawn['plant.supply_voltage']:.4g}")
     del s["montecarlo"]  # a summary written before Monte Carlo entries
     for c in s["cases"]:
         del c["group"]

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -169,12 +169,17 @@ class Plan:
     infos: list[CaseInfo]
     experiments: list[Experiment] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    montecarlo: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)  # the summary's entries
 
     def experiment_of(self, info: CaseInfo) -> Experiment | None:
         return next((e for e in self.experiments if any(i is info for i in e.infos)), None)
 
     def condition(self, info: CaseInfo) -> str:
         e = self.experiment_of(info)
+        if e is None and info.case.group in self.montecarlo:  # a Monte Carlo sample: its drawn values
+            drawn = {k: info.case.params.get(k) for k in self.montecarlo[info.case.group].get("vary", {})}
+            return ", ".join(f"{short_key(k)}={v:.4g}" if isinstance(v, float) else f"{short_key(k)}={v}"
+                             for k, v in drawn.items())
         return e.condition(info) if e is not None else ""
 
     @property
@@ -229,7 +234,7 @@ def plan(summary: Summary, load: Callable[[Case], RunData]) -> Plan:
             problem = "no log"
         sp, unit = case_setpoint(case, run)
         infos.append(CaseInfo(case, case_controller(case, run), sp, unit, run, problem))
-    p = Plan(infos)
+    p = Plan(infos, montecarlo=summary.montecarlo)
     for i in infos:
         if i.problem:
             p.notes.append(f"case {i.case.name}: {i.problem}")
