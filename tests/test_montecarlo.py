@@ -368,3 +368,13 @@ def test_report_of_a_real_monte_carlo_draws_distributions_and_scatters_with_fail
     hist = distribution_figure("mc", block, cases, angle)
     assert [ln.get_xdata()[0] for ln in hist.axes[0].lines] == pytest.approx([-0.015, 0.5])
     assert "yield" in hist.get_suptitle()
+
+
+def test_the_documented_example_loads(tmp_path):
+    text = (ROOT / "docs" / "suites.md").read_text().split("## Monte Carlo", 1)[1]
+    example = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "example.toml"  # its profile path is relative to suites/
+    path.write_text(example.replace('"../bench_profiles/', f'"{ROOT}/bench_profiles/'))
+    suite = load_suite(path)
+    assert len(suite.cases) == 200 and set(suite.cases[0].params) == {
+        "duration", "plant.screw_friction", "plant.supply_voltage", "ecu.smc.g", "controller"}

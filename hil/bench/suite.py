@@ -19,7 +19,15 @@ A suite file (TOML) lists cases and/or grids of cases::
     [grids.axes]
     "request.target" = [300, 350, 400, 450, 500]
     controller = ["smc", "bangbang", "np"]
-    seed = [1, 2, 3]                     # Monte Carlo
+    seed = [1, 2, 3]                     # replicates
+
+    [[montecarlo]]                       # `samples` cases drawn from distributions (hil.bench.montecarlo)
+    profile = "../bench_profiles/iepb_smc_492.toml"
+    name = "mc"                          # the cases are mc-000, mc-001, ...
+    samples = 200
+    seed = 7
+    [montecarlo.vary]
+    "plant.screw_friction" = { dist = "normal", mean = 0.25, sd = 0.03, min = 0.15, max = 0.40 }
 
 Keys and values are `hil run --set` overrides (see :func:`hil.profile.load_profile`):
 dotted profile keys with their short forms (`target`, `controller`, `seed`, `duration`),
