@@ -225,7 +225,9 @@ def plan(summary: Summary, load: Callable[[Case], RunData]) -> Plan:
     infos = []
     for case in summary.cases:
         run, problem = None, None
-        if case.log is not None:
+        if case.group is not None and case.group in summary.montecarlo:
+            pass  # a Monte Carlo sample: its figures come from the summary (hundreds of logs take minutes to read)
+        elif case.log is not None:
             try:
                 run = load(case)
             except InputError as exc:
