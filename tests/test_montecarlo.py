@@ -293,10 +293,12 @@ def test_summary_block_counts_yield_interval_and_percentiles(tmp_path):
     assert block["units"] == {"plant.screw_friction": "", "plant.supply_voltage": "V"}
     assert [c["group"] for c in s["cases"]] == [None] + ["mc"] * 6
     json.dumps(s, allow_nan=False)
-    parsed = parse_summary(s, tmp_path / "summary.json")
+    parsed = parse_summary({**s, "cases": [{**c, "log": f"cases/{c['name']}.mcap"} for c in s["cases"]]},
+                           tmp_path / "summary.json")
     assert parsed.montecarlo["mc"]["yield"] == 0.75 and parsed.cases[1].group == "mc"
-    the_plan = plan(parsed, lambda case: None)  # the samples: their own figures, their drawn values as condition
-    assert [i.case.name for e in the_plan.experiments for i in e.infos] == ["plain"]
+    loaded = []
+    the_plan = plan(parsed, lambda case: loaded.append(case.name))  # the samples: their own figures, no log read
+    assert loaded == ["plain"] and [i.case.name for e in the_plan.experiments for i in e.infos] == ["plain"]
     drawn = parsed.cases[1].params
     assert the_plan.condition(the_plan.infos[1]) == (f"screw friction={drawn['plant.screw_friction']:.4g}, "
                                                      f"supply={drawn['plant.supply_voltage']:.4g}")
