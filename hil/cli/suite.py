@@ -101,7 +101,9 @@ def run(args: argparse.Namespace) -> int:
     if args.junit is not None and args.junit.is_dir():
         raise InputError("is a folder", file=str(args.junit), key="--junit", expected="a file name, e.g. junit.xml")
     # where vcan0 is the default, cases running at once would share it: the suite hosts a bus per case
-    own_buses = spec is None and jobs > 1 and default_bus_spec() is not None
+    # (a lockstep case on the turns engine has no bus: its parties are in its process)
+    on_a_bus = args.realtime or args.engine == "processes"
+    own_buses = spec is None and jobs > 1 and on_a_bus and default_bus_spec() is not None
     opts = SuiteOptions(out_dir=out, jobs=jobs, lockstep=lockstep, bus_argv=tuple(spec.to_argv()) if spec else (),
                         own_buses=own_buses, live=not args.no_live, console=Console(stderr=True),
                         case_timeout=args.case_timeout, executor=args.executor, scheduler=args.scheduler,
