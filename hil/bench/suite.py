@@ -82,6 +82,7 @@ from rich.progress import (
 from rich.table import Table
 
 from hil.affinity import plan
+from hil.bench import dask_cases  # noqa: F401  (registers the "dask" executor; distributed only when used)
 from hil.bench.case_launch import LAUNCHERS, CaseFiles, Launcher, RunningCase
 from hil.can.embedded import start_embedded_bus_process
 from hil.errors import (
@@ -563,6 +564,9 @@ class SuiteRun:
     def _finish(self, r: RunningCase) -> CaseResult:
         rc = r.reap()
         res = self.results[r.case.name]
+        if getattr(r, "not_run", None):  # a cluster's case cancelled before it started (hil.bench.dask_cases)
+            res.error = r.not_run
+            return res
         res.wall_s = time.monotonic() - r.started
         res.exit_code = rc
         res.log = r.log if r.log.exists() else None

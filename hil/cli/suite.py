@@ -22,6 +22,7 @@ from hil.errors import InputError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from hil.bench import dask_cases  # noqa: F401  (registers the "dask" executor; distributed only when used)
     from hil.bench.case_launch import LAUNCHERS
     from hil.can.bus import add_bus_arguments
 
@@ -44,7 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="reuse an --out folder that holds a summary already")
     p.add_argument("--no-live", action="store_true", help="no progress bar (a line per finished case only)")
     p.add_argument("--executor", choices=sorted(LAUNCHERS), default="local",
-                   help="where the cases run: local (default: subprocesses here, --jobs at a time)")
+                   help="where the cases run: local (default: subprocesses here, --jobs at a time); dask: "
+                        "tasks on a Dask cluster (--scheduler), every case in flight unless --jobs is given")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="a cluster executor's scheduler, e.g. tcp://127.0.0.1:8786")
     add_bus_arguments(p)
@@ -76,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
     if args.case_timeout is not None and not args.case_timeout > 0:
         raise InputError(f"--case-timeout {args.case_timeout:g}", key="--case-timeout", expected="seconds > 0")
     suite = load_suite(args.suite, args.overrides)  # every case checked before anything runs
+    if args.executor == "dask" and args.jobs is None:
+        jobs = len(suite.cases)  # all in flight: the cluster's scheduler places them
     out_console = Console(width=None if sys.stdout.isatty() else 160)  # a log file gets the whole table
     if args.list:
         _list(out_console, suite)
@@ -94,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     if args.junit is not None and args.junit.is_dir():
         raise InputError("is a folder", file=str(args.junit), key="--junit", expected="a file name, e.g. junit.xml")
     # where vcan0 is the default, cases running at once would share it: the suite hosts a bus per case
-    own_buses = spec is None and jobs > 1 and default_bus_spec() is not None
+    own_buses = spec is None and jobs > 1 and default_bus_spec() is not None and args.executor != "dask"
     opts = SuiteOptions(out_dir=out, jobs=jobs, lockstep=lockstep, bus_argv=tuple(spec.to_argv()) if spec else (),
                         own_buses=own_buses, live=not args.no_live, console=Console(stderr=True),
                         case_timeout=args.case_timeout, executor=args.executor, scheduler=args.scheduler)
