@@ -34,6 +34,7 @@ MAX_LINES = 80
 #: optional heavy third-party modules that may be imported inside a function, and why
 ALLOWED_LOCAL: dict[str, str] = {
     "matplotlib": "plotting is optional (the `plot` extra); hil report says how to install it",
+    "distributed": "the Dask executor is optional (the `cluster` extra); hil suite says how to install it",
 }
 
 #: modules that import project modules (and rich) inside functions on purpose, and why (a prefix ending in
@@ -47,6 +48,8 @@ LATE_IMPORTERS: dict[str, str] = {
                 "start without the others' (the runner, suite, profile loader, log tools, monitor, UDS)",
     "hil.pytest_plugin": "loaded by every pytest session of whoever installs the package (entry point "
                          "pytest11): it imports the bench only when a test asks for hil_bench or a bus",
+    "hil.bench.dask_cases": "`hil suite` builds its parser with this executor's name in it (so `hil --help` "
+                            "imports it): the profile loader (0.8 s of imports) waits for the first case",
 }
 
 #: program entries that are modules, not `__main__` (run as `python -m NAME`), and who runs them

@@ -260,11 +260,11 @@ def test_a_suite_on_the_cluster_gives_the_summary_a_local_run_gives(tmp_path, cl
     suite = write_suite(tmp_path / "suites", f"""
         [suite]
         name = "small"
-        set = {{ duration = "0.3 s", "verdicts[1].min" = "1 kN" }}
+        set = {{ duration = "0.3 s" }}
         [[cases]]
-        name = "impossible"
+        name = "ecu_refuses"
         profile = "../profiles/{profile.name}"
-        set = {{ "verdicts[0].max" = "-10 rad" }}
+        set = {{ "ecu.smc.gee" = 0.03 }}
         [[grids]]
         profile = "../profiles/{profile.name}"
         [grids.axes]
@@ -276,13 +276,14 @@ def test_a_suite_on_the_cluster_gives_the_summary_a_local_run_gives(tmp_path, cl
         out = tmp_path / executor
         res = hil("suite", str(suite), "--out", str(out), "--executor", executor, *extra, "--no-live",
                   cwd=tmp_path, timeout=240, retry_lost_real_time=False)
-        assert res.returncode == 1, res.stdout + res.stderr  # a FAIL, no ERROR
+        assert res.returncode == 3, res.stdout + res.stderr  # an ERROR among the cases
         runs[executor] = json.loads((out / "summary.json").read_text())
         for c in runs[executor]["cases"]:
             assert (out / c["log"]).is_file() and (out / "cases" / f"{c['name']}.stderr.txt").is_file()
     assert runs["dask"]["counts"] == runs["local"]["counts"]
     assert _cases(runs["dask"]) == _cases(runs["local"])  # identical metrics: lockstep
-    assert {c["outcome"] for c in runs["dask"]["cases"]} == {"FAIL", "PASS"}
+    assert [c["outcome"] for c in runs["dask"]["cases"]] == ["ERROR", "FAIL", "FAIL"]
+    assert "gee" in runs["dask"]["cases"][0]["error"]
 
 
 def _children(pid: int) -> list[tuple[int, str]]:

@@ -20,14 +20,14 @@ What the suite's loop asks of a running case maps onto the cluster so:
   suite takes to escalate, plus 10 s) and is killed, process group and all, when its task
   is cancelled (or its client went away); a worker that dies interrupts it (PR_SET_PDEATHSIG).
 
-`distributed` is optional (`pip install 'brake-hil[cluster]'`), imported only when used.
+`distributed` is optional (`pip install 'brake-hil[cluster]'`), imported only when used; so is the
+rest of the bench: `hil` imports this module to list its executors, every command would pay for it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import fcntl
 import os
 import signal
 import subprocess
@@ -37,12 +37,10 @@ import threading
 import time
 import uuid
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from hil.affinity import plan
 from hil.bench.case_launch import (
     LAUNCHERS,
     CaseFiles,
@@ -62,6 +60,7 @@ class CaseJob:
     """What travels to the worker: one case, whole."""
 
     key: str  # the task's key, unique in the cluster
+    origin: str  # the folder here that `files` are relative to (for the messages that come back)
     name: str  # the case's name (its log's file name)
     topic: str  # the suite's event topic ("started on WORKER")
     profile: str  # the profile's path in `files`
@@ -80,6 +79,8 @@ class CaseOutput:
     stderr: bytes
     code: int
     worker: str
+    folder: str  # where the worker rebuilt the job's files
+    out: str  # where it wrote the log
 
 
 # ---------------------------------------------------------------- here: what a case needs to travel
@@ -87,7 +88,7 @@ class CaseOutput:
 def profile_files(profile: Any) -> list[Path]:
     """Every file a loaded Profile names by path (its DBC, ...), not the profile itself nor the bench's
     own DBC (every install has that one)."""
-    from hil.can.codec import DEFAULT_DBC  # (heavy: imported when a case starts, not when `hil` starts)
+    from hil.can.codec import DEFAULT_DBC  # (late: `hil` imports this module to list its executors)
 
     found: dict[Path, None] = {}
 
@@ -130,13 +131,13 @@ def _without(args: Sequence[str], flag: str) -> list[str]:
 def case_job(name: str, run_args: Sequence[str], timeout: float, kill_wait: float, topic: str) -> CaseJob:
     """The job of one case from its `hil run` arguments (the profile first; --chain-cpu is this machine's
     and dropped: the worker places the chain on its own CPUs)."""
-    from hil.profile import load_profile  # (heavy: imported when a case starts, not when `hil` starts)
+    from hil.profile import load_profile  # (late: 0.8 s of imports that every `hil` command would pay)
 
     profile = Path(run_args[0]).resolve()
     loaded = load_profile(profile, _flag_values(run_args, "--set"))
     files = [profile, *profile_files(loaded)]
     root = Path(os.path.commonpath([f.parent for f in files]))
-    return CaseJob(key=f"hil-case-{name}-{uuid.uuid4().hex[:12]}", name=name, topic=topic,
+    return CaseJob(key=f"hil-case-{name}-{uuid.uuid4().hex[:12]}", origin=str(root), name=name, topic=topic,
                    profile=profile.relative_to(root).as_posix(),
                    files={f.relative_to(root).as_posix(): f.read_bytes() for f in files},
                    args=tuple(_without(run_args[1:], "--chain-cpu")),
@@ -165,6 +166,8 @@ def rebuild(folder: Path, job: CaseJob) -> Path:
 def chain_slot() -> Iterator[int]:
     """A job slot unique on this machine while the case runs (a file lock), so cases of several workers on
     one machine get their lockstep chains on different CPUs (hil.affinity.plan)."""
+    import fcntl  # (POSIX; a worker's)
+
     folder = Path(tempfile.gettempdir()) / f"hil-chain-slots-{os.getuid()}"
     folder.mkdir(exist_ok=True)
     fd, slot = None, 0
@@ -188,13 +191,12 @@ def chain_slot() -> Iterator[int]:
 def worker_bus() -> Iterator[list[str]]:
     """Bus flags for a case here: none (`hil run` starts its own embedded bus), or, where vcan0 is the
     default and other cases may run beside this one, an embedded bus of the case's own."""
-    from hil.can.bus import default_bus_spec  # (heavy: python-can; only on a worker)
+    from hil.can.bus import default_bus_spec  # (late, as every import of the worker's side)
+    from hil.can.embedded import start_embedded_bus_process
 
     if default_bus_spec() is None:
         yield []
         return
-    from hil.can.embedded import start_embedded_bus_process
-
     bus = start_embedded_bus_process()
     try:
         yield bus.spec.to_argv()
@@ -260,6 +262,8 @@ def run_case(job: CaseJob) -> CaseOutput:
     """The task: the whole case on this worker, in a temporary folder; its files come back as bytes."""
     import distributed  # (the optional cluster package: a worker has it)
 
+    from hil.affinity import plan  # (late, as every import of the worker's side)
+
     worker = distributed.get_worker()
     worker.log_event(job.topic, {"key": job.key, "worker": worker.address})
 
@@ -268,8 +272,8 @@ def run_case(job: CaseJob) -> CaseOutput:
         return ts is not None and ts.state in ("executing", "long-running")
 
     with tempfile.TemporaryDirectory(prefix="hil-case-") as tmp, chain_slot() as slot, worker_bus() as bus_argv:
-        profile = rebuild(Path(tmp) / "files", job)
-        out = Path(tmp) / "out"
+        folder, out = Path(tmp).resolve() / "files", Path(tmp).resolve() / "out"
+        profile = rebuild(folder, job)
         out.mkdir()
         files = CaseFiles(log=out / f"{job.name}.mcap", stdout=out / "stdout.txt", stderr=out / "stderr.txt")
         placement = plan(slot=slot)
@@ -277,7 +281,7 @@ def run_case(job: CaseJob) -> CaseOutput:
         code = run_hil(hil_run_argv([str(profile), *job.args, *chain, *bus_argv], files), files, job, wanted)
         return CaseOutput(log=files.log.read_bytes() if files.log.exists() else None,
                           stdout=files.stdout.read_bytes(), stderr=files.stderr.read_bytes(), code=code,
-                          worker=worker.address)
+                          worker=worker.address, folder=str(folder), out=str(out))
 
 
 # ---------------------------------------------------------------- here: the launcher and its cases
@@ -286,12 +290,13 @@ class DaskCase(RunningCase):
     """One case submitted to the cluster: queued, then running on a worker, then its files here."""
 
     def __init__(self, launcher: DaskLauncher, case: Any, files: CaseFiles, timeout: float, slot: int,
-                 future: Any, key: str):
+                 future: Any, key: str, origin: str = ""):
         super().__init__(case, files, timeout, slot)
-        self.launcher, self.future, self.key = launcher, future, key
+        self.launcher, self.future, self.key, self.origin = launcher, future, key, origin
         self.worker: str | None = None  # where it runs (the latest start: a lost worker's case runs again)
         self._seen: tuple[float, str] | None = None
         self.not_run: str | None = None  # cancelled before it started anywhere: the suite's NOT_RUN row
+        self._there: tuple[tuple[str, str], ...] = ()  # (its worker's folder, the one here) once it is back
 
     def _follow(self) -> None:
         """Its deadline runs from its latest start on a worker; queued, it does not run yet."""
@@ -334,8 +339,9 @@ class DaskCase(RunningCase):
                 out: CaseOutput = self.future.result(timeout=60)
                 if out.log is not None:
                     self.files.log.write_bytes(out.log)
-                self.files.stdout.write_bytes(out.stdout)
-                self.files.stderr.write_bytes(out.stderr)
+                self._there = ((out.folder, self.origin), (out.out, str(self.files.log.parent)))
+                self.files.stdout.write_bytes(self.local_paths(out.stdout.decode(errors="replace")).encode())
+                self.files.stderr.write_bytes(self.local_paths(out.stderr.decode(errors="replace")).encode())
                 self.worker = out.worker
                 return out.code
             if status == "cancelled":
@@ -357,6 +363,13 @@ class DaskCase(RunningCase):
         finally:
             self.future.release()
 
+    def local_paths(self, text: str) -> str:
+        """The worker's folders in a message of the case as this machine's, so it reads as a local run's
+        (the log itself keeps the worker's)."""
+        for there, here in self._there:
+            text = text.replace(there, here)
+        return text
+
     def _say(self, text: str) -> None:
         self.files.stderr.write_text(f"hil suite: error: {text}\n", encoding="utf-8")
 
@@ -366,6 +379,7 @@ class DaskLauncher:
 
     def __init__(self, scheduler: str, kill_wait: float = 5.0, console: Any = None,
                  connect_timeout: float = CONNECT_TIMEOUT):
+        import concurrent.futures
         distributed = _distributed()
         self.kill_wait = kill_wait
         try:
@@ -377,7 +391,7 @@ class DaskLauncher:
         self.topic = f"hil-suite-{uuid.uuid4().hex}"
         self.started: dict[str, tuple[float, str]] = {}  # task key -> (when here, worker) of its latest start
         self.client.subscribe_topic(self.topic, self._on_event)
-        self._requests = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hil-dask")  # never blocks the loop
+        self._requests = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="hil-dask")  # never blocks the loop
         workers = self.client.scheduler_info().get("workers", {})
         if console is not None and not workers:
             console.print(f"[yellow]the scheduler at {scheduler} has no workers yet:[/] the cases wait for one")
@@ -391,7 +405,7 @@ class DaskLauncher:
         files.clear()
         job = case_job(case.name, run_args, timeout, self.kill_wait, self.topic)
         future = self.client.submit(run_case, job, key=job.key, pure=False, retries=0)
-        return DaskCase(self, case, files, timeout, slot, future, job.key)
+        return DaskCase(self, case, files, timeout, slot, future, job.key, job.origin)
 
     def signal(self, worker: str, key: str, sig: int) -> None:
         self._requests.submit(self.client.run, signal_case, key, int(sig), workers=[worker], on_error="ignore")

@@ -606,6 +606,8 @@ class SuiteRun:
                          f"{r.case.duration:g} s); its process group was stopped" + (f"; {detail}" if detail else ""))
         elif r.interrupted and res.outcome == ABORTED and not res.error:
             res.error = "interrupted (Ctrl-C)"
+        if res.error and hasattr(r, "local_paths"):  # a case run on another machine: its files named as here
+            res.error = r.local_paths(res.error)
         return res
 
     def _escalate(self, r: RunningCase, now: float) -> None:
