@@ -24,7 +24,7 @@ from rich.console import Console
 
 from hil.bench.case_launch import LAUNCHERS, CaseFiles
 from hil.bench.dask_cases import DaskCase, case_job, rebuild
-from hil.bench.suite import SuiteOptions, SuiteRun, load_suite
+from hil.bench.suite import SuiteOptions, SuiteRun, load_suite, read_verdict
 from hil.cli.main import main
 from hil.profile import load_profile
 from tests.hilrun import hil
@@ -39,6 +39,7 @@ DASK = Path(sys.executable).with_name("dask")
 @dataclass
 class Cluster:
     address: str
+    folder: Path  # the workers' temporary folder (TMPDIR): their cases' folders are below it
     scheduler: subprocess.Popen
     workers: list[subprocess.Popen] = field(default_factory=list)
 
@@ -88,7 +89,7 @@ def local_cluster(folder: Path, n_workers: int = 2) -> Iterator[Cluster]:
                                           stdout=log, stderr=log, stdin=subprocess.DEVNULL, env=env))
         with distributed.Client(address, timeout=30, set_as_default=False) as client:
             _until("the workers", lambda: len(client.scheduler_info()["workers"]) == n_workers)
-        yield Cluster(address=address, scheduler=procs[0], workers=procs[1:])
+        yield Cluster(address=address, folder=folder, scheduler=procs[0], workers=procs[1:])
     finally:
         for proc in reversed(procs):
             _stop(proc)
@@ -366,3 +367,41 @@ def test_a_case_past_its_timeout_on_the_cluster_is_stopped_there_and_is_an_error
     def left_on_the_workers():
         return [p for w in cluster.workers for p, cmd in _children(w.pid) if name in cmd]
     _until("the worker's subprocess to be gone", lambda: not left_on_the_workers(), 30)
+
+
+@pytest.mark.slow
+def test_ctrl_c_cancels_the_queued_cases_and_the_running_ones_finish_their_logs(tmp_path, cluster):
+    tag = uuid.uuid4().hex[:8]
+    suite = write_suite(tmp_path, f"""
+        [suite]
+        set = {{ duration = "60 s" }}
+        [[grids]]
+        profile = "{IEPB}"
+        name = "{tag}"
+        [grids.axes]
+        seed = [1, 2, 3, 4]
+        """)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "suite", str(suite), "--out", str(out),
+                             "--executor", "dask", "--scheduler", cluster.address, "--no-live"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=tmp_path, text=True)
+    try:  # two cases logging on the two workers (their logs begun), two queued
+        _until("two cases running", lambda: len(list(cluster.folder.glob(f"hil-case-*/out/{tag}-*.mcap"))) == 2,
+               timeout=120)
+        proc.send_signal(signal.SIGINT)
+        text, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, text
+    cases = json.loads((out / "summary.json").read_text())["cases"]
+    assert sorted(c["outcome"] for c in cases) == ["ABORTED", "ABORTED", "NOT_RUN", "NOT_RUN"], text
+    for c in cases:
+        if c["outcome"] == "ABORTED":
+            assert (out / c["log"]).is_file() and c["exit_code"] == 130
+            assert read_verdict(out / c["log"])[0]["outcome"] == "ABORTED"
+        else:
+            assert c["error"] == "not run: the suite was interrupted" and c["log"] is None
+    _until("the workers' subprocesses to be gone",
+           lambda: not [p for w in cluster.workers for p, cmd in _children(w.pid) if tag in cmd], 30)
