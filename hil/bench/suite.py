@@ -91,6 +91,7 @@ from rich.progress import (
 from rich.table import Table
 
 from hil.affinity import plan
+from hil.bench import dask_cases  # noqa: F401  (registers the "dask" executor; distributed only when used)
 from hil.bench.case_launch import LAUNCHERS, CaseFiles, Launcher, RunningCase
 from hil.bench import warm_launch  # noqa: F401  (registers the "local" executor in LAUNCHERS)
 from hil.can.embedded import start_embedded_bus_process
@@ -631,6 +632,9 @@ class SuiteRun:
     def _finish(self, r: RunningCase) -> CaseResult:
         rc = r.reap()
         res = self.results[r.case.name]
+        if getattr(r, "not_run", None):  # a cluster's case cancelled before it started (hil.bench.dask_cases)
+            res.error = r.not_run
+            return res
         res.wall_s = time.monotonic() - r.started
         res.exit_code = rc
         res.log = r.log if r.log.exists() else None
@@ -670,6 +674,8 @@ class SuiteRun:
                          f"{r.case.duration:g} s); its process group was stopped" + (f"; {detail}" if detail else ""))
         elif r.interrupted and res.outcome == ABORTED and not res.error:
             res.error = "interrupted (Ctrl-C)"
+        if res.error and hasattr(r, "local_paths"):  # a case run on another machine: its files named as here
+            res.error = r.local_paths(res.error)
         return res
 
     def _escalate(self, r: RunningCase, now: float) -> None:
