@@ -714,8 +714,8 @@ class SuiteRun:
     # ------------------------------------------------------------ the loop
     def run(self) -> SuiteResult:
         o = self.o
+        self.launcher = LAUNCHERS[o.executor](o)  # first: an executor that cannot be (no scheduler) writes nothing
         self.cases_dir.mkdir(parents=True, exist_ok=True)
-        self.launcher = LAUNCHERS[o.executor](o)
         pending = deque(self.suite.cases)
         running: list[RunningCase] = []
         total = len(pending)
