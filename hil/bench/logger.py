@@ -103,9 +103,16 @@ class BusLogger(threading.Thread):
             msg.timestamp = ls.base + t
         else:
             t = msg.timestamp
+        turn_over = self.take(msg, sender, t, lockstep=ls is not None)
+        if turn_over:
+            ls.command_seen()
+
+    def take(self, msg: can.Message, sender: str | None, t: float, lockstep: bool) -> bool:
+        """Log and record one frame at record time t (the tap gets it too); True where, in lockstep, it ends the
+        ECU's turn (its command, or its sync frame), so the bench has its turn."""
         rc = self.codec.lookup(msg)
         decoded = self.codec.decode(msg) if rc is not None else None
-        if rc is None and sender is None and ls is not None:
+        if rc is None and sender is None and lockstep:
             party = sync_party(msg, self.sync_id)
             if party is not None:
                 sender = party
@@ -113,8 +120,7 @@ class BusLogger(threading.Thread):
                     with self.lock:
                         self.writer.write_frame(msg, sender)
                         self.record.add(t, msg.arbitration_id, bytes(msg.data), msg.is_extended_id, None, None)
-                    ls.command_seen()
-                    return
+                    return True
         with self.lock:
             self.writer.write_frame(msg, sender or self.senders.get(msg.arbitration_id))
             self.record.add(t, msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
@@ -123,12 +129,11 @@ class BusLogger(threading.Thread):
         if tap is not None and sender is None:
             tap(msg)
         if decoded is None:
-            return
+            return False
         self._seen(decoded.role, decoded.values, t, sender)
         if decoded.role == "status":
             self._status(decoded.values, t, msg.timestamp)
-        elif decoded.role == "command" and ls is not None and sender is None:
-            ls.command_seen()
+        return decoded.role == "command" and lockstep and sender is None
 
     def _seen(self, role: str, values: dict[str, float], t: float, sender: str | None) -> None:
         if role not in self.first_seen:

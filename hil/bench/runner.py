@@ -38,6 +38,7 @@ from hil.affinity import place_process
 from hil.bench.dtc_read import CLEAR_AT, clear_dtcs, diag_for, read_dtcs
 from hil.bench.endpoints import ALIVE_ROLE, INTERNAL, Endpoint, make_endpoint
 from hil.bench.flood import FloodThread
+from hil.bench.forked_logger import ForkedLogger, recording_sink
 from hil.bench.logger import LOGGER_POLL
 from hil.bench.logger import BusLogger
 from hil.bench.metrics import compute_metrics
@@ -474,10 +475,12 @@ class BenchRun:
                        (p.path.name, "application/toml", p.text.encode())]
         aliases = {self.codec[r].name: topic for r, topic in (("truth", "/plant/truth"),
                                                                ("internals", "/ecu/internals")) if self.codec.get(r)}
-        # the turns engine's thread runs the parties: the log is written on another CPU (hil.log.writer_process)
-        make = WriterProcess if self.hub is not None and hasattr(os, "fork") else RunLogWriter
-        self.writer = make(log_path, self.db, metadata=metadata, attachments=attachments, topic_aliases=aliases,
-                           profile_name=p.name)
+        kw = dict(metadata=metadata, attachments=attachments, topic_aliases=aliases, profile_name=p.name)
+        if self.hub is not None and hasattr(os, "fork"):  # the turns engine: logged and recorded on another CPU
+            self.writer = WriterProcess(log_path, self.db, sink=recording_sink(self.codec, self._senders(),
+                                                                               self.states), **kw)
+        else:
+            self.writer = RunLogWriter(log_path, self.db, **kw)
         stack.callback(self._finish_log, result)
 
     def _start_logger(self, running: contextlib.ExitStack) -> BusLogger:
@@ -486,6 +489,8 @@ class BenchRun:
         logger = self._logger = BusLogger(self._bus, self.codec, self.writer, self.record, self._senders(), self.lock,
                                         self.states)
         if self.hub is not None:  # the turns engine: the bus hands it every frame, no thread
+            if isinstance(self.writer, WriterProcess):  # its work in the log process (hil.bench.forked_logger)
+                logger = self._logger = ForkedLogger(self.writer, self.codec, self.states)
             self._bus.on_frame = logger.handle
             return logger
         if self.placement is not None:  # the logger has a CPU of its own: it polls there
@@ -751,6 +756,8 @@ class BenchRun:
     def _judge(self, result: RunResult, logger: BusLogger, error: str | None, aborted: bool) -> None:
         """Metrics, verdicts and the outcome, once the children and the logger have stopped."""
         p, o = self.p, self.o
+        if isinstance(logger, ForkedLogger):  # the record was kept in the log process
+            logger.collect(self.record)
         if logger.error is not None and error is None:
             error = f"bus failed during the run: {logger.error}"
         cuts = self._plant_cuts = [(float(t), float(a)) for t, a in

@@ -10,6 +10,11 @@ when told to close or when the pipe closes (the bench died): what was sent is ne
 Same calls as RunLogWriter for what the bench uses: write_frame, write_json, close. A batch goes
 out every `batch` calls and at `flush()`; `close()` waits for the child to finish the file and
 raises the child's error if it failed.
+
+A `sink` moves more of the bench's per-frame work to the child: `sink(writer)` is called there
+once and makes an object whose methods `call(name, *args)` runs (in order with the writes) and
+`ask(name, *args)` runs and returns the (pickled) result of: the bench's logger records the
+frames there and hands its record back at the end (hil.bench.forked_logger).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import pickle
 import signal
 import struct
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -28,10 +34,16 @@ from hil.errors import LogError
 from hil.log.writer import RunLogWriter
 
 _LEN = struct.Struct("<I")
-_FRAME, _JSON, _CLOSE = 0, 1, 2
+_FRAME, _JSON, _CALL, _ASK, _CLOSE = range(5)
 
 
-class _Frame:
+def frame_fields(msg: can.Message) -> tuple:
+    """What of a frame travels to the child (its `_Frame` there)."""
+    return (msg.timestamp, msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame,
+            msg.is_fd, msg.dlc, bytes(msg.data), msg.bitrate_switch, msg.error_state_indicator)
+
+
+class Frame:
     """What RunLogWriter.write_frame reads of a can.Message, rebuilt in the child."""
 
     __slots__ = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "is_fd",
@@ -45,7 +57,8 @@ class _Frame:
 class WriterProcess:
     """A RunLogWriter (same arguments) run by a forked child process."""
 
-    def __init__(self, path: Any, db: Any, *, batch: int = 512, **kwargs: Any) -> None:
+    def __init__(self, path: Any, db: Any, *, batch: int = 512, sink: Callable[[RunLogWriter], Any] | None = None,
+                 **kwargs: Any) -> None:
         self.path, self._batch_size = path, batch
         self._ops: list[tuple] = []
         self._lock = threading.Lock()  # the bench's threads (its UDS read) write too
@@ -56,7 +69,7 @@ class WriterProcess:
         if pid == 0:  # the child: never returns
             os.close(ops_w)
             os.close(status_r)
-            os._exit(_child(ops_r, status_w, path, db, kwargs))
+            os._exit(_child(ops_r, status_w, path, db, kwargs, sink))
         os.close(ops_r)
         os.close(status_w)
         _widen(ops_w)
@@ -69,12 +82,27 @@ class WriterProcess:
             raise failure
 
     def write_frame(self, msg: can.Message, sender: str | None = None) -> None:
-        fields = (msg.timestamp, msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame,
-                  msg.is_fd, msg.dlc, bytes(msg.data), msg.bitrate_switch, msg.error_state_indicator)
-        self._add((_FRAME, fields, sender))
+        self._add((_FRAME, frame_fields(msg), sender))
 
     def write_json(self, topic: str, log_time_ns: int, obj: Any) -> None:
         self._add((_JSON, topic, log_time_ns, obj))
+
+    def call(self, name: str, *args: Any) -> None:
+        """sink.name(*args) in the child, in order with the writes."""
+        self._add((_CALL, name, args))
+
+    def ask(self, name: str, *args: Any) -> Any:
+        """sink.name(*args) in the child once everything before it is done; its result (the child's error raised)."""
+        with self._lock:
+            self._ops.append((_ASK, name, args))
+            self._send_locked()
+            head = self._status.read(_LEN.size)
+            if len(head) < _LEN.size:
+                raise LogError(f"{self.path}: the log writer process (pid {self.pid}) ended without an answer")
+            ok, value = pickle.loads(self._status.read(_LEN.unpack(head)[0]))
+        if not ok:
+            raise value
+        return value
 
     def _add(self, op: tuple) -> None:
         with self._lock:
@@ -154,12 +182,13 @@ def _send_status(fd: int, obj: BaseException | None) -> None:
     os.write(fd, _LEN.pack(len(data)) + data)
 
 
-def _child(ops_fd: int, status_fd: int, path: Any, db: Any, kwargs: dict) -> int:
+def _child(ops_fd: int, status_fd: int, path: Any, db: Any, kwargs: dict, sink: Callable | None) -> int:
     """The child's whole life: open the writer, apply batches until told to close (or the pipe closes)."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
     try:
         writer = RunLogWriter(path, db, **kwargs)
+        target = sink(writer) if sink is not None else None
     except BaseException as exc:  # handed to the parent, which raises it
         _send_status(status_fd, exc)
         return 0
@@ -167,7 +196,7 @@ def _child(ops_fd: int, status_fd: int, path: Any, db: Any, kwargs: dict) -> int
     failure: BaseException | None = None
     with os.fdopen(ops_fd, "rb") as f:
         try:
-            _apply_all(f, writer)
+            _apply_all(f, writer, target, status_fd)
         except BaseException as exc:  # the parent raises it at close
             failure = exc
         finally:
@@ -179,7 +208,7 @@ def _child(ops_fd: int, status_fd: int, path: Any, db: Any, kwargs: dict) -> int
     return 0
 
 
-def _apply_all(f: Any, writer: RunLogWriter) -> None:
+def _apply_all(f: Any, writer: RunLogWriter, sink: Any, status_fd: int) -> None:
     while True:
         head = f.read(_LEN.size)
         if len(head) < _LEN.size:
@@ -187,11 +216,24 @@ def _apply_all(f: Any, writer: RunLogWriter) -> None:
         for op in pickle.loads(f.read(_LEN.unpack(head)[0])):
             kind = op[0]
             if kind == _FRAME:
-                writer.write_frame(_Frame(op[1]), op[2])
+                writer.write_frame(Frame(op[1]), op[2])
             elif kind == _JSON:
                 writer.write_json(op[1], op[2], op[3])
+            elif kind == _CALL:
+                getattr(sink, op[1])(*op[2])
+            elif kind == _ASK:
+                _answer(status_fd, sink, op[1], op[2])
             else:
                 return
 
 
-__all__ = ["WriterProcess"]
+def _answer(status_fd: int, sink: Any, name: str, args: tuple) -> None:
+    try:
+        reply = (True, getattr(sink, name)(*args))
+    except Exception as exc:  # raised in the bench
+        reply = (False, exc)
+    data = pickle.dumps(reply, protocol=pickle.HIGHEST_PROTOCOL)
+    os.write(status_fd, _LEN.pack(len(data)) + data)
+
+
+__all__ = ["Frame", "WriterProcess", "frame_fields"]
