@@ -507,3 +507,24 @@ def test_a_warm_case_logs_the_same_bytes_first_or_after_others_and_as_a_cold_one
     warm, cold = runs["local"], runs["cold"]
     assert warm["first"] == warm["again"] == cold["first"] == cold["again"]
     assert warm["other"] == cold["other"] != warm["first"]
+
+
+def test_the_live_bar_tallies_outcomes_and_shows_the_time_left(tmp_path):
+    import io
+
+    from rich.console import Console
+
+    from hil.bench.suite import SuiteOptions, SuiteRun, suite_progress
+
+    s = load_suite(write_suite(tmp_path, f'[[grids]]\nprofile = "{IEPB}"\n[grids.axes]\nseed = [1, 2, 3, 4]\n'))
+    run = SuiteRun(s, SuiteOptions(out_dir=tmp_path / "out"))
+    for r, outcome in zip(run.results.values(), ("PASS", "FAIL", "ERROR", "NOT_RUN")):
+        r.outcome = outcome
+    text = Console(file=io.StringIO(), width=200).render_str(run._counts_text()).plain
+    assert text == "1 pass 1 fail 1 error"
+    buf = io.StringIO()
+    with suite_progress(Console(file=buf, force_terminal=True, width=200), disable=False) as bar:
+        task = bar.add_task("s", total=4, running="seed=4", counts=run._counts_text())
+        bar.update(task, completed=3)
+    shown = buf.getvalue()
+    assert "3/4" in shown and "1 pass" in shown and "eta" in shown and "seed=4" in shown
