@@ -525,6 +525,8 @@ def _restbus_value(rr: _Reader, k: str, sig: Any) -> tuple[float, str | None]:
 def _plant(top: _Reader, actuator: str, ctx: dict[str, Any]) -> PlantSection:
     pl = top.table_("plant")
     vals = pl.read_declared(PlantSection, ctx, "plant")
+    if vals.get("wedge_model", "gs") != "gs" and actuator != "fixewb":
+        raise pl.err("wedge_model", f"the {actuator} plant has no wedge", "gs, or actuator fixewb")
     params = _plant_params(pl, actuator)
     pl.finish()
     se = top.table_("sensors")

@@ -220,6 +220,9 @@ class PlantSection:
                                  lo="plant.frame_period", hi=10.0)
     max_catch_up: int = key(5, "int", "after a stall, periods stepped at once at most (the rest is dropped)",
                             readers=("plant",), lo=1, expected="at least 1 period")
+    wedge_model: str = key("gs", "str", "FIXEWB only: the clamp force from the paper's identified G(s), or "
+                           "`physical`, from the wedge's angle and the pad and calliper stiffness (docs/fixewb.md)",
+                           readers=("plant",), choices=("gs", "physical"))
 
 
 @dataclass(frozen=True)

@@ -673,6 +673,9 @@ class BenchRun:
             if 0.0 <= t <= p.duration:
                 self._event_at(t, {"kind": "plant_cut", "t": t, "after_s": a,
                                    "detail": "the plant cut the duty: no valid command for its command timeout"})
+        model_range = result.reports.get("plant", {}).get("model_range")
+        if model_range:  # the plant's model driven beyond where it is valid (FIXEWB: G(s) past its identified force)
+            self._event_at(float(model_range["t"]), {"kind": "plant_model_range", **model_range})
         result.metrics = self._metrics(result.reports)
         ro = self.dtc_readout
         if ro is not None and ro.error is None:

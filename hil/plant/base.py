@@ -140,6 +140,10 @@ class Plant(ABC):
     def reset(self) -> None:
         """Back to the initial point A0: angle 0, at rest, no force."""
 
+    def report(self) -> dict[str, object]:
+        """What the model says about the run beyond its state (the plant process's report carries it)."""
+        return {}
+
     # -- parameters changed mid-run (faults: wear, supply sag, demagnetisation, ...) ------
     params: Any
 

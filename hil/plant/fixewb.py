@@ -61,8 +61,11 @@ from hil.plant import wedge
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import Stage
+from hil.plant.thermal import Winding, drive_report
 
 DEG = math.pi / 180.0
+#: the clamp-force models a FIXEWB plant can run: the paper's identified G(s), or the wedge's statics
+WEDGE_MODELS = ("gs", "physical")
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,17 @@ class FixewbParams(Params):
                                 strict=False)
     stribeck_speed: float = param(10.0, "rad/s", "assumed", "Stribeck region of the motor friction, < 1 % of top speed")
     stribeck_exponent: float = param(2.0, "1", "assumed", "Gaussian Stribeck curve, the usual choice")
+    # winding temperature (hil/plant/thermal.py) and the H-bridge's current limit
+    winding_temperature: float = param(25.0, "degC", "assumed", "winding at the start of the run; the resistance "
+                                       "above is taken at 25 C", minimum=-40.0, strict=False, maximum=200.0)
+    ambient_temperature: float = param(25.0, "degC", "assumed", "air around the motor, where the winding cools to",
+                                       minimum=-40.0, strict=False, maximum=150.0)
+    thermal_resistance: float = param(0.0, "K/W", "assumed", "winding to ambient; 0: no self-heating (the IEPB "
+                                      "paper's fixed Ra); ~4 K/W for a 100 W brushed motor", strict=False)
+    thermal_time_constant: float = param(120.0, "s", "assumed", "winding to ambient, R_th C: ~30 J/K of winding "
+                                         "at 4 K/W")
+    current_limit: float = param(0.0, "A", "assumed", "the H-bridge's current limit, chopping the duty; 0: none "
+                                 "(the paper's H-bridge)", strict=False)
     # gear, ball-screw drive shaft, slider beam
     gear_ratio: float = param(4.0, "1", "assumed",
                               "motor : drive shaft; stall torque at the shaft (2 N m) holds 20 kN at mu 0.2..0.35")
@@ -112,6 +126,16 @@ class FixewbParams(Params):
     tf_gain: float = param(1.508, "N/(deg s^2)", "paper", "numerator of G(s), eq. 10")
     tf_a1: float = param(0.571, "1/s", "paper", "s coefficient of G(s)'s denominator, eq. 10")
     tf_a0: float = param(0.7492, "1/s^2", "paper", "constant of G(s)'s denominator, eq. 10; DC gain 2.013 N/deg")
+    # the physical wedge option (wedge_model = "physical", hil/plant/wedge.py WedgeClamp) and G(s)'s range
+    pad_stiffness: float = param(1.39e6, "N/m", "calibrated", "pad (and force sensor) in series with the "
+                                 "calliper: G(s)'s static 2.013 N/deg at 15 deg, 0.3 mm at 400 N")
+    calliper_stiffness: float = param(5.0e7, "N/m", "assumed", "fixed calliper frame, 50 kN/mm: a passenger "
+                                      "car's; the pad dominates the series")
+    pad_damping: float = param(1.0e3, "N s/m", "assumed", "on the pad's approach speed: ~20 N at full shaft "
+                               "speed, as the IEPB's b_brake", strict=False)
+    tf_identified_force: float = param(500.0, "N", "assumed", "top of the clamp force G(s) was identified and "
+                                       "validated at (paper: ~400 N for 200 deg, Fig. 8-12); beyond it the "
+                                       "plant reports G(s) extrapolating")
     # travel limits and numerics
     end_stop_angle: float = param(-0.5, "rad", "assumed",
                                   "retracted stop of the slider, 0.16 mm of slider travel behind A0 (0.5 mm gap)",
@@ -270,35 +294,32 @@ class FixewbPlant(Plant):
     name = "fixewb"
     params_type = FixewbParams
 
-    def __init__(self, params: FixewbParams | None = None) -> None:
+    def __init__(self, params: FixewbParams | None = None, wedge_model: str = "gs") -> None:
+        """wedge_model: "gs" (the paper's G(s), the default) or "physical" (`wedge.WedgeClamp`)."""
         super().__init__()
         p = params if params is not None else FixewbParams()
         if not isinstance(p, FixewbParams):
             raise TypeError(f"params must be FixewbParams, got {type(p).__name__}")
+        if wedge_model not in WEDGE_MODELS:
+            raise ValueError(f"wedge_model must be one of {', '.join(WEDGE_MODELS)}, got {wedge_model!r}")
         self.params = p
-        self.force_model: ClampForceModel | None = None
+        self.wedge_model = wedge_model
+        self.force_model: ClampForceModel | wedge.WedgeClamp | None = None
+        self.winding: Winding | None = None
         self._derive()
         self.reset()
 
     def _derive(self) -> None:
         """Everything computed from the parameters (at start, and again when a fault changes one).
 
-        The clamp-force model keeps its state (force and rate) through a change of G(s)."""
+        The clamp-force model keeps its state (force and rate) through a change of G(s), the winding
+        its temperature."""
         p = self.params
         n = p.gear_ratio
         #: slider travel per radian of MOTOR angle [m/rad]
         self._c = p.slider_travel_per_rad / n
-        inertia = p.motor_inertia + p.shaft_inertia / n ** 2 + p.slider_mass * self._c ** 2
-        viscous = p.motor_viscous + p.shaft_viscous / n ** 2
-        self.motor = DcMotor(resistance=p.resistance, inductance=p.inductance, emf_constant=p.emf_constant,
-                             torque_constant=p.torque_constant, inertia=inertia, viscous=viscous,
-                             coulomb=p.motor_coulomb, static=p.motor_static,
-                             stribeck_speed=p.stribeck_speed, stribeck_exponent=p.stribeck_exponent)
-        old = self.force_model
-        if old is None or (old.b0, old.a1, old.a0) != (p.tf_gain, p.tf_a1, p.tf_a0):
-            self.force_model = ClampForceModel(p.tf_gain, p.tf_a1, p.tf_a0)
-            if old is not None:
-                self.force_model.force, self.force_model.rate = old.force, old.rate
+        self._derive_motor(p)
+        self._derive_force_model(p)
         # hot-loop constants
         self._n = n
         self._gap = p.gap_angle
@@ -312,6 +333,7 @@ class FixewbPlant(Plant):
         self._ke = p.emf_constant
         self._vs = p.supply_voltage
         self._vclamp = p.supply_voltage + 2.0 * p.diode_drop
+        self._ilim = p.current_limit
         self._ts = p.motor_static
         self._tan_wedge = math.tan(p.wedge_angle)
         self._x_flat = flat_ratio(p.motor_coulomb, p.motor_static, p.stribeck_exponent)
@@ -319,6 +341,36 @@ class FixewbPlant(Plant):
                               self._load_per_newton, self._c)
         self._frame: tuple | None = None  # (dt, params, n, h, zoh, G(s) coefficients) of the last frame length
         self._state = None
+
+    def _derive_motor(self, p: FixewbParams) -> None:
+        n = p.gear_ratio
+        inertia = p.motor_inertia + p.shaft_inertia / n ** 2 + p.slider_mass * self._c ** 2
+        viscous = p.motor_viscous + p.shaft_viscous / n ** 2
+        old = self.winding
+        self.winding = Winding(p.resistance, p.thermal_resistance, p.thermal_time_constant, p.ambient_temperature,
+                               p.winding_temperature if old is None else old.temperature)
+        if old is not None:
+            self.winding.peak = old.peak
+        self.motor = DcMotor(resistance=self.winding.resistance, inductance=p.inductance,
+                             emf_constant=p.emf_constant,
+                             torque_constant=p.torque_constant, inertia=inertia, viscous=viscous,
+                             coulomb=p.motor_coulomb, static=p.motor_static,
+                             stribeck_speed=p.stribeck_speed, stribeck_exponent=p.stribeck_exponent)
+
+    def _derive_force_model(self, p: FixewbParams) -> None:
+        #: the G(s) range: the clamp force beyond which G(s) extrapolates (inf: the physical wedge)
+        self._tf_range = p.tf_identified_force if self.wedge_model == "gs" else math.inf
+        old = self.force_model
+        if self.wedge_model == "physical":
+            new = wedge.WedgeClamp(p.pad_stiffness, p.calliper_stiffness, p.pad_damping, p.wedge_angle,
+                                   p.slider_travel_per_rad * DEG)
+        elif old is None or (old.b0, old.a1, old.a0) != (p.tf_gain, p.tf_a1, p.tf_a0):
+            new = ClampForceModel(p.tf_gain, p.tf_a1, p.tf_a0)
+        else:
+            return
+        if old is not None:
+            new.force, new.rate = old.force, old.rate
+        self.force_model = new
 
     # -- Plant interface -----------------------------------------------------------------
     def reset(self) -> None:
@@ -331,6 +383,17 @@ class FixewbPlant(Plant):
         self._stage = int(Stage.REST)
         self._voltage = 0.0
         self.force_model.reset()
+        #: time the H-bridge's current limit chopped the duty [s]
+        self.limited_time = 0.0
+        #: G(s) beyond its identified force: [first time, peak force, time beyond] (None: never)
+        self.beyond_range: list[float] | None = None
+        p = self.params
+        w = self.winding
+        if w.temperature != p.winding_temperature or w.peak != p.winding_temperature:
+            w.temperature = w.peak = p.winding_temperature
+            w.motor_resistance = w.resistance
+            self.motor = self.motor.with_resistance(w.resistance)
+            self._frame = None
         self._state: PlantState | None = None
 
     @property
@@ -354,16 +417,34 @@ class FixewbPlant(Plant):
     fast_path = True
 
     def _advance(self, u: PlantInput, dt: float) -> None:
+        i0 = self._i
+        self._mechanics(u, dt)
+        w = self.winding
+        if not (w.r_th == 0.0 and w.temperature == w.ambient) and w.advance(i0, self._i, dt):
+            self.motor = self.motor.with_resistance(w.motor_resistance)
+            self._frame = None
+        f = self.force_model.force
+        if f > self._tf_range:
+            b = self.beyond_range
+            if b is None:
+                self.beyond_range = [self._t + dt, f, dt]
+            else:
+                b[1], b[2] = max(b[1], f), b[2] + dt
+
+    def _mechanics(self, u: PlantInput, dt: float) -> None:
+        """One frame of the electro-mechanics and the clamp force, the winding's resistance held."""
         p = self.params
         fr = self._frame
+        gs = self.wedge_model == "gs"
         if fr is None or fr[0] != dt or fr[1] is not p:
             n = max(1, math.ceil(dt / p.max_substep - 1e-9))
             h = dt / n
-            fr = self._frame = (dt, p, n, h, self.motor.zoh(h), self.force_model.coefficients(h))
+            fr = self._frame = (dt, p, n, h, self.motor.zoh(h), self.force_model.coefficients(h) if gs else None)
         _dt, _p, n, h, z, g = fr
         enabled = bool(u.enable)
         u_drive = u.duty * self._vs
-        k = self._fast_substeps(n, z, g, u_drive) if enabled and not self._stuck and self.fast_path else 0
+        fast = enabled and not self._stuck and self.fast_path and gs and not self._ilim
+        k = self._fast_substeps(n, z, g, u_drive) if fast else 0
         if k < n:
             self._substeps(n - k, h, z, enabled, u_drive)
         self._stage = self._stage_now()
@@ -435,7 +516,7 @@ class FixewbPlant(Plant):
                 if rem <= 1e-12:
                     break
                 if enabled:
-                    volts: float | None = u_drive
+                    volts: float | None = self._chop(u_drive, rem) if self._ilim else u_drive
                 elif self._i != 0.0:     # freewheeling through the body diodes
                     volts = -self._vclamp if self._i > 0.0 else self._vclamp
                 elif abs(self._ke * self._w) > self._vclamp:   # back-EMF above the clamp: diodes conduct
@@ -457,6 +538,28 @@ class FixewbPlant(Plant):
                     fm.rate = 0.0
             else:
                 fm.step(ex0 * k_deg if ex0 > 0.0 else 0.0, ex1 * k_deg if ex1 > 0.0 else 0.0, h)
+
+    def _chop(self, volts: float, seg: float) -> float:
+        """The H-bridge's current limit averaged over its PWM: the voltage that holds |i| at the limit at
+        this speed (U = Ke w +- Ra I_lim), never more than the drive asks; seg counts as limited time."""
+        emf = self._ke * self._w
+        band = self.motor.resistance * self._ilim
+        v = min(max(volts, emf - band), emf + band)
+        v = min(max(v, -self._vs), self._vs)
+        if v != volts:
+            self.limited_time += seg
+        return v
+
+    def report(self) -> dict[str, object]:
+        """What the model says about the run beyond its state: heating, the current limit, G(s)'s range."""
+        out: dict[str, object] = {"wedge_model": self.wedge_model, **drive_report(self.winding, self._ilim, self.limited_time)}
+        b = self.beyond_range
+        if b is not None:
+            out["model_range"] = {"t": b[0], "peak_force": b[1], "time_beyond": b[2],
+                                  "identified_force": self._tf_range,
+                                  "detail": f"G(s) driven beyond the {self._tf_range:g} N it was identified at "
+                                            f"(peak {b[1]:.0f} N): the force is extrapolated"}
+        return out
 
     # -- mechanics -------------------------------------------------------------------------
     def _load(self, force: float, direction: int) -> float:

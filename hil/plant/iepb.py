@@ -35,6 +35,7 @@ from hil.params import Params, flat_ratio, param
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import ScrewNut, Stage
+from hil.plant.thermal import Winding, drive_report
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,17 @@ class IepbParams(Params):
     stribeck_speed: float = param(10.0, "rad/s", "assumed",
                                   "omega_s (eq. 2): Stribeck region over by ~20 rad/s, < 2 % of top speed")
     stribeck_exponent: float = param(2.0, "1", "assumed", "delta_s (eq. 2): Gaussian Stribeck curve, the usual choice")
+    # winding temperature (hil/plant/thermal.py) and the H-bridge's current limit
+    winding_temperature: float = param(25.0, "degC", "assumed", "winding at the start of the run; Table 1's Ra "
+                                       "is taken at 25 C", minimum=-40.0, strict=False, maximum=200.0)
+    ambient_temperature: float = param(25.0, "degC", "assumed", "air around the motor, where the winding cools to",
+                                       minimum=-40.0, strict=False, maximum=150.0)
+    thermal_resistance: float = param(0.0, "K/W", "assumed", "winding to ambient; 0: no self-heating (the paper's "
+                                      "fixed Ra); ~6 K/W for a 40 mm brushed motor", strict=False)
+    thermal_time_constant: float = param(120.0, "s", "assumed", "winding to ambient, R_th C: ~20 J/K of winding "
+                                         "at 6 K/W")
+    current_limit: float = param(0.0, "A", "assumed", "the H-bridge's current limit, chopping the duty; 0: none "
+                                 "(the paper's driver)", strict=False)
     # gear and screw-nut
     gear_ratio: float = param(150.0, "1", "paper", "Table 1, 150:1")
     screw_pitch: float = param(2.0e-3, "m", "paper", "Table 1 'Pitch / radius 2 mm / 5 mm'")
@@ -132,7 +144,14 @@ class IepbPlant(Plant):
         self.screw = ScrewNut(gear_ratio=p.gear_ratio, pitch=p.screw_pitch, radius=p.screw_radius,
                               friction=p.screw_friction, nut_viscous=p.nut_viscous, nut_mass=p.nut_mass,
                               gap_angle=p.gap_angle, stiffness=p.brake_stiffness, damping=p.brake_damping)
-        self.motor = DcMotor(resistance=p.resistance, inductance=p.inductance, emf_constant=p.emf_constant,
+        # the winding keeps its temperature through a change of parameters (a fault mid-run)
+        old = getattr(self, "winding", None)
+        self.winding = Winding(p.resistance, p.thermal_resistance, p.thermal_time_constant, p.ambient_temperature,
+                               p.winding_temperature if old is None else old.temperature)
+        if old is not None:
+            self.winding.peak = old.peak
+        self.motor = DcMotor(resistance=self.winding.resistance, inductance=p.inductance,
+                             emf_constant=p.emf_constant,
                              torque_constant=p.torque_constant,
                              inertia=p.motor_inertia + self.screw.reflected_inertia,
                              viscous=p.motor_viscous + self.screw.reflected_viscous,
@@ -154,6 +173,7 @@ class IepbPlant(Plant):
         self._ke = p.emf_constant
         self._stop = p.end_stop_angle
         self._vclamp = p.supply_voltage + 2.0 * p.diode_drop
+        self._ilim = p.current_limit
         self._frame: tuple | None = None  # (dt, params, n, h, zoh) of the last frame length
         self._state = None
 
@@ -168,6 +188,15 @@ class IepbPlant(Plant):
         self._stage = int(Stage.REST)
         self._voltage = 0.0
         self._energy = 0.0
+        #: time the H-bridge's current limit chopped the duty [s]
+        self.limited_time = 0.0
+        p = self.params
+        w = self.winding
+        if w.temperature != p.winding_temperature or w.peak != p.winding_temperature:
+            w.temperature = w.peak = p.winding_temperature
+            w.motor_resistance = w.resistance
+            self.motor = self.motor.with_resistance(w.resistance)
+            self._frame = None
         self._state: PlantState | None = None
 
     @property
@@ -186,6 +215,15 @@ class IepbPlant(Plant):
     fast_path = True
 
     def _advance(self, u: PlantInput, dt: float) -> None:
+        i0 = self._i
+        self._mechanics(u, dt)
+        w = self.winding
+        if not (w.r_th == 0.0 and w.temperature == w.ambient) and w.advance(i0, self._i, dt):
+            self.motor = self.motor.with_resistance(w.motor_resistance)
+            self._frame = None
+
+    def _mechanics(self, u: PlantInput, dt: float) -> None:
+        """One frame of the electro-mechanics, the winding's resistance held."""
         p = self.params
         f = self._frame
         if f is None or f[0] != dt or f[1] is not p:
@@ -195,7 +233,8 @@ class IepbPlant(Plant):
         _dt, _p, n, h, z = f
         driven = bool(u.enable)
         u_drive = u.duty * p.supply_voltage
-        k = self._fast_substeps(n, z, u_drive) if driven and not self._stuck and self.fast_path else 0
+        fast = driven and not self._stuck and self.fast_path and not self._ilim
+        k = self._fast_substeps(n, z, u_drive) if fast else 0
         if k == n:  # all substeps moving: the stage follows from contact and direction
             self._voltage = u_drive
             if self._th > self._gap:
@@ -264,7 +303,7 @@ class IepbPlant(Plant):
                 if rem <= 0.0:
                     break
                 if driven:
-                    volts: float | None = u_drive
+                    volts: float | None = self._chop(u_drive, rem) if self._ilim else u_drive
                 elif self._i != 0.0:
                     volts = -self._vclamp if self._i > 0.0 else self._vclamp
                 else:
@@ -281,13 +320,29 @@ class IepbPlant(Plant):
 
     def _finish_step(self, driven: bool, u_drive: float) -> None:
         if driven:
-            self._voltage = u_drive
+            self._voltage = self._chop(u_drive, 0.0) if self._ilim else u_drive
         elif self._i != 0.0:
             self._voltage = -self._vclamp if self._i > 0.0 else self._vclamp
         else:
             self._voltage = self._ke * self._w
         self._stage = int(self.screw.stage(self._th, self._dir, self._stuck, self._stage))
         self._state = None
+
+    def _chop(self, volts: float, seg: float) -> float:
+        """The H-bridge's current limit averaged over its PWM: the voltage that holds |i| at the limit at
+        this speed (U = Kemf w +- Ra I_lim), never more than the drive asks; seg counts as limited time."""
+        emf = self._ke * self._w
+        band = self.motor.resistance * self._ilim
+        v = min(max(volts, emf - band), emf + band)
+        vs = self.params.supply_voltage
+        v = min(max(v, -vs), vs)
+        if v != volts:
+            self.limited_time += seg
+        return v
+
+    def report(self) -> dict[str, object]:
+        """What the model says about the run beyond its state: the winding's heating, the current limit."""
+        return drive_report(self.winding, self._ilim, self.limited_time)
 
     # -- torques ---------------------------------------------------------------------------
     def _ext_torque(self, w: float, th: float, d: int) -> float:

@@ -119,6 +119,13 @@ class DcMotor:
         self.tau_e = inductance / resistance
         self._cache: dict[float, Zoh] = {}
 
+    def with_resistance(self, resistance: float) -> "DcMotor":
+        """The same motor with another armature resistance (a winding that warmed or cooled)."""
+        return DcMotor(resistance=resistance, inductance=self.inductance, emf_constant=self.emf_constant,
+                       torque_constant=self.torque_constant, inertia=self.inertia, viscous=self.viscous,
+                       coulomb=self.coulomb, static=self.static, stribeck_speed=self.stribeck_speed,
+                       stribeck_exponent=self.stribeck_exponent)
+
     # -- friction ----------------------------------------------------------------------
     def friction(self, speed: float, direction: int) -> float:
         """Coulomb + Stribeck friction torque [N m] opposing motion in `direction` (+1/-1), eq. 2.

@@ -61,7 +61,8 @@ class PlantProcess:
         self.lockstep = lockstep
         self.bus = bus
         self.codec = codec
-        self.plant = plant or make_plant(section.actuator, section.params)
+        options = {"wedge_model": section.wedge_model} if section.wedge_model != "gs" else {}
+        self.plant = plant or make_plant(section.actuator, section.params, **options)
         rng = np.random.default_rng(run.seed)
         self.sensors = build_sensors(section.actuator, section.sensors, rng)
         self.cmd_rx = E2EReceiver("command", section.command_timeout)
@@ -89,6 +90,8 @@ class PlantProcess:
         #: (run time, seconds since the last accepted command) of every duty cut for lack of commands
         self.cuts: list[tuple[float | None, float]] = []
         self._sync_id = sync_id(codec.db)
+        #: the model's time at the run's t0 (real time: it stepped from its start; lockstep: 0)
+        self._sim_at_t0 = 0.0
 
     def run_time(self, now: float) -> float | None:
         """Real time: seconds since the bench's t0 (None before its first request)."""
@@ -124,6 +127,7 @@ class PlantProcess:
             self.requests += 1
             if self.t0 is None:  # the bench's first request: its t0 (it sends from t0 on)
                 self.t0 = time.perf_counter()
+                self._sim_at_t0 = self.plant.t
             return
         if msg.arbitration_id != self._cmd.frame_id or msg.is_extended_id != self._cmd.is_extended:
             self.unknown += 1
@@ -231,7 +235,9 @@ class PlantProcess:
         return stats
 
     def _fault_report(self) -> dict:
-        out: dict = {"duty_cuts": [[t, after] for t, after in self.cuts]}
+        out: dict = {"duty_cuts": [[t, after] for t, after in self.cuts], **self.plant.report()}
+        if "model_range" in out:  # the model's time -> run time
+            out["model_range"] = {**out["model_range"], "t": out["model_range"]["t"] - self._sim_at_t0}
         if self.faults:
             out["faults"] = self.faults.stats()
         return out

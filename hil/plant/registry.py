@@ -39,11 +39,12 @@ def parameter_dimensions(name: str) -> dict[str, str | None]:
     return out
 
 
-def make_plant(name: str, overrides: Mapping[str, object] | None = None) -> Plant:
-    """A plant by registry name with its default parameters plus `overrides`."""
+def make_plant(name: str, overrides: Mapping[str, object] | None = None, **options: object) -> Plant:
+    """A plant by registry name with its default parameters plus `overrides`; options go to its
+    constructor (the FIXEWB's wedge_model)."""
     cls = _plant_class(name)
     params = build_params(cls.params_type, overrides, what=f"{name} plant")  # type: ignore[attr-defined]
-    return cls(params)  # type: ignore[call-arg]
+    return cls(params, **options)  # type: ignore[call-arg]
 
 
 register_plant(IepbPlant)

@@ -131,3 +131,54 @@ def slider_travel_for_gap(gap: float, alpha_w: float) -> float:
     if not (gap >= 0.0 and math.isfinite(gap)):
         raise ValueError(f"gap must be >= 0 and finite, got {gap!r}")
     return gap / math.tan(alpha_w)
+
+
+def series_stiffness(*stiffnesses: float) -> float:
+    """Springs in series, 1 / sum(1 / k_i) [N/m]."""
+    for k in stiffnesses:
+        if not (k > 0.0 and math.isfinite(k)):
+            raise ValueError(f"stiffness must be > 0 and finite, got {k!r}")
+    return 1.0 / sum(1.0 / k for k in stiffnesses)
+
+
+class WedgeClamp:
+    """The clamp force from the wedge's geometry (the "physical" option beside G(s)).
+
+    The slider's travel past contact lifts the pad tan(alpha_w) per unit (the wedge face), into the
+    pad and the calliper in series; the pad's damping acts on the pad's approach speed:
+
+        y = x_slider tan(alpha_w),   Fc = k y + c dy/dt,   k = 1 / (1/k_pad + 1/k_calliper)
+
+    mu does not enter the force: the wedge is driven by position, and eq. 8 sets what it costs the
+    motor (`slider_force`). The same interface as fixewb.ClampForceModel (input: drive-shaft degrees
+    past contact, moving linearly over a step), so the plant steps either; the force follows the
+    angle at once, where G(s) lags it by seconds.
+    """
+
+    def __init__(self, pad_stiffness: float, calliper_stiffness: float, damping: float, alpha_w: float,
+                 slider_per_degree: float) -> None:
+        _check_angle(alpha_w)
+        if not (damping >= 0.0 and math.isfinite(damping)):
+            raise ValueError(f"pad damping must be >= 0 and finite, got {damping!r}")
+        self.stiffness = series_stiffness(pad_stiffness, calliper_stiffness)
+        self.damping = damping
+        #: pad approach per degree of drive shaft past contact [m/deg]
+        self.pad_per_degree = slider_per_degree * math.tan(alpha_w)
+        self.reset()
+
+    @property
+    def dc_gain(self) -> float:
+        """Static clamp force per degree of drive shaft past contact [N/deg] (G(s)'s: 2.013)."""
+        return self.stiffness * self.pad_per_degree
+
+    def reset(self) -> None:
+        self.force = 0.0
+        self.rate = 0.0
+
+    def step(self, u0: float, u1: float, h: float) -> float:
+        """The force at the end of a step of h in which the angle past contact went from u0 to u1 [deg]."""
+        y1 = u1 * self.pad_per_degree
+        v = (u1 - u0) * self.pad_per_degree / h
+        self.force = self.stiffness * y1 + self.damping * v
+        self.rate = self.stiffness * v
+        return self.force

@@ -1,0 +1,79 @@
+"""Winding temperature of a DC motor: the copper's resistance and one thermal mass to ambient.
+
+    Ra(T)  = Ra_25 (1 + alpha_cu (T - 25 C)),     alpha_cu = 0.00393 /K (annealed copper)
+    tau dT/dt = R_th P - (T - T_amb),             P = Ra(T) i^2   (I^2 R heating)
+
+One lumped mass C = tau / R_th between the winding and the ambient air. The plants step it
+once per frame, the power held at the mean of i^2 at the frame's ends (the thermal time
+constant is seconds, the frame a millisecond), and hand the motor the new resistance.
+
+R_th = 0 is a winding tied to the ambient (no self-heating): with the ambient at 25 C that is
+the papers' fixed Ra, and nothing is stepped. A winding started away from the ambient still
+relaxes to it with tau.
+"""
+
+from __future__ import annotations
+
+import math
+
+#: temperature coefficient of copper's resistance near 20-25 C [1/K]
+ALPHA_CU = 0.00393
+#: the temperature the motor's `resistance` parameter is given at [C]
+T_REF = 25.0
+#: the resistance moves the motor's model on when it changed by this fraction (0.025 K)
+REDERIVE = 1e-4
+
+
+def copper_resistance(ra_ref: float, temperature: float) -> float:
+    """Ra at `temperature` [C] of a copper winding with resistance ra_ref at 25 C [ohm]."""
+    return ra_ref * (1.0 + ALPHA_CU * (temperature - T_REF))
+
+
+class Winding:
+    """The winding temperature state of one motor; `advance` says when the motor needs a new Ra."""
+
+    def __init__(self, ra_ref: float, r_th: float, tau: float, ambient: float, temperature: float) -> None:
+        if not (r_th >= 0.0 and math.isfinite(r_th)):
+            raise ValueError(f"thermal resistance must be >= 0 and finite, got {r_th!r}")
+        if not (tau > 0.0 and math.isfinite(tau)):
+            raise ValueError(f"thermal time constant must be > 0 and finite, got {tau!r}")
+        self.ra_ref, self.r_th, self.tau, self.ambient = ra_ref, r_th, tau, ambient
+        self.temperature = temperature
+        #: the resistance the motor model was last built with [ohm]
+        self.motor_resistance = self.resistance
+        #: highest temperature reached since reset [C]
+        self.peak = temperature
+
+    @property
+    def resistance(self) -> float:
+        """Ra at the present temperature [ohm]."""
+        return copper_resistance(self.ra_ref, self.temperature)
+
+    @property
+    def idle(self) -> bool:
+        """Nothing to step: no self-heating and the winding at the ambient."""
+        return self.r_th == 0.0 and self.temperature == self.ambient
+
+    def advance(self, i0: float, i1: float, dt: float) -> bool:
+        """Step dt with the current going from i0 to i1 [A]; True when the motor's Ra should follow."""
+        power = self.resistance * 0.5 * (i0 * i0 + i1 * i1)
+        target = self.ambient + self.r_th * power
+        self.temperature = target + (self.temperature - target) * math.exp(-dt / self.tau)
+        if self.temperature > self.peak:
+            self.peak = self.temperature
+        ra = self.resistance
+        if abs(ra - self.motor_resistance) > REDERIVE * self.ra_ref:
+            self.motor_resistance = ra
+            return True
+        return False
+
+
+
+def drive_report(winding: Winding, current_limit: float, limited_time: float) -> dict[str, float]:
+    """The motor's part of a plant's report: the winding's temperatures, the time the current limit chopped."""
+    out: dict[str, float] = {}
+    if not (winding.r_th == 0.0 and winding.peak == winding.ambient == winding.temperature):
+        out.update(winding_temperature=winding.temperature, winding_temperature_peak=winding.peak)
+    if current_limit:
+        out.update(current_limit=current_limit, current_limited_s=limited_time)
+    return out
