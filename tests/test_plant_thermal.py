@@ -172,3 +172,42 @@ def test_a_wedge_model_the_plant_cannot_run_is_refused_by_the_loader(tmp_path, a
     with pytest.raises(ProfileError, match=says) as ei:
         load(tmp_path, actuator, plant)
     assert "plant.wedge_model" in str(ei.value)
+
+
+class _Sent:
+    """A bus that keeps what is sent."""
+
+    def __init__(self) -> None:
+        self.frames: list = []
+
+    def send(self, msg, timeout=None) -> None:
+        self.frames.append(msg)
+
+
+def _plant_process(tmp_path, plant: str):
+    from hil.can.codec import FrameCodec, load_station_dbc
+    from hil.plant.process import PlantProcess
+
+    prof = load(tmp_path, "iepb", plant)
+    roles = prof.station.role_map()
+    bus = _Sent()
+    proc = PlantProcess(prof.plant, prof.run, bus, FrameCodec(load_station_dbc(prof.station.dbc, roles), roles))
+    return proc, bus
+
+
+def test_the_papers_motor_sends_no_thermal_frame(tmp_path):
+    proc, bus = _plant_process(tmp_path, "")
+    proc.send_truth()
+    assert [m.arbitration_id for m in bus.frames] == [0x300]  # PLANT_Truth alone: the logs stay as they were
+
+
+def test_the_winding_temperature_goes_out_with_the_truth(tmp_path):
+    proc, bus = _plant_process(tmp_path, 'winding_temperature = 120\nambient_temperature = 120\ncurrent_limit = "5 A"')
+    for _ in range(20):
+        proc.plant.step(FULL, DT)
+    proc.send_truth()
+    assert [m.arbitration_id for m in bus.frames] == [0x300, 0x301]  # PLANT_Truth, PLANT_Thermal
+    d = proc.codec["thermal"].decode(bus.frames[1]).values
+    assert d["temperature"] == pytest.approx(120.0, abs=0.01)
+    assert d["resistance"] == pytest.approx(copper_resistance(0.465, 120.0), abs=1e-4)
+    assert d["limited"] == 1

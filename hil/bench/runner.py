@@ -438,7 +438,8 @@ class BenchRun:
         attachments = [(p.station.dbc.name, "text/x-dbc", dbc_text),
                        (p.path.name, "application/toml", p.text.encode())]
         aliases = {self.codec[r].name: topic for r, topic in (("truth", "/plant/truth"),
-                                                               ("internals", "/ecu/internals")) if self.codec.get(r)}
+                                                               ("internals", "/ecu/internals"),
+                                                               ("thermal", "/plant/thermal")) if self.codec.get(r)}
         self.writer = RunLogWriter(log_path, self.db, metadata=metadata, attachments=attachments,
                                    topic_aliases=aliases, profile_name=p.name)
         stack.callback(self._finish_log, result)

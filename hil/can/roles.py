@@ -63,12 +63,15 @@ DEFAULT_ROLES: dict[str, MessageRole] = {
                        i_desired="DesiredCurrent", speed="SpeedEstimate"),
     "truth": _role("PLANT_Truth", False, (), stage="Stage", angle="TrueAngle", force="TrueForce",
                    speed="MotorSpeed"),
+    # the motor's winding and driver, beside the truth while the model has them on (PLANT_Truth is full)
+    "thermal": _role("PLANT_Thermal", False, (), temperature="WindingTemperature",
+                     resistance="WindingResistance", limited="CurrentLimited"),
 }
 
 #: the roles a closed loop cannot run without
 REQUIRED_ROLES = ("command", "sensors", "request")
 #: the roles a profile may declare absent (`present = false`)
-OPTIONAL_ROLES = ("force", "status", "internals", "truth")
+OPTIONAL_ROLES = ("force", "status", "internals", "truth", "thermal")
 #: roles whose messages the bench brings from its own DBC when a foreign DBC lacks them
 BENCH_ROLES = ("truth", "internals")
 

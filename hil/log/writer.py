@@ -94,6 +94,7 @@ _TOPIC_DESCRIPTIONS = {
     "/bench/verdict": "Run verdict: outcome and metrics ({name, value, unit, passed}).",
     "/ecu/internals": "ECU model state the bus does not carry (sliding surfaces, desired current, ...).",
     "/plant/truth": "Plant model truth (stage, true angle/force/speed).",
+    "/plant/thermal": "Plant model truth of the motor: winding temperature and resistance, current limit chopping.",
 }
 
 _JSON_BOOL = ("false", "true")

@@ -140,6 +140,11 @@ class Plant(ABC):
     def reset(self) -> None:
         """Back to the initial point A0: angle 0, at rest, no force."""
 
+    def drive_truth(self) -> tuple[float, float, bool] | None:
+        """(winding temperature [C], Ra [ohm], current limit chopping) for PLANT_Thermal; None: the papers'
+        motor (fixed Ra, no limit), nothing to send."""
+        return None
+
     def report(self) -> dict[str, object]:
         """What the model says about the run beyond its state (the plant process's report carries it)."""
         return {}

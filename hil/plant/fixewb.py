@@ -61,7 +61,7 @@ from hil.plant import wedge
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import Stage
-from hil.plant.thermal import Winding, drive_report
+from hil.plant.thermal import Winding, drive_report, papers_motor
 
 DEG = math.pi / 180.0
 #: the clamp-force models a FIXEWB plant can run: the paper's identified G(s), or the wedge's statics
@@ -133,9 +133,9 @@ class FixewbParams(Params):
                                       "car's; the pad dominates the series")
     pad_damping: float = param(1.0e3, "N s/m", "assumed", "on the pad's approach speed: ~20 N at full shaft "
                                "speed, as the IEPB's b_brake", strict=False)
-    tf_identified_force: float = param(500.0, "N", "assumed", "top of the clamp force G(s) was identified and "
-                                       "validated at (paper: ~400 N for 200 deg, Fig. 8-12); beyond it the "
-                                       "plant reports G(s) extrapolating")
+    tf_identified_force: float = param(600.0, "N", "assumed", "top of the clamp force G(s) was identified and "
+                                       "validated at: the paper's 200 deg step (~400 N, Fig. 8-12), 537 N with "
+                                       "G(s)'s overshoot, +10 %; beyond it the plant reports G(s) extrapolating")
     # travel limits and numerics
     end_stop_angle: float = param(-0.5, "rad", "assumed",
                                   "retracted stop of the slider, 0.16 mm of slider travel behind A0 (0.5 mm gap)",
@@ -334,6 +334,7 @@ class FixewbPlant(Plant):
         self._vs = p.supply_voltage
         self._vclamp = p.supply_voltage + 2.0 * p.diode_drop
         self._ilim = p.current_limit
+        self._papers_motor = papers_motor(p)
         self._ts = p.motor_static
         self._tan_wedge = math.tan(p.wedge_angle)
         self._x_flat = flat_ratio(p.motor_coulomb, p.motor_static, p.stribeck_exponent)
@@ -385,6 +386,7 @@ class FixewbPlant(Plant):
         self.force_model.reset()
         #: time the H-bridge's current limit chopped the duty [s]
         self.limited_time = 0.0
+        self._chopped = False
         #: G(s) beyond its identified force: [first time, peak force, time beyond] (None: never)
         self.beyond_range: list[float] | None = None
         p = self.params
@@ -417,8 +419,9 @@ class FixewbPlant(Plant):
     fast_path = True
 
     def _advance(self, u: PlantInput, dt: float) -> None:
-        i0 = self._i
+        i0, chopped = self._i, self.limited_time
         self._mechanics(u, dt)
+        self._chopped = self.limited_time > chopped
         w = self.winding
         if not (w.r_th == 0.0 and w.temperature == w.ambient) and w.advance(i0, self._i, dt):
             self.motor = self.motor.with_resistance(w.motor_resistance)
@@ -549,6 +552,12 @@ class FixewbPlant(Plant):
         if v != volts:
             self.limited_time += seg
         return v
+
+    def drive_truth(self) -> tuple[float, float, bool] | None:
+        """(winding temperature, Ra, chopping in the last frame), or None for the papers' motor."""
+        if self._papers_motor:
+            return None
+        return self.winding.temperature, self.motor.resistance, self._chopped
 
     def report(self) -> dict[str, object]:
         """What the model says about the run beyond its state: heating, the current limit, G(s)'s range."""

@@ -35,7 +35,7 @@ from hil.params import Params, flat_ratio, param
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import ScrewNut, Stage
-from hil.plant.thermal import Winding, drive_report
+from hil.plant.thermal import Winding, drive_report, papers_motor
 
 
 @dataclass(frozen=True)
@@ -174,6 +174,7 @@ class IepbPlant(Plant):
         self._stop = p.end_stop_angle
         self._vclamp = p.supply_voltage + 2.0 * p.diode_drop
         self._ilim = p.current_limit
+        self._papers_motor = papers_motor(p)
         self._frame: tuple | None = None  # (dt, params, n, h, zoh) of the last frame length
         self._state = None
 
@@ -190,6 +191,7 @@ class IepbPlant(Plant):
         self._energy = 0.0
         #: time the H-bridge's current limit chopped the duty [s]
         self.limited_time = 0.0
+        self._chopped = False
         p = self.params
         w = self.winding
         if w.temperature != p.winding_temperature or w.peak != p.winding_temperature:
@@ -215,8 +217,9 @@ class IepbPlant(Plant):
     fast_path = True
 
     def _advance(self, u: PlantInput, dt: float) -> None:
-        i0 = self._i
+        i0, chopped = self._i, self.limited_time
         self._mechanics(u, dt)
+        self._chopped = self.limited_time > chopped
         w = self.winding
         if not (w.r_th == 0.0 and w.temperature == w.ambient) and w.advance(i0, self._i, dt):
             self.motor = self.motor.with_resistance(w.motor_resistance)
@@ -339,6 +342,12 @@ class IepbPlant(Plant):
         if v != volts:
             self.limited_time += seg
         return v
+
+    def drive_truth(self) -> tuple[float, float, bool] | None:
+        """(winding temperature, Ra, chopping in the last frame), or None for the papers' motor."""
+        if self._papers_motor:
+            return None
+        return self.winding.temperature, self.motor.resistance, self._chopped
 
     def report(self) -> dict[str, object]:
         """What the model says about the run beyond its state: the winding's heating, the current limit."""

@@ -74,6 +74,8 @@ class PlantProcess:
         self._sens = codec["sensors"]
         self._force = codec.get("force")  # None: the ECU has no force sensor, the plant sends no force frame
         self._truth = codec.get("truth")
+        self._thermal = codec.get("thermal")  # None: a foreign DBC without PLANT_Thermal
+        self.thermal_frames = 0
         self.commands = 0
         self.rejected = 0
         self.timeouts = 0
@@ -202,6 +204,12 @@ class PlantProcess:
         st = self.plant.state
         self.bus.send(self._truth.encode({"stage": st.stage, "angle": st.shaft_angle,
                                           "force": max(0.0, st.clamp_force), "speed": st.speed}))
+        drive = self.plant.drive_truth() if self._thermal is not None else None
+        if drive is not None:  # the winding's temperature and the driver's limit (PLANT_Truth has no room)
+            temperature, resistance, limited = drive
+            self.bus.send(self._thermal.encode({"temperature": temperature, "resistance": resistance,
+                                                "limited": int(limited)}))
+            self.thermal_frames += 1
 
     def run(self, stop: StopFlag) -> dict[str, float]:
         if self.lockstep:
@@ -226,7 +234,8 @@ class PlantProcess:
                     stop.check_parent()
         stats = clock.stats()
         per_period = 1 + (self._force is not None)
-        stats.update({"frames_sent": per_period * n + n // truth_every * (self._truth is not None),
+        stats.update({"frames_sent": per_period * n + n // truth_every * (self._truth is not None)
+                       + self.thermal_frames,
                       "commands": self.commands,
                       "rejected": self.rejected, "command_timeouts": self.timeouts, "frames_unknown": self.unknown,
                       "cpu_s": time.process_time() - cpu0, "wall_s": clock.now() - clock.t0,
@@ -342,7 +351,7 @@ class PlantProcess:
         while not stop.set:  # the run is over: the bus stays quiet until the bench stops us
             if self.bus.recv(0.1) is None:
                 stop.check_parent()
-        sent = (1 + (self._force is not None)) * k + (k + truth_every - 1) // truth_every
+        sent = (1 + (self._force is not None)) * k + (k + truth_every - 1) // truth_every + self.thermal_frames
         return {"mode": "lockstep", "ticks": k, "frames_sent": sent,
                 "commands": self.commands, "requests": self.requests, "rejected": self.rejected,
                 "command_timeouts": self.timeouts, "frames_unknown": self.unknown, "cpu_s": time.process_time() - cpu0,

@@ -69,6 +69,13 @@ class Winding:
 
 
 
+def papers_motor(p: object) -> bool:
+    """Whether a plant's parameters `p` leave the motor as the papers have it: Ra fixed at its 25 C value
+    (no self-heating, winding and ambient at 25 C) and no current limit."""
+    return (p.thermal_resistance == 0.0 and p.winding_temperature == T_REF  # type: ignore[attr-defined]
+            and p.ambient_temperature == T_REF and p.current_limit == 0.0)  # type: ignore[attr-defined]
+
+
 def drive_report(winding: Winding, current_limit: float, limited_time: float) -> dict[str, float]:
     """The motor's part of a plant's report: the winding's temperatures, the time the current limit chopped."""
     out: dict[str, float] = {}
