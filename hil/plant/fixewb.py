@@ -543,8 +543,9 @@ class FixewbPlant(Plant):
                 fm.step(ex0 * k_deg if ex0 > 0.0 else 0.0, ex1 * k_deg if ex1 > 0.0 else 0.0, h)
 
     def _chop(self, volts: float, seg: float) -> float:
-        """The H-bridge's current limit averaged over its PWM: the voltage that holds |i| at the limit at
-        this speed (U = Ke w +- Ra I_lim), never more than the drive asks; seg counts as limited time."""
+        """The H-bridge's current limit averaged over its PWM: the voltage that holds |i| at the limit
+        at this speed (U clipped to Ke w +- Ra I_lim: motoring and braking current alike); seg counts
+        as limited time."""
         emf = self._ke * self._w
         band = self.motor.resistance * self._ilim
         v = min(max(volts, emf - band), emf + band)
@@ -561,7 +562,8 @@ class FixewbPlant(Plant):
 
     def report(self) -> dict[str, object]:
         """What the model says about the run beyond its state: heating, the current limit, G(s)'s range."""
-        out: dict[str, object] = {"wedge_model": self.wedge_model, **drive_report(self.winding, self._ilim, self.limited_time)}
+        out: dict[str, object] = {"wedge_model": self.wedge_model,
+                                  **drive_report(self.winding, self._ilim, self.limited_time)}
         b = self.beyond_range
         if b is not None:
             out["model_range"] = {"t": b[0], "peak_force": b[1], "time_beyond": b[2],

@@ -332,8 +332,9 @@ class IepbPlant(Plant):
         self._state = None
 
     def _chop(self, volts: float, seg: float) -> float:
-        """The H-bridge's current limit averaged over its PWM: the voltage that holds |i| at the limit at
-        this speed (U = Kemf w +- Ra I_lim), never more than the drive asks; seg counts as limited time."""
+        """The H-bridge's current limit averaged over its PWM: the voltage that holds |i| at the limit
+        at this speed (U clipped to Kemf w +- Ra I_lim: motoring and braking current alike); seg counts
+        as limited time."""
         emf = self._ke * self._w
         band = self.motor.resistance * self._ilim
         v = min(max(volts, emf - band), emf + band)
