@@ -8,8 +8,10 @@ import textwrap
 
 import pytest
 
+from hil.can.codec import FrameCodec, load_station_dbc
 from hil.errors import ProfileError
 from hil.plant.base import PlantInput
+from hil.plant.process import PlantProcess
 from hil.plant.registry import make_plant
 from hil.plant.thermal import ALPHA_CU, Winding, copper_resistance
 from hil.profile import load_profile
@@ -184,11 +186,8 @@ class _Sent:
         self.frames.append(msg)
 
 
-def _plant_process(tmp_path, plant: str):
-    from hil.can.codec import FrameCodec, load_station_dbc
-    from hil.plant.process import PlantProcess
-
-    prof = load(tmp_path, "iepb", plant)
+def _plant_process(tmp_path, plant: str, actuator: str = "iepb"):
+    prof = load(tmp_path, actuator, plant)
     roles = prof.station.role_map()
     bus = _Sent()
     proc = PlantProcess(prof.plant, prof.run, bus, FrameCodec(load_station_dbc(prof.station.dbc, roles), roles))

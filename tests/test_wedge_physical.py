@@ -5,11 +5,15 @@ force it was identified at."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 from closed_loop import run_closed_loop
+from hilrun import hil
+from test_plant_thermal import _plant_process
 
 from ecu_sim.controllers.cascade import PositionController
+from hil.log.reader import RunLogReader
 from hil.plant import wedge
 from hil.plant.fixewb import WEDGE_MODELS, ClampForceModel, FixewbParams, FixewbPlant
 from hil.plant.sensors import FIXEWB_DEFAULT_SENSORS
@@ -89,3 +93,26 @@ def test_g_s_reports_being_driven_past_its_identified_force_and_the_physical_wed
     assert "extrapolated" in rng["detail"]
     ph, _ = hold("physical", 1000.0, duration=6.0)
     assert ph.report() == {"wedge_model": "physical"} and ph.state.clamp_force > 1500.0
+
+
+@pytest.mark.slow
+def test_the_bench_logs_the_thermal_truth_and_g_s_leaving_its_range(tmp_path):
+    """Lockstep, 2 s of the current-limit profile: /plant/thermal carries the limit's chopping, and
+    G(s) past 600 N is a plant_model_range event at its run time."""
+    root = Path(__file__).resolve().parents[1]
+    log = tmp_path / "run.mcap"
+    res = hil("run", str(root / "bench_profiles" / "fixewb_current_limit_1200.toml"), "--lockstep", "--set",
+              "duration=2", "--no-live", "--log", str(log), cwd=tmp_path)
+    assert res.returncode in (0, 1), res.stdout + res.stderr
+    with RunLogReader(log) as r:
+        thermal = [o for _, o in r.iter_json("/plant/thermal")]
+        events = [o for _, o in r.iter_json("/bench/events") if o.get("kind") == "plant_model_range"]
+    assert len(thermal) == 200 and {o["WindingResistance"] for o in thermal} == {0.25}
+    assert any(o["CurrentLimited"] == 1 for o in thermal)
+    assert len(events) == 1 and 0.5 < events[0]["t"] < 2.0 and events[0]["identified_force"] == 600.0
+
+
+def test_the_plant_process_runs_the_model_the_profile_names(tmp_path):
+    for model in WEDGE_MODELS:
+        proc, _bus = _plant_process(tmp_path, f'wedge_model = "{model}"', actuator="fixewb")
+        assert isinstance(proc.plant, FixewbPlant) and proc.plant.wedge_model == model
