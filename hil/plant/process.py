@@ -89,11 +89,11 @@ class PlantProcess:
                                   section.frame_period)
         #: real time: perf_counter at the bench's first request frame, the run's t0 (None before it)
         self.t0: float | None = None
+        #: the model's time at the run's t0 (real time: it stepped from its start; lockstep: 0)
+        self._sim_at_t0 = 0.0
         #: (run time, seconds since the last accepted command) of every duty cut for lack of commands
         self.cuts: list[tuple[float | None, float]] = []
         self._sync_id = sync_id(codec.db)
-        #: the model's time at the run's t0 (real time: it stepped from its start; lockstep: 0)
-        self._sim_at_t0 = 0.0
 
     def run_time(self, now: float) -> float | None:
         """Real time: seconds since the bench's t0 (None before its first request)."""
