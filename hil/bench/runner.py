@@ -474,7 +474,8 @@ class BenchRun:
         attachments = [(p.station.dbc.name, "text/x-dbc", dbc_text),
                        (p.path.name, "application/toml", p.text.encode())]
         aliases = {self.codec[r].name: topic for r, topic in (("truth", "/plant/truth"),
-                                                               ("internals", "/ecu/internals")) if self.codec.get(r)}
+                                                               ("internals", "/ecu/internals"),
+                                                               ("thermal", "/plant/thermal")) if self.codec.get(r)}
         kw = dict(metadata=metadata, attachments=attachments, topic_aliases=aliases, profile_name=p.name)
         if self.hub is not None and hasattr(os, "fork"):  # the turns engine: logged and recorded on another CPU
             self.writer = WriterProcess(log_path, self.db, sink=recording_sink(self.codec, self._senders(),
@@ -766,6 +767,9 @@ class BenchRun:
             if 0.0 <= t <= p.duration:
                 self._event_at(t, {"kind": "plant_cut", "t": t, "after_s": a,
                                    "detail": "the plant cut the duty: no valid command for its command timeout"})
+        model_range = result.reports.get("plant", {}).get("model_range")
+        if model_range:  # the plant's model driven beyond where it is valid (FIXEWB: G(s) past its identified force)
+            self._event_at(float(model_range["t"]), {"kind": "plant_model_range", **model_range})
         result.metrics = self._metrics(result.reports)
         ro = self.dtc_readout
         if ro is not None and ro.error is None:

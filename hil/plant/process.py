@@ -61,7 +61,8 @@ class PlantProcess:
         self.lockstep = lockstep
         self.bus = bus
         self.codec = codec
-        self.plant = plant or make_plant(section.actuator, section.params)
+        options = {"wedge_model": section.wedge_model} if section.wedge_model != "gs" else {}
+        self.plant = plant or make_plant(section.actuator, section.params, **options)
         rng = np.random.default_rng(run.seed)
         self.sensors = build_sensors(section.actuator, section.sensors, rng)
         self.cmd_rx = E2EReceiver("command", section.command_timeout)
@@ -73,6 +74,8 @@ class PlantProcess:
         self._sens = codec["sensors"]
         self._force = codec.get("force")  # None: the ECU has no force sensor, the plant sends no force frame
         self._truth = codec.get("truth")
+        self._thermal = codec.get("thermal")  # None: a foreign DBC without PLANT_Thermal
+        self.thermal_frames = 0
         self.commands = 0
         self.rejected = 0
         self.timeouts = 0
@@ -86,6 +89,8 @@ class PlantProcess:
                                   section.frame_period)
         #: real time: perf_counter at the bench's first request frame, the run's t0 (None before it)
         self.t0: float | None = None
+        #: the model's time at the run's t0 (real time: it stepped from its start; lockstep: 0)
+        self._sim_at_t0 = 0.0
         #: (run time, seconds since the last accepted command) of every duty cut for lack of commands
         self.cuts: list[tuple[float | None, float]] = []
         self._sync_id = sync_id(codec.db)
@@ -125,6 +130,7 @@ class PlantProcess:
             self.requests += 1
             if self.t0 is None:  # the bench's first request: its t0 (it sends from t0 on)
                 self.t0 = time.perf_counter()
+                self._sim_at_t0 = self.plant.t
             return
         if msg.arbitration_id != self._cmd.frame_id or msg.is_extended_id != self._cmd.is_extended:
             self.unknown += 1
@@ -199,6 +205,12 @@ class PlantProcess:
         st = self.plant.state
         self.bus.send(self._truth.encode({"stage": st.stage, "angle": st.shaft_angle,
                                           "force": max(0.0, st.clamp_force), "speed": st.speed}))
+        drive = self.plant.drive_truth() if self._thermal is not None else None
+        if drive is not None:  # the winding's temperature and the driver's limit (PLANT_Truth has no room)
+            temperature, resistance, limited = drive
+            self.bus.send(self._thermal.encode({"temperature": temperature, "resistance": resistance,
+                                                "limited": int(limited)}))
+            self.thermal_frames += 1
 
     def run(self, stop: StopFlag) -> dict[str, float]:
         if self.lockstep:
@@ -223,7 +235,8 @@ class PlantProcess:
                     stop.check_parent()
         stats = clock.stats()
         per_period = 1 + (self._force is not None)
-        stats.update({"frames_sent": per_period * n + n // truth_every * (self._truth is not None),
+        stats.update({"frames_sent": per_period * n + n // truth_every * (self._truth is not None)
+                       + self.thermal_frames,
                       "commands": self.commands,
                       "rejected": self.rejected, "command_timeouts": self.timeouts, "frames_unknown": self.unknown,
                       "cpu_s": time.process_time() - cpu0, "wall_s": clock.now() - clock.t0,
@@ -232,7 +245,9 @@ class PlantProcess:
         return stats
 
     def _fault_report(self) -> dict:
-        out: dict = {"duty_cuts": [[t, after] for t, after in self.cuts]}
+        out: dict = {"duty_cuts": [[t, after] for t, after in self.cuts], **self.plant.report()}
+        if "model_range" in out:  # the model's time -> run time
+            out["model_range"] = {**out["model_range"], "t": out["model_range"]["t"] - self._sim_at_t0}
         if self.faults:
             out["faults"] = self.faults.stats()
         return out
@@ -349,7 +364,7 @@ class PlantProcess:
         """The closing statistics of a lockstep run (wall: the loop's wall time, cpu: its CPU time)."""
         k = self._ls.turns.tick
         truth_every = self._ls.truth_every
-        sent = (1 + (self._force is not None)) * k + (k + truth_every - 1) // truth_every
+        sent = (1 + (self._force is not None)) * k + (k + truth_every - 1) // truth_every + self.thermal_frames
         return {"mode": "lockstep", "ticks": k, "frames_sent": sent,
                 "commands": self.commands, "requests": self.requests, "rejected": self.rejected,
                 "command_timeouts": self.timeouts, "frames_unknown": self.unknown, "cpu_s": cpu,
