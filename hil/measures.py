@@ -61,6 +61,10 @@ METRICS: dict[str, MetricDef] = dict([
     _m("time_to_contact", "s", "time", "apply request to the first clamp force above 50 N (gap cleared)",
        needs=FORCE),
     _m("power_cut_time", "s", "time", "apply request to the ECU entering HOLD (motor power cut)"),
+    _m("full_duty_time", "s", "time", "apply request to the first command below full duty after the motor was "
+       "driven at full duty (the end of the full-power phase)"),
+    _m("first_brake_span", "s", "time", "length of the first run of duty-0 commands (bridge on: braking) after the "
+       "full-power phase of the apply"),
     _m("peak_current", "A", "current", "largest |motor current| in the run"),
     _m("peak_speed", "rad/s", "speed", "largest |motor speed| (plant truth)", needs=("truth",)),
     _m("final_force", "N", "force", "clamp force at the end of the apply/hold phase", needs=FORCE),

@@ -89,3 +89,17 @@ def test_compute_metrics_angle_sign_and_hold_drift():
     assert m["force_hold_drift"] == pytest.approx(0.0, abs=0.2)
     assert m["time_to_contact"] == pytest.approx(0.049, abs=2e-3)
     assert m["plant_jitter_max"] < 1e-6 and m["sensor_frames"] == 1000
+
+
+def test_duty_phases_full_power_end_and_first_braking_run():
+    from hil.bench.metrics import duty_phases
+    tc = np.arange(0.0, 1.0, 1e-3)
+    # full duty until 0.31 s, zero until 0.34 s, chatter 0.5 / 0 after, all zero from 0.8 s
+    duty = np.where(tc < 0.31, 1.0, np.where(tc < 0.34, 0.0, np.where(tc < 0.8, 0.5 * (np.arange(tc.size) % 2), 0.0)))
+    m = duty_phases(tc, duty, 0.0, 1.0)
+    assert m["full_duty_time"] == pytest.approx(0.31, abs=1.5e-3)
+    assert m["first_brake_span"] == pytest.approx(0.03, abs=1.5e-3)
+    assert duty_phases(tc, np.ones(tc.size), 0.0, 1.0) == {}  # never left full duty: no landmark
+    assert duty_phases(tc, np.zeros(tc.size), 0.0, 1.0) == {}  # never driven
+    m = duty_phases(tc, np.where(tc < 0.5, 1.0, 0.0), 0.0, 1.0)  # a plain power cut: braking to the end
+    assert m["full_duty_time"] == pytest.approx(0.5, abs=1.5e-3) and m["first_brake_span"] == pytest.approx(0.5, abs=2e-3)

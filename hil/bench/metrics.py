@@ -83,6 +83,9 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
     status = (tst, state, states) if "status" not in absent else (*_inferred_hold(window("command", "duty")),
                                                                    INFERRED_STATES)
     end_phase = _apply_metrics(out, requests, duration, (ts, ang), (tf, force), status[:2], status[2])
+    applies = [t for t, mode, *_ in requests if mode == "apply"]
+    if applies:
+        out.update(duty_phases(*window("command", "duty"), applies[-1], end_phase))
     _release_metrics(out, requests, ang, force, (tst, state), states)
     if torque_per_newton is not None and tf.size:
         out.update(_torque_metrics(requests, demand, tf, force * torque_per_newton, end_phase))
@@ -179,6 +182,28 @@ def _apply_metrics(out: dict[str, float], requests: list[tuple], duration: float
             out["force_hold_drift"] = _at(tf, force, end_phase) - _at(tf, force, t_ref)
             out["angle_hold_drift"] = _at(ts, ang, end_phase) - _at(ts, ang, t_ref)
     return end_phase
+
+
+def duty_phases(tc: np.ndarray, duty: np.ndarray, t_apply: float, end_phase: float) -> dict[str, float]:
+    """The SMC paper's timing landmarks of an apply: when full duty ends, how long the first braking
+    (duty 0) run after it lasts. Full duty is |duty| within 0.1 % of the largest commanded in the phase."""
+    sel = (tc >= t_apply) & (tc <= end_phase)
+    t, d = tc[sel], np.abs(duty[sel])
+    if d.size == 0 or d.max() <= 1e-6:
+        return {}
+    full = d >= 0.999 * d.max()
+    first = int(np.argmax(full))
+    below = np.nonzero(~full[first:])[0]
+    if below.size == 0:
+        return {}
+    i_end = first + int(below[0])
+    out = {"full_duty_time": float(t[i_end] - t_apply)}
+    zero = np.nonzero(d[i_end:] <= 1e-6)[0]
+    if zero.size:
+        i0 = i_end + int(zero[0])
+        moving = np.nonzero(d[i0:] > 1e-6)[0]
+        out["first_brake_span"] = float((t[i0 + int(moving[0])] if moving.size else end_phase) - t[i0])
+    return out
 
 
 def _torque_metrics(requests: list[tuple], demand: list[tuple[float, float]] | None, tf: np.ndarray,
