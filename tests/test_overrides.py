@@ -63,9 +63,9 @@ def test_fixewb_request_target_sets_a_step_demand_in_nm():
 
 
 def test_fixewb_request_target_scales_a_square_wave_keeping_its_shape():
-    base = load_profile(SQUARE).requests[0].signal  # 0 .. 400 Nm, period 12 s
+    base = load_profile(SQUARE).requests[0].signal  # -400 .. 400 Nm, period 12 s
     sig = load_profile(SQUARE, ["request.target=800 Nm"]).requests[0].signal
-    assert (sig.trough(), sig.peak()) == (pytest.approx(0.0), pytest.approx(800.0))
+    assert (sig.trough(), sig.peak()) == (pytest.approx(-800.0), pytest.approx(800.0))
     assert (sig.period, sig.phase, sig.end_value) == (base.period, base.phase, base.end_value)
     for t in (0.0, 3.0, 7.0, 11.0):
         assert sig.value(t) == pytest.approx(2.0 * base.value(t))

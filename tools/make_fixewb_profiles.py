@@ -18,7 +18,7 @@ PAPER = {
     "step": ("Fig. 14", "overshoot 5 % (simulation; rig 1.38/7.5/6.3 %), settling 4.8 s (800, 1200 Nm)"),
     "sine": ("Fig. 15", "tracks the sine closely (no figure given)"),
     "sawtooth": ("Fig. 16", "cannot follow the peaks closely; poor at negative torque"),
-    "square": ("Fig. 17", "overshoot 12.37/22.5/23.34 %, settling ~4.58 s, rise to 100 % ~0.36 s"),
+    "square": ("Fig. 17", "-A <-> +A; overshoot 12.37/22.5/23.34 %, settling ~4.58 s, rise to 100 % ~0.36 s"),
 }
 
 
@@ -36,7 +36,9 @@ def signal(shape: str, level: int) -> dict:
         return {"shape": "sine", "offset": half, "amplitude": half, "period": "10 s", "phase": "-90 deg"}
     if shape == "sawtooth":
         return {"shape": "sawtooth", "offset": half, "amplitude": half, "period": "10 s"}
-    return {"shape": "square", "offset": half, "amplitude": half, "period": "12 s"}
+    # the paper's square swings -A <-> +A like its sawtooth (docs/fixewb.md, 'The square demand'); the bench's
+    # pads cannot pull, so the ECU holds the gap through the negative half
+    return {"shape": "square", "amplitude": f"{level} Nm", "period": "12 s"}
 
 
 def verdicts(shape: str, level: int, limits: dict) -> list[dict]:
