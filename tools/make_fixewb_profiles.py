@@ -59,7 +59,7 @@ def verdicts(shape: str, level: int, limits: dict) -> list[dict]:
 LIMITS = {
     "step": {"torque_overshoot": (None, 10.0), "torque_settling_time": (None, 6.0),
              "torque_steady_state_error": (-0.02, 0.02)},
-    "square": {"torque_overshoot": (None, 30.0), "torque_rise_time": (None, 2.5)},
+    "square": {"torque_overshoot": (None, 30.0), "torque_rise_time": (None, 2.5), "torque_settling_time": (None, 6.0)},
     "sine": {"torque_rms_error": (None, 0.4)},
     "sawtooth": {"torque_rms_error": (None, 0.45)},
 }

@@ -90,6 +90,11 @@ def family(profile_name: str) -> str:
     return "_".join(parts) or profile_name
 
 
+def is_verdict_key(key: str) -> bool:
+    """A case's `verdicts[i]...` override judges the run (the paper suites' limits); it sets no condition."""
+    return key.startswith("verdicts[")
+
+
 def name_prefix(case: Case) -> str:
     """The grid or case part of a case name: "fig12" of "fig12-target=300rad-controller=np",
     "fig14-17" of "fig14-17-fixewb_step_400"; the whole name where there is none."""
@@ -238,7 +243,8 @@ def plan(summary: Summary, load: Callable[[Case], RunData]) -> Plan:
                            "read is shown")
     groups: dict[tuple, list[CaseInfo]] = {}
     for i in infos:
-        keys = tuple(sorted(k for k in i.case.params if k not in CONTROLLER_KEYS and not is_seed_key(k)))
+        keys = tuple(sorted(k for k in i.case.params if k not in CONTROLLER_KEYS and not is_seed_key(k)
+                            and not is_verdict_key(k)))
         groups.setdefault((i.case.actuator, keys, family(i.case.profile_name)), []).append(i)
     several = sum(1 for g in groups.values() if len(g) > 1) > 1
     for (actuator, keys, fam), group in groups.items():
@@ -265,7 +271,7 @@ def _experiment(title_head: str, label: str, infos: list[CaseInfo]) -> Experimen
     e = Experiment(label, infos)
     if len(infos) < 2:
         return e
-    for k in sorted({k for i in infos for k in i.case.params if k not in CONTROLLER_KEYS}):
+    for k in sorted({k for i in infos for k in i.case.params if k not in CONTROLLER_KEYS and not is_verdict_key(k)}):
         if len({repr(i.case.params.get(k)) for i in infos}) > 1:
             e.varying.append(k)
     if not any(k in TARGET_KEYS for k in e.varying) and len({i.setpoint for i in infos}) > 1:
