@@ -107,10 +107,13 @@ LOCKSTEP = {
     "fault_frames_command_stop": "frames", "fault_frames_request_stop": "frames", "fault_frames_lossy": "frames",
     "fault_sensor_stuck": "sensor", "fault_sensor_current_offset": "sensor", "fault_sensor_spikes": "sensor",
     "fault_plant_friction_step": "plant", "fault_plant_supply_sag": "plant", "fault_plant_demagnetisation": "plant",
+    # the same classes under bang-bang, NP and the FIXEWB cascade (tools/make_fault_profiles.py)
+    **{f"fault_{k}_{c}": k for k in ("frames", "sensor", "plant") for c in ("bangbang", "np", "cascade")},
 }
 REALTIME = {
     "fault_kill_plant": "process", "fault_kill_ecu": "process", "fault_stall_plant": "process",
     "fault_stall_ecu": "process", "fault_bus_flood": "bus", "fault_crc_corrupt": "frames",
+    **{f"fault_process_{c}": "process" for c in ("bangbang", "np", "cascade")},
 }
 
 
