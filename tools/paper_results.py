@@ -88,8 +88,8 @@ def _u(x: float, unit: str = "", digits: int = 2) -> str:
     return "n/a" if not math.isfinite(x) else f"{x:.{digits}f}{(' ' + unit) if unit else ''}"
 
 
-def _g(x: object) -> str:
-    return "-" if x is None else f"{x:.4g}" if isinstance(x, (int, float)) else str(x)
+def _g(x: object, none: str = "-") -> str:
+    return none if x is None else f"{x:.4g}" if isinstance(x, (int, float)) else str(x)
 
 
 
@@ -141,7 +141,7 @@ class Claim:
 
 def _limits(lo: float | None, hi: float | None, unit: str) -> str:
     if lo is not None and hi is not None:
-        return f"{lo:.4g} .. {hi:.4g} {unit}"
+        return f"{lo:.4g} .. {hi:.4g} {unit}".strip()
     return f">= {lo:.4g} {unit}" if lo is not None else f"<= {hi:.4g} {unit}"
 
 
@@ -155,8 +155,7 @@ def within(lo: float | None, hi: float | None, bench: float) -> str:
 def judge(n: Num, s: Summary) -> Claim:
     c = s.by_name(n.case)
     unit = METRIC_UNITS.get(n.metric, "")
-    scale = 100.0 if unit == "%" else 1.0
-    value = metric(c, n.metric) * scale
+    value = metric(c, n.metric)  # the summary's, in the metric's unit (% for ratios)
     agree = within(n.lo, n.hi, value)
     if agree == NOT_RUN and c is not None and c["outcome"] in ("PASS", "FAIL"):
         agree = DISAGREES  # the case ran and the metric never happened (the torque never reached the demand)
@@ -393,14 +392,14 @@ def wedge_claims() -> list[Claim]:
             ("Fig. 3", "self-reinforcement (no motor force) at 15 deg from mu", 0.267, 0.001, mu, "")):
         lo, hi = paper - d, paper + d
         agree = within(lo, hi, bench)
-        out.append(Claim(fig, text, "statics", f"{paper:g} {unit}".strip(), _limits(lo, hi, unit), f"{bench:.4f} {unit}",
+        out.append(Claim(fig, text, "statics", f"{paper:g} {unit}".strip(), _limits(lo, hi, unit), f"{bench:.4f} {unit}".strip(),
                          agree, PREDICTED, "(eq. 9, no run)",
                          "" if agree == AGREES else note("the bench's statics are eq. 9 as printed")))
     return out
 
 
 def fixewb_claims(s: Summary) -> tuple[list[Claim], list[str]]:
-    b1 = metric(s.by_name("extra-step_400_b1"), "torque_overshoot") * 100
+    b1 = metric(s.by_name("extra-step_400_b1"), "torque_overshoot")
     claims = [judge(n, s) for n in fixewb_nums(f"{b1:.1f} %" if math.isfinite(b1) else "more")]
     claims += wedge_claims()
     for name, fig in (("fig11-validation_multistep", "Fig. 11"), ("fig12-validation_sine", "Fig. 12")):
@@ -425,7 +424,7 @@ def _tracking_table(s: Summary) -> list[str]:
             "outcome |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for name, _profile in FIXEWB_CASES[3:]:
         c = s.by_name(name)
-        rows.append(f"| `{name}` | {_u(metric(c, 'torque_overshoot') * 100)} | {_u(metric(c, 'torque_rise_time'))} | "
+        rows.append(f"| `{name}` | {_u(metric(c, 'torque_overshoot'))} | {_u(metric(c, 'torque_rise_time'))} | "
                     f"{_u(metric(c, 'torque_time_to_target'))} | {_u(metric(c, 'torque_settling_time'))} | "
                     f"{_u(metric(c, 'torque_rms_error'), '', 1)} | {c['outcome'] if c else 'not run'} |")
     return ["### Fig. 14-17: brake-torque tracking", "", *rows, ""]
@@ -555,7 +554,8 @@ def fitted_count(claims: list[Claim]) -> str:
     fitted = [c for c in claims if c.fitted.startswith("fitted")]
     agree = sum(c.agree == AGREES for c in fitted)
     pred = [c for c in claims if c.fitted == PREDICTED and c.agree in (AGREES, DISAGREES, TREND)]
-    return (f"{len(fitted)} claims are calibration fits ({agree} of them agree); of the {len(pred)} predictions "
+    head = f"{len(fitted)} claims are calibration fits ({agree} of them agree)" if fitted else "no claim is a fit"
+    return (f"{head}; of the {len(pred)} predictions "
             f"judged, {sum(c.agree == AGREES for c in pred)} agree, {sum(c.agree == TREND for c in pred)} hold as "
             f"trends, {sum(c.agree == DISAGREES for c in pred)} disagree")
 
@@ -577,7 +577,7 @@ def _failing_cases(s: Summary) -> list[str]:
         if c["outcome"] == "PASS":
             continue
         failed = [v for v in c.get("verdicts", []) if not v.get("passed", True)]
-        why = "; ".join(f"{v.get('metric')} = {_g(v.get('value'))} {v.get('unit', '')} (limits {_g(v.get('min'))} .. "
+        why = "; ".join(f"{v.get('metric')} = {_g(v.get('value'), 'never')} {v.get('unit', '')} (limits {_g(v.get('min'))} .. "
                         f"{_g(v.get('max'))})" for v in failed) or (c.get("error") or "")
         out.append(f"- `{c['name']}` {c['outcome']}: {why}")
     return out
