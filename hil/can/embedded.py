@@ -14,6 +14,11 @@ Differences from ``python -m can_remote``, on purpose:
   (and a queue that grows forever) behind; ``stop()`` closes every connection
   and joins every handler thread.
 
+Timestamps: every client gets a frame with one timestamp, the server's ``time.time()`` as
+it forwards the frame (not the sender's); a client opened with ``receive_own_messages=True``
+(off by default, as in python-can) gets its own frames back the same way, in the order every
+other client sees them, with ``is_rx=False`` on our client (hil.can.remote, FLAG_OWN).
+
 Two forms: :class:`EmbeddedBusServer` in this process, and the process form
 ``python -m hil.can.embedded [--host H] [--port N]`` (prints ``READY <url>``,
 serves until SIGTERM/SIGINT or until its parent dies), started and stopped by
@@ -59,7 +64,7 @@ from can_remote.websocket import (
 
 import hil
 from hil.can.bus import BusSpec
-from hil.can.remote import BINARY_HEADER, FrameReader, message_from_binary
+from hil.can.remote import BINARY_HEADER, FLAG_OWN, FLAGS_OFFSET, FrameReader, binary_payload, message_from_binary
 from hil.errors import EXIT_USAGE, BusError, HilError, HilTimeout, InputError
 from hil.proc import PARENT_PID_ENV, expected_parent
 
@@ -117,6 +122,8 @@ class _Protocol(RemoteServerProtocol):
 
     #: how often the sending thread looks whether the session ended (bounds stop() time)
     poll_interval = 0.05
+    #: the client asked for its own frames (``receive_own_messages=True``; python-can's default is off)
+    own_frames = False
 
     def __init__(self, config: dict, websocket: WebSocket, peers: list[_Protocol] | None = None) -> None:
         self.peers = peers if peers is not None else _Peers()
@@ -134,6 +141,9 @@ class _Protocol(RemoteServerProtocol):
         except BaseException:
             self.peers.remove(self)
             raise
+        # binary frames bypass the virtual bus, which would otherwise return them (JSON frames
+        # and periodic tasks still go through it, and it returns those itself)
+        self.own_frames = bool(self.config.get("receive_own_messages"))
 
     def send_bus_response(self, channel_info: str) -> None:
         self.running = True  # before the client hears it is connected, so it misses nothing
@@ -223,7 +233,8 @@ class _Protocol(RemoteServerProtocol):
         elif event.get("type") == "periodic_start":
             msg = can.Message(**event["payload"]["msg"])
             task = self._send_tasks.get(msg.arbitration_id)
-            if task is not None:
+            # (python-can-remote modifies the data of a task that has ended, too: nothing is sent)
+            if task is not None and not getattr(task, "stopped", False):
                 task.modify_data(msg)
             else:
                 self._send_tasks[msg.arbitration_id] = self.bus.send_periodic(
@@ -237,17 +248,24 @@ class _Protocol(RemoteServerProtocol):
         """Frames onto every other client, one frame after another, as a CAN bus does.
 
         Under the server's order lock all nodes see the same order (a frame sent in reply
-        to another reaches everyone after it) and timestamps that rise.
+        to another reaches everyone after it) and timestamps that rise. A sender that asked
+        for its own frames gets them back in that same order, with the same timestamp as
+        every other client (the server's clock as it forwards the frame) and FLAG_OWN set.
         """
         with self._order:
             wire = bytearray()
             for frame in frames:
                 _TIMESTAMP.pack_into(frame, 1, time.time())
+                frame[FLAGS_OFFSET] &= ~FLAG_OWN & 0xFF  # only the server says a frame is the receiver's own
                 wire += _server_frame_head(len(frame))
                 wire += frame
             wire = bytes(wire)
             for peer in tuple(self.peers):
-                if peer is self or not peer.running:
+                if peer is self:
+                    if self.own_frames and self.running:
+                        self.deliver(_own_copy(wire, frames))
+                    continue
+                if not peer.running:
                     continue
                 try:
                     if peer._use_binary:
@@ -258,6 +276,14 @@ class _Protocol(RemoteServerProtocol):
                 except (OSError, WebsocketClosed) as exc:
                     logger.info("embedded bus: client gone while sending: %s", exc)
                     peer.running = False
+
+    def send_msg(self, msg: can.Message) -> None:
+        """As python-can-remote sends a frame of this client's virtual bus (JSON clients' frames, periodic
+        tasks), and in the binary protocol one that is the client's own says so (FLAG_OWN)."""
+        if not self._use_binary or msg.is_rx:
+            super().send_msg(msg)
+            return
+        self._ws.send(bytearray(binary_payload(msg, own=True)))  # (a bytearray goes as a binary frame)
 
     def _decode_event(self, data: str | bytearray) -> can.Message | dict | None:
         """A text (JSON) event as RemoteProtocolBase.recv() reads it; None for what it ignores."""
@@ -290,6 +316,17 @@ class _Protocol(RemoteServerProtocol):
         finally:
             self.running = False
             self.bus.shutdown()  # idempotent
+
+
+def _own_copy(wire: bytes, frames: list[bytearray]) -> bytes:
+    """The forwarded frames as their sender gets them back: each with FLAG_OWN (``is_rx=False``)."""
+    own = bytearray(wire)
+    at = 0
+    for frame in frames:
+        at += len(_server_frame_head(len(frame)))
+        own[at + FLAGS_OFFSET] |= FLAG_OWN
+        at += len(frame)
+    return bytes(own)
 
 
 def _server_frame_head(n: int) -> bytes:

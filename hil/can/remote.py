@@ -37,6 +37,12 @@ from can_remote.websocket import BINARY, CLOSE, PING, PONG, TEXT, WebsocketClose
 
 BINARY_HEADER = 1 + BINARY_MSG_STRUCT.size  # type byte, then >dIBB (timestamp, id, dlc, flags), then data
 _FLAG_EXTENDED, _FLAG_REMOTE, _FLAG_ERROR, _FLAG_FD, _FLAG_BRS, _FLAG_ESI = 0x1, 0x2, 0x4, 0x8, 0x10, 0x20
+#: the embedded bus's addition to python-can-remote's flags (whose readers ignore bits they do not know):
+#: set only on the copy of a frame the server returns to its sender (``receive_own_messages=True``),
+#: read as python-can's ``is_rx=False``
+FLAG_OWN = 0x80
+#: offset of the flags byte in a binary CAN frame (type byte, then >dIBB)
+FLAGS_OFFSET = BINARY_HEADER - 1
 
 
 class BufferedRemoteBus(RemoteBus):
@@ -57,12 +63,7 @@ class BufferedRemoteBus(RemoteBus):
     # ---------------------------------------------------------------- sending
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        flags = ((_FLAG_EXTENDED if msg.is_extended_id else 0) | (_FLAG_REMOTE if msg.is_remote_frame else 0)
-                 | (_FLAG_ERROR if msg.is_error_frame else 0) | (_FLAG_FD if msg.is_fd else 0)
-                 | (_FLAG_BRS if msg.bitrate_switch else 0) | (_FLAG_ESI if msg.error_state_indicator else 0))
-        payload = (bytes((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(msg.timestamp, msg.arbitration_id,
-                                                                          msg.dlc, flags) + bytes(msg.data))
-        wire = _masked_frame(BINARY, payload)
+        wire = _masked_frame(BINARY, binary_payload(msg))
         if self._held is not None and self._holder == threading.get_ident():
             self._held.append(wire)
             return
@@ -129,7 +130,7 @@ class BufferedRemoteBus(RemoteBus):
             opcode, payload = frames.popleft()
             if opcode == BINARY:
                 if len(payload) >= BINARY_HEADER and payload[0] == BINARY_MESSAGE_TYPE:
-                    return message_from_binary(payload)
+                    return message_from_binary(payload, self.channel)
             elif opcode == TEXT:
                 msg = self._event(payload.decode("utf-8", "replace"))
                 if msg is not None:
@@ -142,15 +143,14 @@ class BufferedRemoteBus(RemoteBus):
                 self.remote_protocol._ws.close(status, reason)
                 raise WebsocketClosed(status, reason)
 
-    @staticmethod
-    def _event(text: str) -> can.Message | None:
+    def _event(self, text: str) -> can.Message | None:
         event = json.loads(text)
         if not isinstance(event, dict):
             return None
         if event.get("type") == "error":
             raise RemoteError(event.get("payload"))
         if event.get("type") == "message":
-            return can.Message(**event["payload"])
+            return can.Message(**{**event["payload"], "channel": self.channel})
         return None
 
     # ---------------------------------------------------------------- closing
@@ -250,14 +250,25 @@ def _masked_frame(opcode: int, payload: bytes) -> bytes:
     return head + key + masked
 
 
-def message_from_binary(payload: bytearray) -> can.Message:
-    """A CAN frame of python-can-remote's binary protocol (type byte, >dIBB, data) as a can.Message."""
+def binary_payload(msg: can.Message, own: bool = False) -> bytes:
+    """A can.Message as a CAN frame of python-can-remote's binary protocol; ``own``: FLAG_OWN set."""
+    flags = ((_FLAG_EXTENDED if msg.is_extended_id else 0) | (_FLAG_REMOTE if msg.is_remote_frame else 0)
+             | (_FLAG_ERROR if msg.is_error_frame else 0) | (_FLAG_FD if msg.is_fd else 0)
+             | (_FLAG_BRS if msg.bitrate_switch else 0) | (_FLAG_ESI if msg.error_state_indicator else 0)
+             | (FLAG_OWN if own else 0))
+    return (bytes((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(msg.timestamp, msg.arbitration_id, msg.dlc, flags)
+            + bytes(msg.data))
+
+
+def message_from_binary(payload: bytearray, channel: str | None = None) -> can.Message:
+    """A CAN frame of python-can-remote's binary protocol (type byte, >dIBB, data) as a can.Message
+    received on ``channel`` (python-can's interfaces name the channel a frame came in on)."""
     timestamp, arbitration_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(payload, 1)
-    return can.Message(timestamp=timestamp, arbitration_id=arbitration_id, dlc=dlc,
+    return can.Message(timestamp=timestamp, arbitration_id=arbitration_id, dlc=dlc, channel=channel,
                        is_extended_id=bool(flags & _FLAG_EXTENDED), is_remote_frame=bool(flags & _FLAG_REMOTE),
                        is_error_frame=bool(flags & _FLAG_ERROR), is_fd=bool(flags & _FLAG_FD),
                        bitrate_switch=bool(flags & _FLAG_BRS), error_state_indicator=bool(flags & _FLAG_ESI),
-                       data=payload[BINARY_HEADER:], check=False)
+                       is_rx=not flags & FLAG_OWN, data=payload[BINARY_HEADER:], check=False)
 
 
 @contextlib.contextmanager
@@ -271,4 +282,5 @@ def batch(bus: can.BusABC) -> Iterator[None]:
         yield
 
 
-__all__ = ["BINARY_HEADER", "BufferedRemoteBus", "FrameReader", "batch", "message_from_binary"]
+__all__ = ["BINARY_HEADER", "FLAG_OWN", "FLAGS_OFFSET", "BufferedRemoteBus", "FrameReader", "batch", "binary_payload",
+           "message_from_binary"]
