@@ -29,10 +29,12 @@ import unittest.mock
 import can
 import can.interfaces
 import pytest
+from can_remote.client import RemoteBus
 from can_remote.server import RemoteServer
 
 from hil.can.bus import BusSpec, open_bus
 from hil.can.embedded import EmbeddedBusServer, start_embedded_bus_process
+from hil.can.remote import BufferedRemoteBus
 
 from . import back2back_test as upstream
 
@@ -67,6 +69,9 @@ class _RemoteCase(upstream.Back2BackTestCase):
 
     __test__ = False
     INTERFACE_1 = INTERFACE_2 = "remote"
+    # how long a frame may take to arrive (python-can's 0.1 s): through a server process on a shared
+    # 2-core machine it took longer at a load of 16 (the stock server's virtual-bus path first)
+    TIMEOUT = 0.5
     #: open the suite's buses with the bench's client (else python-can-remote's RemoteBus)
     bench_client = True
 
@@ -77,6 +82,9 @@ class _RemoteCase(upstream.Back2BackTestCase):
             self.addCleanup(backend.stop)
         self.CHANNEL_1 = self.CHANNEL_2 = self.start_server()
         super().setUp()
+        client = BufferedRemoteBus if self.bench_client else RemoteBus
+        for bus in (self.bus1, self.bus2):  # (a ThreadSafeBus passes isinstance as the bus it wraps)
+            assert isinstance(bus, client) and (self.bench_client or not isinstance(bus, BufferedRemoteBus)), bus
 
     def tearDown(self) -> None:
         try:
