@@ -1,8 +1,9 @@
 """What a lockstep log must keep byte for byte across refactors: every bus, truth and
 internals payload in log order, and the verdict without its wall-clock figures.
 
-`python -m tests.lockstep_golden` runs every shipped profile that runs in lockstep and
-writes their digests to tests/golden/lockstep.json; `tests/test_lockstep_golden.py`
+`python -m tests.lockstep_golden` runs every shipped profile that runs in lockstep on the processes
+engine (the parties as processes on the embedded bus: the reference the default turns engine is held
+to) and writes their digests to tests/golden/lockstep.json; `tests/test_lockstep_golden.py`
 runs them again and compares. Regenerate only for a change meant to alter behaviour,
 and say so in its commit.
 """
@@ -61,7 +62,7 @@ def main() -> int:
     table: dict[str, object] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for profile in sorted(PROFILES.glob("*.toml")):
-            rc, tail, d = run_profile(profile, Path(tmp))
+            rc, tail, d = run_profile(profile, Path(tmp), "--engine", "processes")
             table[profile.stem] = None if d is None else {"exit_code": rc, **d}
             print(profile.stem, rc, d if d else tail.strip().splitlines()[-1:], flush=True)
     GOLDEN.write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
