@@ -18,7 +18,7 @@ from ecu_sim.core import FAULTS, MODES, STATES, EcuCore
 from ecu_sim.uds import REQUEST_ID, RESPONSE_ID, UdsServer
 from hil.can.codec import FrameCodec, enum_value
 from hil.can.e2e import AliveCounter
-from hil.can.remote import batch
+from hil.can.batching import batch
 from hil.diag.transport import ServerPort
 from hil.errors import ProfileError
 from hil.lockstep import COMMAND, EcuTurn, EcuTurns, FrameKinds, lockstep_sync, sync_frame, sync_id

@@ -14,7 +14,8 @@ from can_remote.websocket import WebSocket
 
 from hil.can.bus import open_bus
 from hil.can.embedded import EmbeddedBusServer
-from hil.can.remote import BufferedRemoteBus, _masked_frame, batch
+from hil.can.batching import batch
+from hil.can.remote import BufferedRemoteBus, _masked_frame
 
 
 def _frames() -> list[can.Message]:

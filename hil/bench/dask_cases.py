@@ -192,7 +192,7 @@ def worker_bus() -> Iterator[list[str]]:
     """Bus flags for a case here: none (`hil run` starts its own embedded bus), or, where vcan0 is the
     default and other cases may run beside this one, an embedded bus of the case's own."""
     from hil.can.bus import default_bus_spec  # (late, as every import of the worker's side)
-    from hil.can.embedded import start_embedded_bus_process
+    from hil.can.embedded_process import start_embedded_bus_process
 
     if default_bus_spec() is None:
         yield []

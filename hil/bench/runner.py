@@ -63,7 +63,7 @@ from hil.can.codec import FrameCodec, load_dbc, merge_bench_frames
 from hil.can.turn_bus import TurnBus
 from hil.can.e2e import AliveCounter
 from hil.diag.client import DtcReadout
-from hil.can.embedded import start_embedded_bus_process
+from hil.can.embedded_process import start_embedded_bus_process
 from hil.errors import EXIT_BENCH, BusError, HilError, HilTimeout, InputError
 from hil.faults import FaultSpec, Flood, frame_gate, realtime_only
 from hil.lockstep import BenchTurns, RequestTick, lockstep_sync, request_ticks, sync_frame, sync_id

@@ -94,7 +94,7 @@ from hil.affinity import plan
 from hil.bench import dask_cases  # noqa: F401  (registers the "dask" executor; distributed only when used)
 from hil.bench.case_launch import LAUNCHERS, CaseFiles, Launcher, RunningCase
 from hil.bench import warm_launch  # noqa: F401  (registers the "local" executor in LAUNCHERS)
-from hil.can.embedded import start_embedded_bus_process
+from hil.can.embedded_process import start_embedded_bus_process
 from hil.errors import (
     EXIT_BENCH,
     EXIT_FAIL,

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import importlib
 import os
 import re
 import socket
@@ -29,7 +30,6 @@ import can
 import can.cli
 import can.util
 
-from hil.can.remote import BufferedRemoteBus
 from hil.errors import BusError, BusNotFoundError, InputError
 
 DEFAULT_VCAN = "vcan0"
@@ -305,7 +305,7 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
     channel = can.util.cast_from_string(spec.channel)
     try:
         if spec.interface == "remote":  # python-can-remote's protocol, buffered (hil.can.remote)
-            bus = BufferedRemoteBus(str(spec.channel), receive_own_messages=receive_own_messages, **config)
+            bus = buffered_remote_bus()(str(spec.channel), receive_own_messages=receive_own_messages, **config)
         else:
             bus = can.Bus(interface=spec.interface, channel=channel, ignore_config=True,
                           receive_own_messages=receive_own_messages, **config)
@@ -319,6 +319,18 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
         _set_nodelay(getattr(bus, "socket", None))
         _bound_remote_shutdown(bus)
     return bus
+
+
+#: the embedded bus's client class, by name (module, class), loaded when a remote bus is opened
+BUFFERED_REMOTE_BUS = ("hil.can.remote", "BufferedRemoteBus")
+
+
+def buffered_remote_bus() -> type[can.BusABC]:
+    """The embedded bus's client class, loaded on first use, as python-can loads its interfaces (by name,
+    when one is opened): python-can-remote's client costs ~70 ms of imports (an SSL context among them),
+    which a run on another bus (the lockstep turns engine's, vcan0, an adapter) need not pay."""
+    module, name = BUFFERED_REMOTE_BUS
+    return getattr(importlib.import_module(module), name)
 
 
 def _bound_remote_shutdown(bus: can.BusABC, timeout: float = 2.0) -> None:

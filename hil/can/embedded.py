@@ -64,13 +64,12 @@ from can_remote.websocket import (
 
 import hil
 from hil.can.bus import BusSpec
+from hil.can.embedded_process import DEFAULT_HOST, EmbeddedBusProcess, check_port, start_embedded_bus_process
 from hil.can.remote import BINARY_HEADER, FLAG_OWN, FLAGS_OFFSET, FrameReader, binary_payload, message_from_binary
 from hil.errors import EXIT_USAGE, BusError, HilError, HilTimeout, InputError
 from hil.proc import PARENT_PID_ENV, expected_parent
 
 logger = logging.getLogger(__name__)
-
-DEFAULT_HOST = "127.0.0.1"
 
 _TIMESTAMP = struct.Struct(">d")  # the frame's timestamp, at offset 1 of python-can-remote's binary frame
 _channel_numbers = itertools.count(1)
@@ -98,12 +97,6 @@ class PortInUseError(BusError):
     """The port asked for is taken (exit 2: the user's to change, e.g. `--port 0`)."""
 
     exit_code = EXIT_USAGE
-
-
-def _check_port(port: int) -> int:
-    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
-        raise InputError(f"bad port {port!r}", key="port", expected="an integer 0..65535 (0 = a free port)")
-    return port
 
 
 # ---------------------------------------------------------------- the server (python-can-remote, hardened)
@@ -445,7 +438,7 @@ class EmbeddedBusServer:
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = 0) -> None:
         self.host = host
-        self.requested_port = _check_port(port)
+        self.requested_port = check_port(port)
         #: the virtual channel this server hosts (unique per server)
         self.channel = f"hil-embedded-{os.getpid()}-{next(_channel_numbers)}"
         self._server: _Server | None = None
@@ -573,120 +566,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         why = serve_until_stopped(watch_parent=True, on_ready=lambda: print(f"READY {server.url}", flush=True))
         logger.info("embedded bus %s stopping: %s", server.url, why)
     return 0
-
-
-class EmbeddedBusProcess:
-    """A running ``python -m hil.can.embedded``; stop it with ``.stop()`` or ``with``."""
-
-    def __init__(self, popen: subprocess.Popen[bytes], stderr_file: object) -> None:
-        self._popen = popen
-        self._stderr = stderr_file
-        #: ws://HOST:PORT/ as the process reported it ("" until it is ready)
-        self.url = ""
-
-    @property
-    def spec(self) -> BusSpec:
-        return BusSpec("remote", self.url)
-
-    @property
-    def pid(self) -> int:
-        return self._popen.pid
-
-    @property
-    def returncode(self) -> int | None:
-        return self._popen.poll()
-
-    def stderr_text(self) -> str:
-        return _read_all(self._stderr)
-
-    def stop(self, timeout: float = 5.0) -> int:
-        """SIGTERM to its PID, SIGKILL after ``timeout`` s, reap. Returns the exit code."""
-        popen = self._popen
-        if popen.poll() is None:
-            popen.terminate()
-            try:
-                popen.wait(timeout)
-            except subprocess.TimeoutExpired:
-                popen.kill()
-                try:
-                    popen.wait(timeout)
-                except subprocess.TimeoutExpired:  # stuck in the kernel even after SIGKILL: do not hang on it
-                    logger.warning("embedded bus process %d did not end after SIGKILL", popen.pid)
-        if popen.stdout is not None:
-            popen.stdout.close()
-        return popen.returncode
-
-    def close(self) -> None:
-        self.stop()
-        self._stderr.close()
-
-    def __enter__(self) -> EmbeddedBusProcess:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
-
-
-def _read_all(file: object) -> str:
-    try:
-        file.seek(0)
-        return file.read().decode(errors="replace").strip()
-    except (OSError, ValueError):
-        return ""
-
-
-def _read_line(popen: subprocess.Popen[bytes], deadline: float) -> bytes | None:
-    """One line of the child's stdout; b"" if it closed stdout; None at the deadline."""
-    fd = popen.stdout.fileno()
-    buffer = b""
-    while b"\n" not in buffer:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            return None
-        ready, _, _ = select.select([fd], [], [], left)
-        if ready:
-            chunk = os.read(fd, 4096)
-            if not chunk:
-                return buffer
-            buffer += chunk
-    return buffer.split(b"\n", 1)[0]
-
-
-def start_embedded_bus_process(host: str = DEFAULT_HOST, port: int = 0, timeout: float = 10.0) -> EmbeddedBusProcess:
-    """Start the embedded bus in its own process and wait for it to listen.
-
-    It runs in its own session, so a Ctrl-C at the terminal reaches the bench, which
-    then stops it in order. Raises HilTimeout (with its stderr) if it is not ready in
-    ``timeout`` s, BusError if it ends first (e.g. the port is in use).
-    """
-    _check_port(port)
-    root = str(Path(hil.__file__).resolve().parent.parent)  # so `-m hil.can.embedded` imports this very package
-    env = dict(os.environ)
-    env[PARENT_PID_ENV] = str(os.getpid())  # it ends when this process is gone, even if that was before it looked
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-    stderr_file = tempfile.TemporaryFile()
-    command = [sys.executable, "-m", "hil.can.embedded", "--host", host, "--port", str(port)]
-    popen = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=stderr_file,
-                             env=env, start_new_session=True)
-    process = EmbeddedBusProcess(popen, stderr_file)
-    try:
-        line = _read_line(popen, time.monotonic() + timeout)
-        if line is None:
-            process.stop(timeout=1.0)
-            raise HilTimeout(f"embedded bus process (pid {popen.pid}, {host}:{port}) did not report READY within "
-                             f"{timeout:g} s; its stderr: {process.stderr_text() or '(empty)'}")
-        text = line.decode(errors="replace").strip()
-        if not text.startswith("READY "):
-            code = process.stop(timeout=1.0)
-            stderr = process.stderr_text() or "(empty)"
-            raise BusError(f"embedded bus process for {host}:{port} ended (exit code {code}) before it was ready: "
-                           f"{stderr}" + (f"; stdout: {text}" if text else ""))
-    except BaseException:
-        process.close()
-        raise
-    process.url = text.split(" ", 1)[1]
-    return process
 
 
 __all__ = ["EmbeddedBusServer", "EmbeddedBusProcess", "PortInUseError", "start_embedded_bus_process", "serve_until_stopped",

@@ -271,16 +271,5 @@ def message_from_binary(payload: bytearray, channel: str | None = None) -> can.M
                        is_rx=not flags & FLAG_OWN, data=payload[BINARY_HEADER:], check=False)
 
 
-@contextlib.contextmanager
-def batch(bus: can.BusABC) -> Iterator[None]:
-    """Hold the frames sent in the block and write them at once where the bus can (the embedded bus)."""
-    hold = getattr(bus, "batch", None)
-    if hold is None:
-        yield
-        return
-    with hold():
-        yield
-
-
-__all__ = ["BINARY_HEADER", "FLAG_OWN", "FLAGS_OFFSET", "BufferedRemoteBus", "FrameReader", "batch", "binary_payload",
+__all__ = ["BINARY_HEADER", "FLAG_OWN", "FLAGS_OFFSET", "BufferedRemoteBus", "FrameReader", "binary_payload",
            "message_from_binary"]

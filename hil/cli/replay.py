@@ -126,7 +126,7 @@ def _against_ecu(args: argparse.Namespace, con: Console) -> int:
 
 def _onto_bus(args: argparse.Namespace, con: Console) -> int:
     from hil.can.bus import bus_spec_from_args, default_bus_spec, open_bus
-    from hil.can.embedded import start_embedded_bus_process
+    from hil.can.embedded_process import start_embedded_bus_process
     from hil.log.reader import RunLogReader
     from hil.log.replay import replay_log
 

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import can
 
-from hil.can.remote import batch
+from hil.can.batching import batch
 from hil.errors import HilTimeout, InputError, LogError
 from hil.log.reader import RunLogReader
 

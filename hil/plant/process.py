@@ -26,7 +26,7 @@ import numpy as np
 
 from hil.can.codec import FrameCodec
 from hil.can.e2e import AliveCounter, E2EReceiver
-from hil.can.remote import batch
+from hil.can.batching import batch
 from hil.clock import PeriodicClock
 from hil.faults import PlantFaults
 from hil.lockstep import (
