@@ -53,6 +53,7 @@ class EcuProcess:
         self._ttype_label = {v: k for k, v in rq.values_of("target_type").items()}
         # UDS on its own IDs: answered from this loop as request frames arrive (none: nothing sent)
         self.uds = ServerPort(UdsServer(self.core).handle, uds_request_id, uds_response_id, self._send_uds)
+        self._command_codec = codec["command"]
         self._cmd_counter = AliveCounter()
         self._status_counter = AliveCounter()
         self.sent = 0
@@ -80,7 +81,7 @@ class EcuProcess:
     # -------------------------------------------------------------- frames out
     def send_command(self, now: float) -> None:
         c = self.core.command
-        rc = self.codec["command"]
+        rc = self._command_codec
         self.bus.send(rc.encode({"duty": c.duty * 100.0, "enable": 1 if c.enable else 0},
                                 self._cmd_counter.next()))
         self.sent += 1

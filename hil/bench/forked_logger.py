@@ -67,6 +67,9 @@ class ForkedLogger:
         self.latest_bus_time = 0.0
         self.last_rx_wall = time.time()
         self._sync_id = sync_id(codec.db)
+        # the sync frames' ID is no role's (hil.lockstep.sync_id), so a frame on it is a sync frame or nothing
+        self._sync = (self._sync_id, False) if codec.lookup(can.Message(arbitration_id=self._sync_id,
+                                                                        is_extended_id=False)) is None else None
         cmd = codec["command"].dbc_message
         self._command = (cmd.frame_id, bool(cmd.is_extended_frame))
 
@@ -78,7 +81,8 @@ class ForkedLogger:
         self.writer.call("take", frame_fields(msg), sender, t)
         if sender is not None:
             return
-        if self.codec.lookup(msg) is None:
+        key = (msg.arbitration_id, msg.is_extended_id)
+        if key == self._sync:
             party = sync_party(msg, self._sync_id)
             if party is not None:  # (as BusLogger: a sync frame is logged as its party's, fed to no tap)
                 if party == "ecu":  # the ECU ended its turn without a command
@@ -86,7 +90,7 @@ class ForkedLogger:
                 return
         if self.tap is not None:
             self.tap(msg)
-        if (msg.arbitration_id, msg.is_extended_id) == self._command and self.codec.decode(msg) is not None:
+        if key == self._command and self.codec.decode(msg) is not None:
             ls.command_seen()  # as BusLogger: a command that decodes ends the ECU's turn
 
     def collect(self, record: RunRecord) -> None:

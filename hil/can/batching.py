@@ -4,20 +4,16 @@ in one write, one wake-up of the server. Any other bus sends them one by one, as
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
-
 import can
 
 
-@contextlib.contextmanager
-def batch(bus: can.BusABC) -> Iterator[None]:
+_AS_THEY_GO = contextlib.nullcontext()  # (reusable: a bus without batching sends each frame at once)
+
+
+def batch(bus: can.BusABC) -> contextlib.AbstractContextManager[None]:
     """Hold the frames sent in the block and write them at once where the bus can (the embedded bus)."""
     hold = getattr(bus, "batch", None)
-    if hold is None:
-        yield
-        return
-    with hold():
-        yield
+    return _AS_THEY_GO if hold is None else hold()
 
 
 __all__ = ["batch"]

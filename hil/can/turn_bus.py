@@ -10,7 +10,8 @@ put on the bus after another is received after it. Nothing crosses a thread or a
 frame costs a function call.
 
 Nodes join with a receiver callback (`on_frame`); a node that joins without one queues what it
-receives for `recv`, like python-can's virtual bus. Another thread may `send` (the bench's UDS
+receives for `recv`, like python-can's virtual bus. Who receives is fixed for the length of one
+`pump` call (nodes join and set their receivers before the frames flow). Another thread may `send` (the bench's UDS
 client at the end of a run) while the owner pumps: `deque` appends and pops are atomic.
 """
 
@@ -42,10 +43,14 @@ class TurnNode(can.BusABC):
         return (self._inbox.popleft() if self._inbox else None), False
 
     def deliver(self, msg: can.Message) -> None:
-        if self.on_frame is not None:
-            self.on_frame(msg)
-        else:
-            self._inbox.append(msg)
+        self.receiver()(msg)
+
+    def receiver(self) -> Receiver:
+        """What takes this node's frames: its on_frame, else its inbox (a copy of its own)."""
+        return self.on_frame if self.on_frame is not None else self._keep
+
+    def _keep(self, msg: can.Message) -> None:
+        self._inbox.append(_copy(msg))
 
     def shutdown(self) -> None:
         self._hub.leave(self)
@@ -77,11 +82,12 @@ class TurnBus:
     def pump(self, limit: int | None = None) -> int:
         """Deliver queued frames (and what they set off) until the queue is empty or `limit` frames went."""
         queue, done = self.queue, 0
+        others = {id(n): [m.receiver() for m in self.nodes if m is not n] for n in self.nodes}
+        everyone = [m.receiver() for m in self.nodes]  # (a sender that has left)
         while queue and (limit is None or done < limit):
             sender, msg = queue.popleft()
-            for n in self.nodes:
-                if n is not sender:
-                    n.deliver(_copy(msg) if n.on_frame is None else msg)
+            for take in others.get(id(sender), everyone):
+                take(msg)
             done += 1
         self.frames += done
         return done
