@@ -18,61 +18,75 @@ the bus-load figures add up.
 
 from __future__ import annotations
 
+import re
+
 import can
 from cantools.database.can import Database
 
 from hil.can.codec import frame_format
 
 
-def _crc15(bits: list[int]) -> int:
-    crc = 0
-    for b in bits:
-        nxt = b ^ ((crc >> 14) & 1)
-        crc = (crc << 1) & 0x7FFF
-        if nxt:
-            crc ^= 0x4599
-    return crc
-
-
 def _int_bits(value: int, width: int) -> list[int]:
     return [(value >> (width - 1 - i)) & 1 for i in range(width)]
 
 
-_BYTE_BITS = tuple(format(b, "08b") for b in range(256))
+def _crc15_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte << 7
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x4599) if crc & 0x4000 else crc << 1
+            crc &= 0x7FFF
+        table.append(crc)
+    return tuple(table)
 
 
-def _crc15_of(bits: str) -> int:
+_CRC15 = _crc15_table()
+
+
+def _crc15_of(value: int, nbits: int) -> int:
+    """CAN's CRC-15 of the `nbits` bits of `value`, a byte at a time: with the register starting at 0,
+    leading zeros change nothing, so the bits are read left-padded to whole bytes."""
     crc = 0
-    for ch in bits:
-        crc = ((crc << 1) & 0x7FFF) ^ (0x4599 if (ch == "1") ^ (crc >> 14) else 0)
+    for byte in value.to_bytes((nbits + 7) // 8, "big"):
+        crc = ((crc << 8) & 0x7FFF) ^ _CRC15[((crc >> 7) ^ byte) & 0xFF]
     return crc
 
 
+_LONG_RUNS = re.compile("0{4,}|1{4,}")
+
+
 def _stuff_count(bits: str) -> int:
-    """Stuff bits a classical frame gets: one after 5 equal bits, the complement, which starts a new run."""
-    stuffed, run_bit, run_len = 0, bits[0], 1
-    for ch in bits[1:]:
-        if ch == run_bit:
-            run_len += 1
-            if run_len == 5:
-                stuffed += 1
-                run_bit, run_len = ("1" if ch == "0" else "0"), 1
-        else:
-            run_bit, run_len = ch, 1
+    """Stuff bits of a classical frame: one after every 5 equal bits, the complement, which then counts as
+    the first bit of the run right after (whose value it has). Only runs of 4 or more can take one."""
+    stuffed, carry_at = 0, -1
+    for m in _LONG_RUNS.finditer(bits):
+        start, end = m.span()
+        n = end - start + (start == carry_at)
+        k = n // 5
+        stuffed += k
+        carry_at = end if k and n % 5 == 0 else -1
     return stuffed
 
 
 def frame_bits(arbitration_id: int, data: bytes, is_extended: bool = False, is_rtr: bool = False) -> int:
     """Exact length on the wire of one classical CAN frame incl. stuff bits and interframe space."""
-    rtr = "1" if is_rtr else "0"
     if is_extended:  # SOF, base ID, SRR, IDE, extension, RTR, r1, r0
-        head = f"0{arbitration_id >> 18:011b}11{arbitration_id & 0x3FFFF:018b}{rtr}00"
+        value = ((((arbitration_id >> 18) << 2 | 0b11) << 18 | (arbitration_id & 0x3FFFF)) << 3
+                 | int(is_rtr) << 2)
+        nbits = 1 + 11 + 2 + 18 + 3
     else:  # SOF, ID, RTR, IDE, r0
-        head = f"0{arbitration_id:011b}{rtr}00"
-    bits = head + f"{len(data):04b}" + ("" if is_rtr else "".join([_BYTE_BITS[b] for b in data]))
-    bits += f"{_crc15_of(bits):015b}"
+        value = arbitration_id << 3 | int(is_rtr) << 2
+        nbits = 1 + 11 + 3
+    value = value << 4 | len(data)
+    nbits += 4
+    if not is_rtr and data:
+        value = value << (8 * len(data)) | int.from_bytes(data, "big")
+        nbits += 8 * len(data)
+    value = value << 15 | _crc15_of(value, nbits)
+    nbits += 15
     # CRC delimiter, ACK slot, ACK delimiter, 7-bit EOF, 3-bit interframe space
-    return len(bits) + _stuff_count(bits) + 1 + 2 + 7 + 3
+    return nbits + _stuff_count(format(value, f"0{nbits}b")) + 1 + 2 + 7 + 3
 
 
 def _stuff_bits(bits: list[int]) -> list[int]:

@@ -53,6 +53,10 @@ def isotp_address(tx_id: int, rx_id: int) -> isotp.address.AbstractAddress:
                                            rx_addr=isotp.Address(mode(rx_id), rxid=rx_id, rx_only=True))
 
 
+#: s, the longest a FedLink's relay thread waits for a frame before it looks whether it should stop
+READ_SLICE = 0.002
+
+
 def isotp_params(padding: int | None, fd: bool) -> dict[str, Any]:
     return {"tx_padding": check_padding(padding), "can_fd": bool(fd), "tx_data_length": 64 if fd else 8,
             "blocking_send": False, "stmin": 0, "blocksize": 0, "logger_name": "hil.diag.isotp"}
@@ -91,9 +95,11 @@ class FedLink(_Ids):
         self._send = send
         self._frames: queue.SimpleQueue[isotp.CanMessage] = queue.SimpleQueue()
         self._open = False
+        # the relay thread waits for a frame at most READ_SLICE at a time: closing the link joins it that soon
+        # (can-isotp's 50 ms default is a 50 ms wait at every close: the end of every run's DTC read)
         self.layer = isotp.TransportLayer(rxfn=self._next, txfn=lambda m: self._send(to_python_can(m)),
                                           address=isotp_address(request_id, response_id),
-                                          params=isotp_params(padding, fd))
+                                          params=isotp_params(padding, fd), read_timeout=READ_SLICE)
 
     def feed(self, msg: can.Message) -> bool:
         """Take a received frame if it is this link's; True if it was (frames are dropped while closed)."""
