@@ -13,6 +13,7 @@ is checked, so every process given the same overrides sees the same profile.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -231,6 +232,19 @@ class _Reader:
             raise self.err(k, "unknown key", f"one of {', '.join(known)}" if known else "no keys here")
 
 
+def default_dbc() -> Any:
+    """The bench's own DBC (dbc/brake_hil.dbc) for the loader's checks, parsed once per process while the
+    file is unchanged (a suite checks every case's profile; a warm case has it from its fork server). Only
+    read here: the foreign DBCs, which the loader merges the bench's frames into, are parsed per load."""
+    st = DEFAULT_DBC.stat()
+    return _parsed_default_dbc(st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=1)
+def _parsed_default_dbc(mtime_ns: int, size: int) -> Any:
+    return load_dbc(DEFAULT_DBC)
+
+
 class _Loader:
     """One load: the file, what the overrides set, and the station's DBC once a check needs it."""
 
@@ -243,7 +257,7 @@ class _Loader:
     def db(self) -> Any:
         """The station's DBC, loaded when a check needs it (labels, message lengths, free IDs)."""
         if self._db is None:
-            self._db = load_dbc(self.dbc_path)
+            self._db = default_dbc() if self.dbc_path == DEFAULT_DBC else load_dbc(self.dbc_path)
         return self._db
 
     def error(self, key: str, message: str, expected: str | None = None) -> ProfileError:

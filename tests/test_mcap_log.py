@@ -490,3 +490,26 @@ def test_hil_info_through_main(log_path, tmp_path, capsys):
     bad.write_bytes(b"")
     assert main(["info", str(bad)]) == EXIT_USAGE
     assert str(bad) in capsys.readouterr().err
+
+
+def test_an_indexed_read_of_one_topic_reads_only_the_chunks_that_hold_it(tmp_path, monkeypatch):
+    from hil.can.codec import load_dbc
+    from hil.log.reader import RunLogReader
+    from hil.log.writer import RunLogWriter
+
+    db = load_dbc(Path(__file__).resolve().parent.parent / "dbc" / "brake_hil.dbc")
+    path = tmp_path / "x.mcap"
+    with RunLogWriter(path, db, flush_interval_s=0.01) as w:  # a chunk every 10 ms of log time
+        for i in range(2000):
+            w.write_frame(can.Message(timestamp=1.0 + i * 1e-3, arbitration_id=0x7FF, data=b"\x00"))
+        w.write_json("/bench/verdict", int(3.1e9), {"outcome": "PASS"})
+    reads: list[int] = []
+    original = RunLogReader._read_chunk
+    monkeypatch.setattr(RunLogReader, "_read_chunk", lambda self, ref: reads.append(ref.offset) or original(self, ref))
+    with RunLogReader(path) as r:
+        everything = [v for _t, v in r.iter_json("/bench/verdict")]
+        all_chunks = len(reads)
+        reads.clear()
+        indexed = [v for _t, v in r.iter_json("/bench/verdict", indexed=True)]
+    assert everything == indexed == [{"outcome": "PASS"}]
+    assert all_chunks > 10 and len(reads) == 1

@@ -147,6 +147,10 @@ def case_env() -> dict[str, str]:
 class LocalLauncher:
     """`hil run` as a new interpreter per case on this machine (`--executor cold`, `--jobs N` at a time)."""
 
+    def wait(self, timeout: float) -> None:
+        """A short nap between the suite's looks at its cases (a case's end is a process exit: polled)."""
+        time.sleep(min(timeout, 0.01))
+
     def start(self, case: Any, run_args: Sequence[str], files: CaseFiles, timeout: float,
               slot: int = 0) -> RunningCase:
         files.clear()

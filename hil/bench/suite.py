@@ -111,6 +111,8 @@ from hil.profile import load_profile
 from hil.toml_in import key_line, read_toml
 
 PASS, FAIL, ERROR, ABORTED, NOT_RUN = "PASS", "FAIL", "ERROR", "ABORTED", "NOT_RUN"
+#: s, the longest the suite's loop waits before it looks at its cases again
+POLL = 0.05
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+=-]*$")
 _SCALARS = (str, int, float, bool)
 
@@ -451,7 +453,7 @@ def read_verdict(log: Path) -> tuple[dict[str, Any] | None, str | None]:
         return None, "no log was written"
     try:
         with RunLogReader(log) as reader:
-            records = [rec for _, rec in reader.iter_json("/bench/verdict")]
+            records = [rec for _, rec in reader.iter_json("/bench/verdict", indexed=True)]
     except (LogError, OSError) as exc:
         return None, f"the log is unreadable: {exc}"
     if not records:
@@ -500,6 +502,7 @@ class SuiteOptions:
     executor: str = "local"  # where the cases run: a name in hil.bench.case_launch.LAUNCHERS
     scheduler: str | None = None  # a cluster executor's scheduler address (tcp://HOST:PORT)
     engine: str | None = None  # every case's `hil run --engine` (None: its default)
+    launcher: Launcher | None = None  # made already (the CLI starts the fork server early); None: by executor
     grace: float = 20.0  # after Ctrl-C, how long running cases get to finish their logs before SIGTERM
     kill_wait: float = 5.0  # between SIGINT, SIGTERM and SIGKILL to a case's process group
 
@@ -714,7 +717,7 @@ class SuiteRun:
     # ------------------------------------------------------------ the loop
     def run(self) -> SuiteResult:
         o = self.o
-        self.launcher = LAUNCHERS[o.executor](o)  # first: an executor that cannot be (no scheduler) writes nothing
+        self.launcher = o.launcher or LAUNCHERS[o.executor](o)  # first: an executor that cannot be (no scheduler) writes nothing
         self.cases_dir.mkdir(parents=True, exist_ok=True)
         pending = deque(self.suite.cases)
         running: list[RunningCase] = []
@@ -758,7 +761,8 @@ class SuiteRun:
                     names = ", ".join(r.case.name for r in running)
                     progress.update(task, completed=done, counts=self._counts_text(),
                                     running=names[:60] + ("..." if len(names) > 60 else ""))
-                    time.sleep(0.05)
+                    wait = getattr(self.launcher, "wait", None)  # until a case may have ended (or 50 ms)
+                    wait(POLL) if wait is not None else time.sleep(POLL)
         finally:
             for r in running:  # only after an unexpected error of the suite itself: nothing is left behind
                 r.signal_group(signal.SIGKILL)

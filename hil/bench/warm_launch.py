@@ -88,8 +88,9 @@ class ForkServer:
         reply = self._wait_for("started", 10.0, self._next_id)
         return int(reply["pid"])
 
-    def poll(self) -> None:
-        self._read(0.0)
+    def poll(self, timeout: float = 0.0) -> None:
+        """Take in what the server said, waiting up to timeout for it to say something."""
+        self._read(timeout)
 
     def reap(self, pid: int) -> int | None:
         self._send({"op": "reap", "pid": pid})
@@ -151,6 +152,13 @@ class WarmLauncher:
             self._server = ForkServer()
         argv = ["run", run_args[0], "--log", str(files.log), "--out", str(files.log.parent), *run_args[1:]]
         return ForkedCase(case, files, timeout, slot, self._server, self._server.run(argv, files))
+
+    def wait(self, timeout: float) -> None:
+        """Until the server says something (a case ended) or timeout: the suite's loop wakes when there is news."""
+        if self._server is not None:
+            self._server.poll(timeout)
+        else:
+            time.sleep(timeout)
 
     def close(self) -> None:
         if self._server is not None:

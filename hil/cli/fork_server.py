@@ -22,6 +22,7 @@ The server forks from its only thread.
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import json
 import os
@@ -34,14 +35,20 @@ from hil.cli.main import build_parser, main
 
 #: what a case imports, imported once here (a module missing is a case's own error later, not the server's)
 PRELOAD = ("hil.bench.runner", "hil.bench.turn_parties", "hil.plant.process", "ecu_sim.ecu",
-           "ecu_sim.controllers", "hil.log.writer_process", "hil.report.series")
+           "ecu_sim.controllers", "hil.log.writer_process")
 
 
 def preload() -> None:
     for name in PRELOAD:
         with contextlib.suppress(ImportError):
             importlib.import_module(name)
-    build_parser()  # every subcommand's module, as `hil run` builds it
+    build_parser(["run"])  # the run command's module, as a case's `hil run` builds it
+    with contextlib.suppress(Exception):  # the bench's DBC, parsed once for every case's profile checks
+        importlib.import_module("hil.profile").default_dbc()
+    # what was imported, out of the collector's reach: a case's collections (the bench's own gc.collect at its
+    # start among them) then never walk, and so never copy, the server's pages (~70 ms a case here)
+    gc.collect()
+    gc.freeze()
 
 
 def _say(obj: dict[str, Any]) -> None:

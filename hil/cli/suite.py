@@ -18,13 +18,13 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from hil.bench.warm_launch import WarmLauncher  # (light: it starts the fork server, imports no bench)
 from hil.errors import InputError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     from hil.bench import dask_cases  # noqa: F401  (registers the "dask" executor; distributed only when used)
     from hil.bench.case_launch import LAUNCHERS
-    from hil.bench import warm_launch  # noqa: F401  (registers the "local" executor in LAUNCHERS)
     from hil.can.bus import add_bus_arguments
 
     p = subparsers.add_parser("suite", help="run a suite of profiles and grids (lockstep by default)",
@@ -66,6 +66,16 @@ def default_jobs(lockstep: bool, bus_given: bool) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    # the fork server starts importing the bench now, beside this process's own imports and checks
+    early = WarmLauncher() if args.executor == "local" and not args.list else None
+    try:
+        return _run(args, early)
+    finally:
+        if early is not None:
+            early.close()  # (the suite closed it already, unless it stopped before running)
+
+
+def _run(args: argparse.Namespace, launcher) -> int:
     from hil.bench.junit import write_junit
     from hil.bench.suite import SuiteOptions, SuiteRun, load_suite, print_summary
     from hil.can.bus import bus_spec_from_args, default_bus_spec
@@ -112,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     opts = SuiteOptions(out_dir=out, jobs=jobs, lockstep=lockstep, bus_argv=tuple(spec.to_argv()) if spec else (),
                         own_buses=own_buses, live=not args.no_live, console=Console(stderr=True),
                         case_timeout=args.case_timeout, executor=args.executor, scheduler=args.scheduler,
-                        engine=args.engine)
+                        engine=args.engine, launcher=launcher)
     result = SuiteRun(suite, opts).run()
     if args.junit is not None:
         write_junit(args.junit, result.summary())

@@ -53,6 +53,8 @@ class _ChunkRef:
     length: int  # of the whole record, header included
     start: int  # message_start_time
     end: int  # message_end_time
+    #: the channels with messages in it, from the summary's chunk index (None: not known, read it to see)
+    channels: frozenset[int] | None = None
 
 
 class RunLogReader:
@@ -135,13 +137,15 @@ class RunLogReader:
         """(first, last) message log time in ns; (0, 0) for a log without messages."""
         return self._time_range
 
-    def iter_json(self, topic: str) -> Iterator[tuple[int, dict[str, Any]]]:
+    def iter_json(self, topic: str, *, indexed: bool = False) -> Iterator[tuple[int, dict[str, Any]]]:
         """(log_time_ns, object) of each message on `topic`, in log-time order.
 
         A topic the log does not have yields nothing. A payload that is not a JSON
-        object is skipped and named in `problems`.
+        object is skipped and named in `problems`. indexed: read only the chunks the summary's
+        index lists for the topic (a suite reading each case's verdict: ~10x faster); a chunk
+        damaged elsewhere in the file then goes unnoticed, so what reports on a log reads all.
         """
-        for log_time, data in self._iter_payloads(topic):
+        for log_time, data in self._iter_payloads(topic, indexed):
             try:
                 obj = json.loads(data)
             except ValueError as exc:
@@ -235,7 +239,7 @@ class RunLogReader:
             return False
         self._schemas, self._channels = dict(summary.schemas), dict(summary.channels)
         self._chunks = sorted((_ChunkRef(ci.chunk_start_offset, ci.chunk_length, ci.message_start_time,
-                                         ci.message_end_time) for ci in summary.chunk_indexes),
+                                         ci.message_end_time, _indexed_channels(ci)) for ci in summary.chunk_indexes),
                               key=lambda c: c.offset)
         self._metadata, self._attachments = metadata, attachments
         if summary.statistics is not None:
@@ -346,14 +350,15 @@ class RunLogReader:
             self._time_range = (min(starts), max(ends))
 
     # -- reading messages ------------------------------------------------------------------
-    def _iter_payloads(self, topic: str) -> Iterator[tuple[int, bytes]]:
+    def _iter_payloads(self, topic: str, indexed: bool = False) -> Iterator[tuple[int, bytes]]:
         ids = {cid for cid, ch in self._channels.items() if ch.topic == topic}
         if not ids:
             return
-        for _, _, message in self._iter_messages(ids):
+        for _, _, message in self._iter_messages(ids, indexed):
             yield message.log_time, message.data
 
-    def _iter_messages(self, channel_ids: Iterable[int] | None) -> Iterator[tuple[int, int, Message]]:
+    def _iter_messages(self, channel_ids: Iterable[int] | None,
+                       indexed: bool = False) -> Iterator[tuple[int, int, Message]]:
         """Messages of these channels (None: all) in log-time order, file order among equal times.
 
         A heap of chunks (keyed by their first log time) and messages: a message is
@@ -363,7 +368,8 @@ class RunLogReader:
         order = itertools.count()
         heap: list[tuple[int, int, int, Any]] = []
         for chunk in self._chunks:
-            heap.append((chunk.start, 0, next(order), chunk))
+            if not indexed or wanted is None or chunk.channels is None or not wanted.isdisjoint(chunk.channels):
+                heap.append((chunk.start, 0, next(order), chunk))  # (indexed: a chunk without them is not read)
         for message in self._loose:
             if wanted is None or message.channel_id in wanted:
                 heap.append((message.log_time, 1, next(order), message))
@@ -387,6 +393,13 @@ class RunLogReader:
     def _problem(self, text: str) -> None:
         if text not in self.problems:
             self.problems.append(text)
+
+
+def _indexed_channels(ci: Any) -> frozenset[int] | None:
+    """The channels a chunk index says its chunk has messages of; None where it has no message indexes
+    (a file written without them: every chunk is read)."""
+    offsets = getattr(ci, "message_index_offsets", None)
+    return frozenset(offsets) if offsets else None
 
 
 def _chunk_problem(cs: ChunkScan) -> str:
