@@ -59,7 +59,7 @@ from hil.bench.states import EcuStates
 from hil.bench.turn_parties import TURN_BUS_SPEC, TurnEndpoint
 from hil.bench.verdicts import ERROR, FAIL, PASS, evaluate
 from hil.can.bus import BusSpec, default_bus_spec, open_bus
-from hil.can.codec import FrameCodec, load_dbc, merge_bench_frames
+from hil.can.codec import DEFAULT_DBC, FrameCodec, load_dbc, merge_bench_frames
 from hil.can.turn_bus import TurnBus
 from hil.can.e2e import AliveCounter
 from hil.diag.client import DtcReadout
@@ -71,7 +71,7 @@ from hil.lockstep import ticks as lockstep_ticks
 from hil.log.writer import RunLogWriter
 from hil.log.writer_process import WriterProcess
 from hil.measures import METRICS
-from hil.profile import Profile, value_labels
+from hil.profile import Profile, default_dbc, value_labels
 from hil.sections import REQUEST_LABELS, RequestStep
 
 MODE_LABEL = REQUEST_LABELS["mode"]
@@ -191,10 +191,13 @@ class BenchRun:
         self.p = profile
         self.o = opts
         self.console = opts.console or Console(stderr=True)
-        self.db = load_dbc(profile.station.dbc)
+        # the bench's own DBC is shared, read only (hil.profile.default_dbc: the bench's frames are in it, nothing
+        # is merged); a foreign one is parsed for this run, the bench's frames it lacks merged into it
+        own = profile.station.dbc == DEFAULT_DBC
+        self.db = default_dbc() if own else load_dbc(profile.station.dbc)
         roles = profile.station.role_map(opts.e2e)
         #: the bench's own frames the station's DBC lacked, added on their IDs (the log attaches the merge)
-        self.bench_frames = merge_bench_frames(self.db, roles, profile.station.dbc)
+        self.bench_frames = () if own else merge_bench_frames(self.db, roles, profile.station.dbc)
         self.codec = FrameCodec(self.db, roles, dbc_path=str(profile.station.dbc))
         self.absent = frozenset(r for r, spec in profile.station.roles.items() if not spec.present)
         self.states = EcuStates.of(self.codec)
