@@ -147,7 +147,7 @@ def case_env() -> dict[str, str]:
 class LocalLauncher:
     """`hil run` as a new interpreter per case on this machine (`--executor cold`, `--jobs N` at a time)."""
 
-    def wait(self, timeout: float) -> None:
+    def idle(self, timeout: float) -> None:
         """A short nap between the suite's looks at its cases (a case's end is a process exit: polled)."""
         time.sleep(min(timeout, 0.01))
 

@@ -761,8 +761,8 @@ class SuiteRun:
                     names = ", ".join(r.case.name for r in running)
                     progress.update(task, completed=done, counts=self._counts_text(),
                                     running=names[:60] + ("..." if len(names) > 60 else ""))
-                    wait = getattr(self.launcher, "wait", None)  # until a case may have ended (or 50 ms)
-                    wait(POLL) if wait is not None else time.sleep(POLL)
+                    idle = getattr(self.launcher, "idle", None)  # until a case may have ended (or 50 ms)
+                    idle(POLL) if idle is not None else time.sleep(POLL)
         finally:
             for r in running:  # only after an unexpected error of the suite itself: nothing is left behind
                 r.signal_group(signal.SIGKILL)

@@ -153,7 +153,7 @@ class WarmLauncher:
         argv = ["run", run_args[0], "--log", str(files.log), "--out", str(files.log.parent), *run_args[1:]]
         return ForkedCase(case, files, timeout, slot, self._server, self._server.run(argv, files))
 
-    def wait(self, timeout: float) -> None:
+    def idle(self, timeout: float) -> None:
         """Until the server says something (a case ended) or timeout: the suite's loop wakes when there is news."""
         if self._server is not None:
             self._server.poll(timeout)
