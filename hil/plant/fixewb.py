@@ -61,7 +61,7 @@ from hil.plant import wedge
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import Stage
-from hil.plant.thermal import Winding, drive_report, papers_motor
+from hil.plant.thermal import Winding, drive_report, limited_voltage, papers_motor
 
 DEG = math.pi / 180.0
 #: the clamp-force models a FIXEWB plant can run: the paper's identified G(s), or the wedge's statics
@@ -543,13 +543,8 @@ class FixewbPlant(Plant):
                 fm.step(ex0 * k_deg if ex0 > 0.0 else 0.0, ex1 * k_deg if ex1 > 0.0 else 0.0, h)
 
     def _chop(self, volts: float, seg: float) -> float:
-        """The H-bridge's current limit averaged over its PWM: the voltage that holds |i| at the limit
-        at this speed (U clipped to Ke w +- Ra I_lim: motoring and braking current alike); seg counts
-        as limited time."""
-        emf = self._ke * self._w
-        band = self.motor.resistance * self._ilim
-        v = min(max(volts, emf - band), emf + band)
-        v = min(max(v, -self._vs), self._vs)
+        """The voltage the current limit leaves (hil.plant.thermal.limited_voltage); seg counts as limited time."""
+        v = limited_voltage(volts, self._ke * self._w, self.motor.resistance, self._ilim, self._vs)
         if v != volts:
             self.limited_time += seg
         return v

@@ -35,7 +35,7 @@ from hil.params import Params, flat_ratio, param
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import ScrewNut, Stage
-from hil.plant.thermal import Winding, drive_report, papers_motor
+from hil.plant.thermal import Winding, drive_report, limited_voltage, papers_motor
 
 
 @dataclass(frozen=True)
@@ -332,14 +332,8 @@ class IepbPlant(Plant):
         self._state = None
 
     def _chop(self, volts: float, seg: float) -> float:
-        """The H-bridge's current limit averaged over its PWM: the voltage that holds |i| at the limit
-        at this speed (U clipped to Kemf w +- Ra I_lim: motoring and braking current alike); seg counts
-        as limited time."""
-        emf = self._ke * self._w
-        band = self.motor.resistance * self._ilim
-        v = min(max(volts, emf - band), emf + band)
-        vs = self.params.supply_voltage
-        v = min(max(v, -vs), vs)
+        """The voltage the current limit leaves (hil.plant.thermal.limited_voltage); seg counts as limited time."""
+        v = limited_voltage(volts, self._ke * self._w, self.motor.resistance, self._ilim, self.params.supply_voltage)
         if v != volts:
             self.limited_time += seg
         return v

@@ -76,6 +76,14 @@ def papers_motor(p: object) -> bool:
             and p.ambient_temperature == T_REF and p.current_limit == 0.0)  # type: ignore[attr-defined]
 
 
+def limited_voltage(volts: float, emf: float, resistance: float, current_limit: float, supply: float) -> float:
+    """The H-bridge's current limit averaged over its PWM: the terminal voltage that holds |i| at the limit at
+    this speed (U clipped to emf +- Ra I_lim, so motoring and braking current alike), within the supply."""
+    band = resistance * current_limit
+    v = min(max(volts, emf - band), emf + band)
+    return min(max(v, -supply), supply)
+
+
 def drive_report(winding: Winding, current_limit: float, limited_time: float) -> dict[str, float]:
     """The motor's part of a plant's report: the winding's temperatures, the time the current limit chopped."""
     out: dict[str, float] = {}
