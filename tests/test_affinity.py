@@ -94,7 +94,8 @@ def test_a_lockstep_run_places_its_chain_and_says_so_in_the_log(tmp_path, chain_
         pytest.skip("one CPU: nothing to place")
     root = Path(__file__).resolve().parents[1]
     p = load_profile(root / "bench_profiles" / "iepb_smc_492.toml", ("duration=0.2 s",))
-    run = BenchRun(p, RunOptions(out_dir=tmp_path, live=False, lockstep=True, chain_cpu=chain_cpu))
+    run = BenchRun(p, RunOptions(out_dir=tmp_path, live=False, lockstep=True, chain_cpu=chain_cpu,
+                                 engine="processes"))  # (the turns engine has one process: nothing to place)
     res = run.run()
     assert res.error is None, res.error
     with RunLogReader(res.log_path) as r:

@@ -59,3 +59,30 @@ def test_hil_run_refuses_the_turns_engine_in_real_time(tmp_path):
               timeout=60, retry_lost_real_time=False)
     assert res.returncode == 2 and "--engine turns" in res.stderr and "real-time run" in res.stderr, res.stderr
     assert not list(Path(tmp_path).glob("*.mcap"))  # refused before anything was written
+
+
+def test_a_run_interrupted_before_its_parties_began_ends_aborted_with_its_log(tmp_path, monkeypatch):
+    """Ctrl-C while the turns engine builds its parties (a suite stopping a case that just started)."""
+    from hil.bench import turn_parties
+    from hil.log.reader import RunLogReader
+
+    real = turn_parties.loop_class
+
+    def interrupted(role: str) -> type:
+        cls = real(role)
+        if role != "ecu":
+            return cls
+
+        class Interrupted(cls):  # the plant has begun; the ECU is built, Ctrl-C before its first turn
+            def lockstep_begin(self) -> None:
+                raise KeyboardInterrupt
+
+        return Interrupted
+
+    monkeypatch.setattr(turn_parties, "loop_class", interrupted)
+    log = tmp_path / "x.mcap"
+    res = BenchRun(load_profile(PROFILES / "iepb_smc_492.toml"),
+                   RunOptions(lockstep=True, live=False, log_path=log)).run()
+    assert res.outcome == "ABORTED" and res.exit_code == 130, res.error
+    with RunLogReader(log) as r:
+        assert r.complete and [v for _t, v in r.iter_json("/bench/verdict")][-1]["outcome"] == "ABORTED"

@@ -67,10 +67,11 @@ class TurnEndpoint(Endpoint):
         section = getattr(p, LOOPS[self.role][1])
         extra = _uds_ids(p) if self.role == "ecu" else {}
         self.node = self._hub.node(self.role, fd=p.station.fd)
-        self.loop = loop_class(self.role)(section, p.run, self.node, self._codec, lockstep=True, **extra)
-        self.node.on_frame = self.loop.lockstep_frame
+        loop = loop_class(self.role)(section, p.run, self.node, self._codec, lockstep=True, **extra)
+        self.node.on_frame = loop.lockstep_frame
         self._cpu0, self._wall0 = time.process_time(), time.perf_counter()
-        self.loop.lockstep_begin()
+        loop.lockstep_begin()
+        self.loop = loop  # (only a loop that has begun has a report: a Ctrl-C before it leaves none)
 
     @property
     def pid(self) -> int | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import traceback
 from collections.abc import Sequence
@@ -68,7 +69,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BENCH
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+def cli() -> None:
+    """The `hil` command (and `python -m hil.cli.main`): main(), then out. Once main() has returned, its work
+    is done and logged: a Ctrl-C then (a second one from a suite or a cluster stopping the case, while the
+    interpreter winds down) must not turn that exit code into a death by SIGINT (-2)."""
+    try:
+        code = main()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except KeyboardInterrupt:  # one that came in as main() returned: its work is done all the same
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        code = EXIT_INTERRUPTED
+    sys.exit(code)
 
-__all__ = ["main", "build_parser", "EXIT_USAGE"]
+
+if __name__ == "__main__":  # pragma: no cover
+    cli()
+
+__all__ = ["main", "cli", "build_parser", "EXIT_USAGE"]

@@ -65,11 +65,19 @@ class WriterProcess:
         self._closed = False
         ops_r, ops_w = os.pipe()
         status_r, status_w = os.pipe()
-        pid = os.fork()
+        # a Ctrl-C to the process group while forking must not reach the child before it ignores it (it would
+        # die without a word, the log unwritten): held back over the fork, the bench gets it right after
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            pid = os.fork()
+        except BaseException:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+            raise
         if pid == 0:  # the child: never returns
             os.close(ops_w)
             os.close(status_r)
-            os._exit(_child(ops_r, status_w, path, db, kwargs, sink))
+            os._exit(_child(ops_r, status_w, path, db, kwargs, sink, held))
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
         os.close(ops_r)
         os.close(status_w)
         _widen(ops_w)
@@ -182,10 +190,12 @@ def _send_status(fd: int, obj: BaseException | None) -> None:
     os.write(fd, _LEN.pack(len(data)) + data)
 
 
-def _child(ops_fd: int, status_fd: int, path: Any, db: Any, kwargs: dict, sink: Callable | None) -> int:
+def _child(ops_fd: int, status_fd: int, path: Any, db: Any, kwargs: dict, sink: Callable | None,
+           mask: set) -> int:
     """The child's whole life: open the writer, apply batches until told to close (or the pipe closes)."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # (what was held back over the fork is ignored now)
     try:
         writer = RunLogWriter(path, db, **kwargs)
         target = sink(writer) if sink is not None else None

@@ -345,7 +345,7 @@ def test_frames_with_unknown_ids_or_wrong_dlcs_are_ignored_and_counted(tmp_path)
     db = load_dbc(DBC)
     command = db.get_message_by_name("ECU_MotorCommand")
     n_unknown, n_short, n_long = 40, 25, 25
-    with BenchProcess(tmp_path, lockstep=True, duration=4) as bench:
+    with BenchProcess(tmp_path, "--engine", "processes", lockstep=True, duration=4) as bench:  # (on a bus)
         bench.wait_running()
         bus = bench.metadata()["bus"]
         with open_bus(BusSpec.parse(bus)) as injector:

@@ -68,7 +68,9 @@ def _after_the_run(bench: BenchProcess, kids: list[int], port: int | None) -> No
 def test_a_dead_child_is_noticed_within_100_ms_and_the_run_ends_with_exit_3(tmp_path, victim, lockstep):
     mode = "lockstep" if lockstep else "real time"
     for attempt in (1, 2):  # a second try only if the machine stalled the run before the kill
-        with BenchProcess(tmp_path, lockstep=lockstep, duration=30, name=f"{victim}-{attempt}") as bench:
+        # (lockstep on the processes engine: the turns engine has no ECU process to kill)
+        engine = ("--engine", "processes") if lockstep else ()
+        with BenchProcess(tmp_path, *engine, lockstep=lockstep, duration=30, name=f"{victim}-{attempt}") as bench:
             pids = bench.wait_running()
             port, kids = bench.bus_port(), bench.children()
             bench.wait_logged(100)  # mid-run: 0.1 s of sensor frames logged
@@ -269,7 +271,8 @@ def test_a_sigkilled_bench_loses_at_most_its_last_100_ms_leaves_nothing_running_
 # ---------------------------------------------------------------- other failures
 
 def test_an_ecu_that_refuses_its_input_is_exit_2_and_leaves_nothing_behind(tmp_path):
-    with BenchProcess(tmp_path, "--set", "ecu.smc.bogus=1", lockstep=True) as bench:
+    # the ECU program refusing its profile: its process (the turns engine raises the same in the bench's own)
+    with BenchProcess(tmp_path, "--set", "ecu.smc.bogus=1", "--engine", "processes", lockstep=True) as bench:
         deadline = time.monotonic() + 90
         while bench.proc.poll() is None and time.monotonic() < deadline:
             bench.children()  # the embedded bus, the ECU and the plant, while they exist
@@ -288,7 +291,7 @@ def test_an_ecu_that_refuses_its_input_is_exit_2_and_leaves_nothing_behind(tmp_p
 
 
 def test_a_bus_server_that_dies_mid_run_ends_the_run_with_exit_3_and_leaves_nothing_behind(tmp_path):
-    with BenchProcess(tmp_path, lockstep=True, duration=30) as bench:
+    with BenchProcess(tmp_path, "--engine", "processes", lockstep=True, duration=30) as bench:
         pids = bench.wait_running()
         port, kids = bench.bus_port(), bench.children()
         embedded = [pid for pid in kids if "hil.can.embedded" in cmdline(pid)]
