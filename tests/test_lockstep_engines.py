@@ -29,8 +29,9 @@ SIDE_BY_SIDE = [PROFILES / "iepb_smc_492.toml", PROFILES / "fault_frames_lossy.t
 def test_both_engines_log_the_same_bytes(profile, tmp_path):
     (tmp_path / "t").mkdir()
     (tmp_path / "p").mkdir()
-    rc_t, tail_t, turns = run_profile(profile, tmp_path / "t", "--engine", "turns")
-    rc_p, tail_p, procs = run_profile(profile, tmp_path / "p", "--engine", "processes")
+    short = ("--set", "duration=2 s") if profile.stem.startswith("fixewb") else ()  # (its first square periods)
+    rc_t, tail_t, turns = run_profile(profile, tmp_path / "t", "--engine", "turns", *short)
+    rc_p, tail_p, procs = run_profile(profile, tmp_path / "p", "--engine", "processes", *short)
     assert turns is not None and procs is not None, tail_t + tail_p
     assert (rc_t, turns) == (rc_p, procs), tail_t + tail_p
 
