@@ -61,7 +61,7 @@ from hil.plant import wedge
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import Stage
-from hil.plant.thermal import Winding, drive_report, limited_voltage, papers_motor
+from hil.plant.thermal import MotorDrive, Winding, drive_report, papers_motor
 
 DEG = math.pi / 180.0
 #: the clamp-force models a FIXEWB plant can run: the paper's identified G(s), or the wedge's statics
@@ -288,7 +288,7 @@ def _extra(consts: tuple[float, ...], force: float, w: float, th: float, rate: f
             "standstill": 1.0 if stuck else 0.0}
 
 
-class FixewbPlant(Plant):
+class FixewbPlant(MotorDrive, Plant):
     """The FIXEWB actuator: PWM duty in; drive-shaft angle, current, clamp force, stage out."""
 
     name = "fixewb"
@@ -347,11 +347,7 @@ class FixewbPlant(Plant):
         n = p.gear_ratio
         inertia = p.motor_inertia + p.shaft_inertia / n ** 2 + p.slider_mass * self._c ** 2
         viscous = p.motor_viscous + p.shaft_viscous / n ** 2
-        old = self.winding
-        self.winding = Winding(p.resistance, p.thermal_resistance, p.thermal_time_constant, p.ambient_temperature,
-                               p.winding_temperature if old is None else old.temperature)
-        if old is not None:
-            self.winding.peak = old.peak
+        self.winding = self._carried_winding(p)
         self.motor = DcMotor(resistance=self.winding.resistance, inductance=p.inductance,
                              emf_constant=p.emf_constant,
                              torque_constant=p.torque_constant, inertia=inertia, viscous=viscous,
@@ -384,18 +380,9 @@ class FixewbPlant(Plant):
         self._stage = int(Stage.REST)
         self._voltage = 0.0
         self.force_model.reset()
-        #: time the H-bridge's current limit chopped the duty [s]
-        self.limited_time = 0.0
-        self._chopped = False
         #: G(s) beyond its identified force: [first time, peak force, time beyond] (None: never)
         self.beyond_range: list[float] | None = None
-        p = self.params
-        w = self.winding
-        if w.temperature != p.winding_temperature or w.peak != p.winding_temperature:
-            w.temperature = w.peak = p.winding_temperature
-            w.motor_resistance = w.resistance
-            self.motor = self.motor.with_resistance(w.resistance)
-            self._frame = None
+        self._reset_drive()
         self._state: PlantState | None = None
 
     @property
@@ -421,11 +408,7 @@ class FixewbPlant(Plant):
     def _advance(self, u: PlantInput, dt: float) -> None:
         i0, chopped = self._i, self.limited_time
         self._mechanics(u, dt)
-        self._chopped = self.limited_time > chopped
-        w = self.winding
-        if not (w.r_th == 0.0 and w.temperature == w.ambient) and w.advance(i0, self._i, dt):
-            self.motor = self.motor.with_resistance(w.motor_resistance)
-            self._frame = None
+        self._after_frame(i0, chopped, dt)
         f = self.force_model.force
         if f > self._tf_range:
             b = self.beyond_range
@@ -541,19 +524,6 @@ class FixewbPlant(Plant):
                     fm.rate = 0.0
             else:
                 fm.step(ex0 * k_deg if ex0 > 0.0 else 0.0, ex1 * k_deg if ex1 > 0.0 else 0.0, h)
-
-    def _chop(self, volts: float, seg: float) -> float:
-        """The voltage the current limit leaves (hil.plant.thermal.limited_voltage); seg counts as limited time."""
-        v = limited_voltage(volts, self._ke * self._w, self.motor.resistance, self._ilim, self._vs)
-        if v != volts:
-            self.limited_time += seg
-        return v
-
-    def drive_truth(self) -> tuple[float, float, bool] | None:
-        """(winding temperature, Ra, chopping in the last frame), or None for the papers' motor."""
-        if self._papers_motor:
-            return None
-        return self.winding.temperature, self.motor.resistance, self._chopped
 
     def report(self) -> dict[str, object]:
         """What the model says about the run beyond its state: heating, the current limit, G(s)'s range."""

@@ -35,7 +35,7 @@ from hil.params import Params, flat_ratio, param
 from hil.plant.base import Plant, PlantInput, PlantState, lazy_state
 from hil.plant.motor import DcMotor, Zoh
 from hil.plant.screw_nut import ScrewNut, Stage
-from hil.plant.thermal import Winding, drive_report, limited_voltage, papers_motor
+from hil.plant.thermal import MotorDrive, drive_report, papers_motor
 
 
 @dataclass(frozen=True)
@@ -123,7 +123,7 @@ def _extra(screw: ScrewNut, th: float, energy: float, stuck: bool) -> dict[str, 
             "electrical_energy": energy, "standstill": 1.0 if stuck else 0.0}
 
 
-class IepbPlant(Plant):
+class IepbPlant(MotorDrive, Plant):
     """The IEPB actuator: PWM duty in, motor angle / current / clamp force / stage out."""
 
     name = "iepb"
@@ -145,11 +145,7 @@ class IepbPlant(Plant):
                               friction=p.screw_friction, nut_viscous=p.nut_viscous, nut_mass=p.nut_mass,
                               gap_angle=p.gap_angle, stiffness=p.brake_stiffness, damping=p.brake_damping)
         # the winding keeps its temperature through a change of parameters (a fault mid-run)
-        old = getattr(self, "winding", None)
-        self.winding = Winding(p.resistance, p.thermal_resistance, p.thermal_time_constant, p.ambient_temperature,
-                               p.winding_temperature if old is None else old.temperature)
-        if old is not None:
-            self.winding.peak = old.peak
+        self.winding = self._carried_winding(p)
         self.motor = DcMotor(resistance=self.winding.resistance, inductance=p.inductance,
                              emf_constant=p.emf_constant,
                              torque_constant=p.torque_constant,
@@ -189,16 +185,7 @@ class IepbPlant(Plant):
         self._stage = int(Stage.REST)
         self._voltage = 0.0
         self._energy = 0.0
-        #: time the H-bridge's current limit chopped the duty [s]
-        self.limited_time = 0.0
-        self._chopped = False
-        p = self.params
-        w = self.winding
-        if w.temperature != p.winding_temperature or w.peak != p.winding_temperature:
-            w.temperature = w.peak = p.winding_temperature
-            w.motor_resistance = w.resistance
-            self.motor = self.motor.with_resistance(w.resistance)
-            self._frame = None
+        self._reset_drive()
         self._state: PlantState | None = None
 
     @property
@@ -219,11 +206,7 @@ class IepbPlant(Plant):
     def _advance(self, u: PlantInput, dt: float) -> None:
         i0, chopped = self._i, self.limited_time
         self._mechanics(u, dt)
-        self._chopped = self.limited_time > chopped
-        w = self.winding
-        if not (w.r_th == 0.0 and w.temperature == w.ambient) and w.advance(i0, self._i, dt):
-            self.motor = self.motor.with_resistance(w.motor_resistance)
-            self._frame = None
+        self._after_frame(i0, chopped, dt)
 
     def _mechanics(self, u: PlantInput, dt: float) -> None:
         """One frame of the electro-mechanics, the winding's resistance held."""
@@ -330,19 +313,6 @@ class IepbPlant(Plant):
             self._voltage = self._ke * self._w
         self._stage = int(self.screw.stage(self._th, self._dir, self._stuck, self._stage))
         self._state = None
-
-    def _chop(self, volts: float, seg: float) -> float:
-        """The voltage the current limit leaves (hil.plant.thermal.limited_voltage); seg counts as limited time."""
-        v = limited_voltage(volts, self._ke * self._w, self.motor.resistance, self._ilim, self.params.supply_voltage)
-        if v != volts:
-            self.limited_time += seg
-        return v
-
-    def drive_truth(self) -> tuple[float, float, bool] | None:
-        """(winding temperature, Ra, chopping in the last frame), or None for the papers' motor."""
-        if self._papers_motor:
-            return None
-        return self.winding.temperature, self.motor.resistance, self._chopped
 
     def report(self) -> dict[str, object]:
         """What the model says about the run beyond its state: the winding's heating, the current limit."""

@@ -15,6 +15,7 @@ relaxes to it with tau.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 #: temperature coefficient of copper's resistance near 20-25 C [1/K]
 ALPHA_CU = 0.00393
@@ -82,6 +83,59 @@ def limited_voltage(volts: float, emf: float, resistance: float, current_limit: 
     band = resistance * current_limit
     v = min(max(volts, emf - band), emf + band)
     return min(max(v, -supply), supply)
+
+
+class MotorDrive:
+    """What both plants do with their motor's winding and H-bridge, written once (a mixin of IepbPlant and
+    FixewbPlant). The plant has `params` (winding_temperature, thermal_*, ambient_temperature, resistance,
+    supply_voltage, current_limit), `motor` (a DcMotor), `_frame` (its cached frame constants, None: rebuild),
+    `_ke`, `_w`, `_i`, `_ilim`, `_papers_motor`."""
+
+    winding: Winding
+    limited_time: float  # s the H-bridge's current limit chopped the duty
+    _chopped: bool  # it chopped in the last frame
+
+    def _carried_winding(self, p: Any) -> Winding:
+        """The winding for parameters p, keeping the temperature it has through a change of them (a fault)."""
+        old = getattr(self, "winding", None)
+        w = Winding(p.resistance, p.thermal_resistance, p.thermal_time_constant, p.ambient_temperature,
+                    p.winding_temperature if old is None else old.temperature)
+        if old is not None:
+            w.peak = old.peak
+        return w
+
+    def _reset_drive(self) -> None:
+        """A new run: no chopping yet, the winding at the profile's starting temperature."""
+        self.limited_time = 0.0
+        self._chopped = False
+        p, w = self.params, self.winding  # type: ignore[attr-defined]
+        if w.temperature != p.winding_temperature or w.peak != p.winding_temperature:
+            w.temperature = w.peak = p.winding_temperature
+            w.motor_resistance = w.resistance
+            self.motor = self.motor.with_resistance(w.resistance)  # type: ignore[attr-defined]
+            self._frame = None
+
+    def _after_frame(self, i0: float, limited_before: float, dt: float) -> None:
+        """After a frame's mechanics: whether it chopped, and the winding heated by the frame's current."""
+        self._chopped = self.limited_time > limited_before
+        w = self.winding
+        if not (w.r_th == 0.0 and w.temperature == w.ambient) and w.advance(i0, self._i, dt):  # type: ignore
+            self.motor = self.motor.with_resistance(w.motor_resistance)  # type: ignore[attr-defined]
+            self._frame = None
+
+    def _chop(self, volts: float, seg: float) -> float:
+        """The voltage the current limit leaves (limited_voltage); seg counts as limited time."""
+        v = limited_voltage(volts, self._ke * self._w, self.motor.resistance, self._ilim,  # type: ignore
+                            self.params.supply_voltage)  # type: ignore[attr-defined]
+        if v != volts:
+            self.limited_time += seg
+        return v
+
+    def drive_truth(self) -> tuple[float, float, bool] | None:
+        """(winding temperature, Ra, chopping in the last frame), or None for the papers' motor."""
+        if self._papers_motor:  # type: ignore[attr-defined]
+            return None
+        return self.winding.temperature, self.motor.resistance, self._chopped  # type: ignore[attr-defined]
 
 
 def drive_report(winding: Winding, current_limit: float, limited_time: float) -> dict[str, float]:
