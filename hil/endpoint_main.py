@@ -31,7 +31,7 @@ from hil.can.codec import FrameCodec, load_station_dbc
 from hil.errors import EXIT_BENCH, HilError
 from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report
 from hil.profile import Profile, load_profile
-from hil.sections import DiagSection
+from hil.sections import uds_ids as diag_uds_ids
 
 
 class Loop(Protocol):
@@ -40,8 +40,7 @@ class Loop(Protocol):
 
 def uds_ids(profile: Profile) -> dict[str, Any]:
     """The virtual ECU's UDS IDs from the profile's [diag] (its defaults without one): make_loop's keywords."""
-    diag = profile.diag or DiagSection()
-    return {"uds_request_id": diag.request_id, "uds_response_id": diag.response_id}
+    return diag_uds_ids(profile.diag)
 
 
 def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[..., Loop], *, section: str,

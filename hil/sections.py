@@ -289,6 +289,12 @@ class DiagSection:
                                "empty and is not asked)", readers=("bench",))
 
 
+def uds_ids(diag: DiagSection | None) -> dict[str, int]:
+    """The virtual ECU's UDS IDs as EcuProcess takes them: the profile's [diag], its defaults without one."""
+    d = diag or DiagSection()
+    return {"uds_request_id": d.request_id, "uds_response_id": d.response_id}
+
+
 @dataclass(frozen=True)
 class RequestStep:
     """[[requests]]: a brake request the bench sends from time `at` on (until the next one)."""

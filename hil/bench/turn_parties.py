@@ -27,7 +27,7 @@ from hil.can.bus import BusSpec
 from hil.can.codec import FrameCodec
 from hil.can.turn_bus import TurnBus, TurnNode
 from hil.profile import Profile
-from hil.sections import DiagSection
+from hil.sections import uds_ids
 
 #: role -> (the loop class the role's program runs, by "module:Class"; the profile section it takes)
 LOOPS = {"ecu": ("ecu_sim.ecu:EcuProcess", "ecu"), "plant": ("hil.plant.process:PlantProcess", "plant")}
@@ -38,13 +38,6 @@ TURN_BUS_SPEC = BusSpec("virtual", "hil-turn-bus")
 def loop_class(role: str) -> type:
     module, _, name = LOOPS[role][0].partition(":")
     return getattr(importlib.import_module(module), name)
-
-
-def _uds_ids(profile: Profile) -> dict[str, Any]:
-    """The virtual ECU's UDS IDs from the profile's [diag] (its defaults without one), as its program reads them
-    (hil.endpoint_main.uds_ids)."""
-    diag = profile.diag or DiagSection()
-    return {"uds_request_id": diag.request_id, "uds_response_id": diag.response_id}
 
 
 class TurnEndpoint(Endpoint):
@@ -65,7 +58,7 @@ class TurnEndpoint(Endpoint):
         """Build the loop on its node and run it to its first wait for a frame (tick 0)."""
         p = self._profile
         section = getattr(p, LOOPS[self.role][1])
-        extra = _uds_ids(p) if self.role == "ecu" else {}
+        extra = uds_ids(p.diag) if self.role == "ecu" else {}
         self.node = self._hub.node(self.role, fd=p.station.fd)
         loop = loop_class(self.role)(section, p.run, self.node, self._codec, lockstep=True, **extra)
         self.node.on_frame = loop.lockstep_frame
