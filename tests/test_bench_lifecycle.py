@@ -67,3 +67,49 @@ def test_ctrl_c_ends_the_run_cleanly_as_aborted(tmp_path, monkeypatch):
     assert res.reports == {"ecu": {"stopped": 1}, "plant": {"stopped": 1}}
     assert not b._logger.is_alive() and b._bus._is_shutdown
     assert verdict_of(res.log_path)["outcome"] == "ABORTED"
+
+
+def test_a_ctrl_c_the_moment_the_log_is_open_still_finishes_it_as_aborted(tmp_path, monkeypatch):
+    """SIGINT to this process right after the MCAP file is written, before the bench has its finisher:
+    it waits until the log has one (RunInterrupts.deferred), then ends the run as ABORTED."""
+    import os
+    import signal
+
+    b = bench(tmp_path, monkeypatch)
+    real = runner.RunLogWriter
+
+    class InterruptedAtOpen(real):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            os.kill(os.getpid(), signal.SIGINT)  # (a real signal: delivered once the bench lets it in)
+
+    monkeypatch.setattr(runner, "RunLogWriter", InterruptedAtOpen)
+    res = b.run()
+    assert (res.outcome, res.exit_code) == ("ABORTED", EXIT_INTERRUPTED)
+    assert verdict_of(tmp_path / "run.mcap")["outcome"] == "ABORTED"
+    assert b._bus._is_shutdown
+
+
+def test_a_ctrl_c_that_c_code_swallowed_is_raised_at_the_runs_next_check(tmp_path, monkeypatch):
+    """CPython loses a KeyboardInterrupt raised inside some C calls (abc.__subclasscheck__ under a Cython
+    module's init): here one is raised and swallowed as they do; the run still stops, ABORTED."""
+    import os
+    import signal
+
+    b = bench(tmp_path, monkeypatch)
+    real_start = b._start_logger
+
+    def start_and_swallow(running):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):  # the handler runs at one of these bytecodes
+                pass
+        except KeyboardInterrupt:
+            pass  # as C code that clears the error
+        return real_start(running)
+
+    monkeypatch.setattr(b, "_start_logger", start_and_swallow)
+    res = b.run()
+    assert (res.outcome, res.exit_code, res.error) == ("ABORTED", EXIT_INTERRUPTED, "interrupted (Ctrl-C)")
+    assert res.reports == {"ecu": {"stopped": 1}, "plant": {"stopped": 1}}
+    assert verdict_of(tmp_path / "run.mcap")["outcome"] == "ABORTED"

@@ -66,6 +66,7 @@ from hil.diag.client import DtcReadout
 from hil.can.embedded_process import start_embedded_bus_process
 from hil.errors import EXIT_BENCH, BusError, HilError, HilTimeout, InputError
 from hil.faults import FaultSpec, Flood, frame_gate, realtime_only
+from hil.interrupts import RunInterrupts
 from hil.lockstep import BenchTurns, RequestTick, lockstep_sync, request_ticks, sync_frame, sync_id
 from hil.lockstep import ticks as lockstep_ticks
 from hil.log.writer import RunLogWriter
@@ -238,6 +239,7 @@ class BenchRun:
         self.embedded = None  # the embedded bus's process, where the bench started one
         self._bus: can.BusABC | None = None
         self.writer: RunLogWriter | None = None
+        self.interrupts = RunInterrupts()  # (entered for the run: hil.interrupts)
         self._logger: BusLogger | None = None
         self._plant_cuts: list[tuple[float, float]] = []  # (run time, s without a command) of the plant's cuts
         self.sent_requests: list[tuple[float, str, float, str]] = []  # (t, mode, target, type) per new request
@@ -427,25 +429,36 @@ class BenchRun:
         result = RunResult(outcome=ERROR, exit_code=EXIT_BENCH, log_path=log_path,
                            mode="lockstep" if o.lockstep else "realtime")
         with contextlib.ExitStack() as stack:
-            spec = self._open_bus(stack)
-            self._open_log(stack, log_path, spec, result)
-            # the logger, the children and the floods: stopped (below, or by `stack` on any error) before judging
-            running = stack.enter_context(contextlib.ExitStack())
+            self.interrupts = stack.enter_context(RunInterrupts())
             try:
-                logger = self._start_logger(running)
-                for ep in (self.plant, self.ecu):  # stopped the other way round: the ECU first
-                    running.callback(self._stop_endpoint, ep, result.reports)
-                try:
-                    with _start_up_frozen():
-                        error, aborted = self._run_on_bus(self._bus, spec, logger, running), False
-                except KeyboardInterrupt:
-                    error, aborted = "interrupted (Ctrl-C)", True
-                running.close()
-                self._judge(result, logger, error, aborted)
-            except HilError as exc:
-                result.outcome, result.exit_code, result.error = ERROR, exc.exit_code, str(exc)
-                raise
+                spec = self._open_bus(stack)
+                self._open_log(stack, log_path, spec, result)
+                self._run_logged(stack, spec, result)
+            except KeyboardInterrupt:  # outside the timed part (starting, judging): the log, once open, says so
+                if self.writer is None:
+                    raise
+                self.interrupts.taken()
+                result.decide("interrupted (Ctrl-C)", True)
         return result
+
+    def _run_logged(self, stack: contextlib.ExitStack, spec: BusSpec, result: RunResult) -> None:
+        # the logger, the children and the floods: stopped (below, or by `stack` on any error) before judging
+        running = stack.enter_context(contextlib.ExitStack())
+        try:
+            logger = self._start_logger(running)
+            for ep in (self.plant, self.ecu):  # stopped the other way round: the ECU first
+                running.callback(self._stop_endpoint, ep, result.reports)
+            try:
+                with _start_up_frozen():
+                    error, aborted = self._run_on_bus(self._bus, spec, logger, running), False
+            except KeyboardInterrupt:
+                self.interrupts.taken()
+                error, aborted = "interrupted (Ctrl-C)", True
+            running.close()
+            self._judge(result, logger, error, aborted)
+        except HilError as exc:
+            result.outcome, result.exit_code, result.error = ERROR, exc.exit_code, str(exc)
+            raise
 
     def _open_bus(self, stack: contextlib.ExitStack) -> BusSpec:
         """The bus given, else vcan0, else an embedded bus in a process of its own; opened (closed by stack)."""
@@ -480,12 +493,13 @@ class BenchRun:
                                                                ("internals", "/ecu/internals"),
                                                                ("thermal", "/plant/thermal")) if self.codec.get(r)}
         kw = dict(metadata=metadata, attachments=attachments, topic_aliases=aliases, profile_name=p.name)
-        if self.hub is not None and hasattr(os, "fork"):  # the turns engine: logged and recorded on another CPU
-            self.writer = WriterProcess(log_path, self.db, sink=recording_sink(self.codec, self._senders(),
-                                                                               self.states), **kw)
-        else:
-            self.writer = RunLogWriter(log_path, self.db, **kw)
-        stack.callback(self._finish_log, result)
+        with self.interrupts.deferred():  # a Ctrl-C now comes once the log that it must finish (ABORTED) has its finisher
+            if self.hub is not None and hasattr(os, "fork"):  # the turns engine: logged and recorded on another CPU
+                self.writer = WriterProcess(log_path, self.db, sink=recording_sink(self.codec, self._senders(),
+                                                                                   self.states), **kw)
+            else:
+                self.writer = RunLogWriter(log_path, self.db, **kw)
+            stack.callback(self._finish_log, result)
 
     def _start_logger(self, running: contextlib.ExitStack) -> BusLogger:
         # record times are relative to this; the run's t0 comes later (lockstep: simulated time from 0)
@@ -516,6 +530,7 @@ class BenchRun:
             if self.placement is not None and ep.pid is not None:
                 place_process(ep.pid, self.placement.chain)
         for ep in (self.plant, self.ecu):
+            self.interrupts.check()
             ep.wait_ready(self.o.ready_timeout)
             if ep.kind == INTERNAL:
                 self._event("process_start", process=ep.role, pid=ep.pid, module=getattr(ep, "module", ""))
@@ -529,6 +544,7 @@ class BenchRun:
         deadline = time.monotonic() + o.first_frames_timeout
         need = {self.plant.alive_role, self.ecu.alive_role}
         while not need <= set(logger.first_seen):
+            self.interrupts.check()
             for ep in (self.plant, self.ecu):
                 why = ep.dead()
                 if why:
@@ -621,6 +637,7 @@ class BenchRun:
 
     def _watch(self, t: float, logger: BusLogger) -> str | None:
         """The bench's faults due at run time t, and why the run must end now (the bus, a child), or None."""
+        self.interrupts.check()
         if logger.error is not None:
             return f"bus failed during the run: {logger.error}"
         if self.p.faults:
@@ -706,6 +723,7 @@ class BenchRun:
         dt = ls.dt
         stall = max(5.0, 5 * self.o.silence_timeout)
         while not ls.done.wait(0.05):
+            self.interrupts.check()
             if logger.error is not None:
                 return f"bus failed during the run: {logger.error}"
             for ep in (self.plant, self.ecu):
@@ -732,6 +750,7 @@ class BenchRun:
         An empty queue before the end is a stall: every party waits for a frame nobody will send."""
         hub, step = self.hub, max(1, LIVE_FRAMES)
         while not ls.done.is_set():
+            self.interrupts.check()
             if hub.pump(step) == 0:
                 return self._stalled(ls, logger, 0.0)
             self.writer.flush()  # what ran so far is in the log, whatever happens next
@@ -751,6 +770,7 @@ class BenchRun:
         worker = threading.Thread(target=target, name="hil-turns-work", daemon=True)
         worker.start()
         while worker.is_alive():
+            self.interrupts.check()
             if not self.hub.pump():
                 worker.join(PUMP_IDLE)
         if failed:

@@ -36,7 +36,8 @@ from hil.cli.main import build_parser, main
 #: what a case imports, imported once here (a module missing is a case's own error later, not the server's)
 PRELOAD = ("hil.bench.runner", "hil.bench.turn_parties", "hil.plant.process", "ecu_sim.ecu",
            "ecu_sim.controllers", "hil.log.writer_process",
-           "numpy.ma")  # (numpy loads it on a run's first percentile: 24 ms of every case's judging)
+           "numpy.ma",  # (numpy loads it on a run's first percentile: 24 ms of every case's judging)
+           "numpy.random")  # (the plant's noise: loaded lazily by numpy, else in every case)
 
 
 def preload() -> None:
