@@ -98,3 +98,33 @@ os._exit(9)
     while Path(f"/proc/{child}").exists() and time.monotonic() < deadline:  # it finishes once the pipe closes
         time.sleep(0.05)
     assert [t for t, _lt, _d in _read_plain(log)].count("/can/frames") == 95
+
+
+def test_the_log_process_never_returns_into_the_bench_code_it_was_forked_from(tmp_path):
+    """The bench dies first: the child finishes the file, finds nobody to tell, and exits; it must not unwind
+    into its copy of the bench's stack (that would run the bench's own code a second time)."""
+    log, marker = tmp_path / "x.mcap", tmp_path / "returned"
+    code = f"""
+import os, can
+from hil.can.codec import load_dbc
+from hil.log.writer_process import WriterProcess
+try:
+    w = WriterProcess({str(log)!r}, load_dbc({str(DBC)!r}), batch=10)
+except BaseException as exc:  # only the forked log process could get here
+    open({str(marker)!r}, "w").write(f"{{os.getpid()}} {{exc!r}}")
+    raise
+w.write_frame(can.Message(timestamp=1.0, arbitration_id=0x7FF, data=b"\\x00"))
+w.flush()
+print(w.pid, flush=True)
+os._exit(9)
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert res.returncode == 9, res.stderr
+    child = int(res.stdout.split()[0])
+    deadline = time.monotonic() + 30
+    while Path(f"/proc/{child}").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not Path(f"/proc/{child}").exists()
+    assert not marker.exists(), marker.read_text()
+    assert [t for t, _lt, _d in _read_plain(log)].count("/can/frames") == 1

@@ -73,10 +73,14 @@ class WriterProcess:
         except BaseException:
             signal.pthread_sigmask(signal.SIG_SETMASK, held)
             raise
-        if pid == 0:  # the child: never returns
-            os.close(ops_w)
-            os.close(status_r)
-            os._exit(_child(ops_r, status_w, path, db, kwargs, sink, held))
+        if pid == 0:  # the child: never returns, whatever it meets (nothing of the bench's stack runs twice)
+            code = 3
+            try:
+                os.close(ops_w)
+                os.close(status_r)
+                code = _child(ops_r, status_w, path, db, kwargs, sink, held)
+            finally:
+                os._exit(code)
         signal.pthread_sigmask(signal.SIG_SETMASK, held)
         os.close(ops_r)
         os.close(status_w)
@@ -187,7 +191,8 @@ def _send_status(fd: int, obj: BaseException | None) -> None:
         data = pickle.dumps(obj)
     except Exception:  # an exception that does not pickle: its text
         data = pickle.dumps(LogError(f"{type(obj).__name__}: {obj}"))
-    os.write(fd, _LEN.pack(len(data)) + data)
+    with contextlib.suppress(BrokenPipeError):  # the bench is gone: the file is finished all the same
+        os.write(fd, _LEN.pack(len(data)) + data)
 
 
 def _child(ops_fd: int, status_fd: int, path: Any, db: Any, kwargs: dict, sink: Callable | None,
