@@ -25,6 +25,8 @@ TITLE = "replay timing: hil replay vs can.player, captured by can.logger in anot
 
 ROOT = Path(__file__).resolve().parent.parent
 PROFILE = ROOT / "bench_profiles" / "iepb_smc_492.toml"
+#: interleaved rounds of the two players (issue 15: hil replay's p99 at or below can.player's in each)
+ROUNDS = 5
 
 
 def _hil(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
@@ -110,33 +112,42 @@ def run(size: str) -> Result:
                                        f"remote:{url}"],
             "can_player": lambda url: [sys.executable, "-m", "can.player", "-i", "remote", "-c", url, str(asc)],
         }
-        # two rounds, in the order hil, player, player, hil, so that both see the same machine; each player's
-        # figures are from its round with the lower p99 (a machine stall in one capture moves p99 3x)
-        order = ["hil_replay", "can_player"] if size == "smoke" else ["hil_replay", "can_player", "can_player",
-                                                                        "hil_replay"]
-        best: dict[str, tuple[np.ndarray, float]] = {}
+        rounds = 1 if size == "smoke" else ROUNDS
+        errs: dict[str, list[np.ndarray]] = {tag: [] for tag in players}
         captured: dict[str, int] = {}
         with start_embedded_bus_process() as bus:
             url = bus.spec.channel
-            for k, tag in enumerate(order):
-                cap = tmp_path / f"{tag}_{k}.log"
-                _capture(url, cap, players[tag](url), timeout=duration * 5 + 60)
-                got = _frames_of_capture(cap)
-                captured[tag] = min(captured.get(tag, len(got)), len(got))  # every round must capture all
-                e = interval_errors(logged, got)
-                p99 = float(np.percentile(e, 99)) if e.size else math.inf
-                if tag not in best or p99 < best[tag][1]:
-                    best[tag] = (e, p99)
+            for k in range(rounds):
+                # interleaved, the order swapped every round (hil, player | player, hil | ...): both see the
+                # same machine; the issue's figure is every round's pair, not an average or a best round
+                order = list(players) if k % 2 == 0 else list(players)[::-1]
+                p99 = {}
+                for tag in order:
+                    cap = tmp_path / f"{tag}_{k}.log"
+                    _capture(url, cap, players[tag](url), timeout=duration * 5 + 60)
+                    got = _frames_of_capture(cap)
+                    captured[tag] = min(captured.get(tag, len(got)), len(got))  # every round must capture all
+                    e = interval_errors(logged, got)
+                    errs[tag].append(e)
+                    p99[tag] = float(np.percentile(e, 99)) if e.size else math.inf
+                    r.add(f"round{k + 1}_{tag}_err_p99", p99[tag], "s")
+                r.add(f"round{k + 1}_p99_hil_over_player", p99["hil_replay"] / p99["can_player"]
+                      if p99["can_player"] > 0 else math.nan, "x")
+        wins = sum(1 for k in range(rounds)
+                   if r.figure(f"round{k + 1}_p99_hil_over_player").value <= 1.0)
         for tag in players:
-            e = best[tag][0]
+            e = np.concatenate(errs[tag]) if errs[tag] else np.asarray([])
             r.add(f"{tag}_captured", captured[tag], "", f"of {len(logged)} frames, fewest of the rounds")
             for q in (50, 99):
-                r.add(f"{tag}_err_p{q}", float(np.percentile(e, q)) if e.size else math.nan, "s")
-            r.add(f"{tag}_err_max", float(e.max()) if e.size else math.nan, "s")
+                r.add(f"{tag}_err_p{q}", float(np.percentile(e, q)) if e.size else math.nan, "s",
+                      f"all {rounds} rounds")
+            r.add(f"{tag}_err_max", float(e.max()) if e.size else math.nan, "s", f"all {rounds} rounds")
         a, b = r.figure("hil_replay_err_p99").value, r.figure("can_player_err_p99").value
-        r.add("p99_hil_over_player", a / b if b > 0 else math.nan, "x", "< 1: hil replay keeps time better")
+        r.add("p99_hil_over_player", a / b if b > 0 else math.nan, "x", "all rounds; < 1: hil replay keeps time better")
+        r.add("rounds_hil_at_or_below_player", wins, "", f"of {rounds} interleaved rounds, hil replay's p99 <= "
+              "can.player's")
         r.target("hil_replay_captured", ">=", len(logged))
-        r.target("p99_hil_over_player", "<=", 1.0, "x")
+        r.target("rounds_hil_at_or_below_player", ">=", rounds)
     r.notes.append("both send on an absolute schedule (start + logged offset); hil replay sleeps to 0.1 ms "
                    "before each deadline and spins the rest, and sends the frames due at one instant in one write; "
                    "can.player (MessageSync) only sleeps, and not at all for less than 0.1 ms, so its sends land "
