@@ -3,5 +3,5 @@
 #: benchmark name -> module, in the order they run (the issue's order)
 BENCHMARKS = {"realtime": "realtime", "plant_speed": "plant_speed", "lockstep": "lockstep",
               "logging": "log_throughput", "replay": "replay_timing", "decode": "decode",
-              "suite_throughput": "suite_throughput"}
+              "suite_throughput": "suite_throughput", "transports": "transports"}
 MODULES = tuple(BENCHMARKS.values())

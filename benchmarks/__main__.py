@@ -1,6 +1,6 @@
 """`python -m benchmarks [NAME ...] [--smoke] [--out FILE]`: run the benchmarks, print a table, write results.json.
 
-NAME is a benchmark's name (realtime, plant_speed, lockstep, logging, replay, decode) or
+NAME is a benchmark's name (realtime, plant_speed, lockstep, logging, replay, decode, transports) or
 its module; none: all of them. --smoke runs each on a tiny size (what the smoke test
 does); the figures are only meaningful at the full size. results.json holds the machine,
 the versions, the date and, per benchmark, its figures, its targets and whether each is met.
