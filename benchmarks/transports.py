@@ -115,6 +115,39 @@ def listening(port: int, proto: str, proc_net: str = _PROC_NET) -> list[str]:
     return sorted(set(out))
 
 
+def socket_drops(inode: int, proc_net: str = _PROC_NET) -> int:
+    """Datagrams the kernel dropped for the UDP socket with this inode (its receive buffer was full); -1: none."""
+    for table in ("udp", "udp6"):
+        try:
+            lines = Path(proc_net, table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            if len(fields) >= 13 and int(fields[9]) == inode:
+                return int(fields[-1])
+    return -1
+
+
+def _bus_drops(bus) -> int:
+    try:
+        fd = bus.fileno()
+    except (NotImplementedError, OSError):  # the embedded bus's client offers no fileno(): a TCP stream anyway
+        return -1
+    return socket_drops(os.fstat(fd).st_ino) if fd >= 0 else -1
+
+
+def udp_receive_buffer_errors(snmp: str = f"{_PROC_NET}/snmp") -> int:
+    """The kernel's count of UDP datagrams dropped because a socket's receive buffer was full (host-wide)."""
+    try:
+        rows = [line.split() for line in Path(snmp).read_text().splitlines() if line.startswith("Udp:")]
+    except OSError:
+        return -1
+    if len(rows) < 2 or "RcvbufErrors" not in rows[0]:
+        return -1
+    return int(rows[1][rows[0].index("RcvbufErrors")])
+
+
 def _proc_address(host_hex: str, family: int) -> str:
     """An address as /proc/net prints it (32-bit words in host byte order) as text."""
     raw = bytes.fromhex(host_hex)
@@ -228,6 +261,7 @@ def worker_main(argv: Sequence[str]) -> int:
     spec = BusSpec(**json.loads(spec_json))
     with open_bus(spec) as bus:
         t0, t_end = _wait_go()
+        cpu0 = time.process_time()
         if role == "sender":
             res = _sender(bus, t0, t_end)
         elif role == "echo":
@@ -238,6 +272,8 @@ def worker_main(argv: Sequence[str]) -> int:
             res = _loader(bus, t0, t_end, float(argv[3]))
         else:
             raise SystemExit(f"unknown role {role!r}")
+        res["cpu_s"] = time.process_time() - cpu0  # from GO on: start-up not counted
+        res["drops"] = _bus_drops(bus)
         time.sleep(0.1)  # (the last frames leave before the bus closes)
     Path(out).write_text(json.dumps(res))
     return 0
@@ -298,6 +334,10 @@ class Transport:
     def bound(self) -> list[str]:
         raise NotImplementedError
 
+    def server_cpu(self) -> float:
+        """CPU seconds of the transport's own process so far (0: it has none)."""
+        return 0.0
+
 
 class RemoteTransport(Transport):
     name = "remote"
@@ -316,6 +356,11 @@ class RemoteTransport(Transport):
 
     def bound(self) -> list[str]:
         return listening(self.port, "tcp")
+
+    def server_cpu(self) -> float:
+        from benchmarks.realtime import _cpu_s  # here, not at the top: the workers need not import numpy
+
+        return _cpu_s(self.server.pid)
 
 
 def free_udp_port() -> int:
@@ -362,8 +407,13 @@ def full_load(t: Transport, seconds: float, tmp: Path) -> dict[str, float]:
     rate, bits = full_bus_rate()
     parties = [("sender", None), ("echo", None), ("receiver", str(LOAD_ID)), ("receiver", str(LOAD_ID)),
                ("loader", repr(rate))]
-    snd, _, r1, r2, load = run_parties(t.spec, parties, seconds, tmp)
-    out = _prefixed("load_rtt", stats(snd["rtt"]))
+    drops0, cpu0 = udp_receive_buffer_errors(), t.server_cpu()
+    results = run_parties(t.spec, parties, seconds, tmp)
+    snd, _, r1, r2, load = results
+    out = {"load_udp_rcvbuf_errors": udp_receive_buffer_errors() - drops0,
+           "load_echo_socket_drops": results[1]["drops"], "load_sender_socket_drops": snd["drops"],
+           "load_cpu": 100.0 * (sum(p["cpu_s"] for p in results) + t.server_cpu() - cpu0) / seconds}
+    out.update(_prefixed("load_rtt", stats(snd["rtt"])))
     out["load_rtt_missing"] = snd["sent"] - len(snd["rtt"])
     out["load_sent"] = load["sent"]
     out["load_bus"] = 100.0 * load["sent"] / load["elapsed"] * bits / BITRATE
@@ -374,6 +424,7 @@ def full_load(t: Transport, seconds: float, tmp: Path) -> dict[str, float]:
         pf = sequence_faults(r["pings"], snd["sent"])
         out[f"load_r{i}_pings_lost"] = pf["lost"]
         out[f"load_r{i}_pings_reordered"] = pf["reordered"]
+        out[f"load_r{i}_socket_drops"] = r["drops"]
         out.update(_prefixed(f"load_r{i}_own_jitter", stats(jitter(r["own"], PERIOD))))
     return out
 
@@ -455,9 +506,15 @@ def _add_transport(r: Result, name: str, f: dict[str, float]) -> None:
     r.add(f"{name}_pings_lost", f["pings_lost"], "", "at the receiver, no load")
     r.add(f"{name}_load_bus", f["load_bus"], "%", f"{f['load_sent']:.0f} load frames sent")
     for i in (1, 2):
-        for k in ("lost", "duplicated", "reordered", "pings_lost"):
+        for k in ("lost", "duplicated", "reordered", "pings_lost", "socket_drops"):
             r.add(f"{name}_load_r{i}_{k}", f[f"load_r{i}_{k}"], "frames")
     r.add(f"{name}_load_rtt_missing", f["load_rtt_missing"], "", "pings without an echo under load")
+    r.add(f"{name}_load_cpu", f["load_cpu"], "% of a core", "all parties (and the server) under the full bus")
+    r.add(f"{name}_load_udp_rcvbuf_errors", f["load_udp_rcvbuf_errors"], "datagrams",
+          "the kernel's UDP RcvbufErrors during the full bus, host-wide (the loader's socket, never read, among them)")
+    for who in ("echo", "sender"):
+        r.add(f"{name}_load_{who}_socket_drops", f[f"load_{who}_socket_drops"], "datagrams",
+              "dropped by the kernel, its receive buffer full (-1: not a UDP socket)")
 
 
 def run(size: str) -> Result:
