@@ -115,6 +115,23 @@ def listening(port: int, proto: str, proc_net: str = _PROC_NET) -> list[str]:
     return sorted(set(out))
 
 
+def igmp_devices(group: str, igmp: str = f"{_PROC_NET}/igmp") -> list[str]:
+    """The network devices on which this host has joined an IPv4 multicast group (from /proc/net/igmp)."""
+    want = socket.inet_aton(group)[::-1].hex().upper() if sys.byteorder == "little" else socket.inet_aton(group).hex()
+    devices, device = [], ""
+    try:
+        lines = Path(igmp).read_text().splitlines()[1:]
+    except OSError:
+        return []
+    for line in lines:
+        fields = line.split()
+        if not line[:1].isspace() and len(fields) >= 2:  # "Idx Device : Count Querier"
+            device = fields[1]
+        elif fields and fields[0].upper() == want:
+            devices.append(device)
+    return sorted(set(devices))
+
+
 def socket_drops(inode: int, proc_net: str = _PROC_NET) -> int:
     """Datagrams the kernel dropped for the UDP socket with this inode (its receive buffer was full); -1: none."""
     for table in ("udp", "udp6"):
@@ -384,6 +401,7 @@ class UdpTransport(Transport):
         from hil.can.bus import open_bus
 
         with open_bus(self.spec):  # (no process of its own: a bus open now is what listens)
+            self.joined_on = igmp_devices(UDP_GROUP)
             return listening(self.port, "udp")
 
 
@@ -532,7 +550,12 @@ def run(size: str) -> Result:
                 figures[t.name] = f
                 _add_transport(r, t.name, f)
                 r.add(f"{t.name}_binds_loopback_only", float(loopback_only(bound)), "", ", ".join(bound))
-                r.notes.append(f"{t.name}: listens on {', '.join(bound) or 'nothing'}; "
+                joined = getattr(t, "joined_on", None)
+                if joined is not None:
+                    r.add(f"{t.name}_joins_off_loopback", float(any(d != "lo" for d in joined)), "",
+                          f"joins {UDP_GROUP} on {', '.join(joined) or 'nothing'}")
+                r.notes.append(f"{t.name}: listens on {', '.join(bound) or 'nothing'}"
+                               + (f", joins {UDP_GROUP} on {', '.join(joined)}" if joined else "") + "; "
                                f"msg.timestamp stamped by {t.stamped_by}")
                 if t.name == "udp":
                     sd = shutdown_udp(t.spec, Path(tmp))
@@ -540,6 +563,8 @@ def run(size: str) -> Result:
                     sd = shutdown_remote()
                 r.add(f"{t.name}_shutdown_seen_s", sd["seconds"], "s", sd["seen"])
                 r.add(f"{t.name}_shutdown_left_listening", len(sd["left"]), "sockets", ", ".join(sd["left"]))
+                if "reaped" in sd:
+                    r.add(f"{t.name}_shutdown_server_reaped", float(sd["reaped"]))
                 r.notes.append(f"{t.name}: when the {'sender' if t.name == 'udp' else 'server'} is killed a "
                                f"receiver sees {sd['seen']}"
                                + (f" after {sd['seconds'] * 1e3:.1f} ms" if math.isfinite(sd["seconds"]) else ""))

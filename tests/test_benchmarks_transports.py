@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from benchmarks.transports import (
+    igmp_devices,
     jitter,
     listening,
     loopback_only,
@@ -104,3 +105,14 @@ def test_udp_receive_buffer_errors_from_snmp(tmp_path):
     assert udp_receive_buffer_errors(str(snmp)) == 135209
     snmp.write_text("Ip: Forwarding\nIp: 2\n")
     assert udp_receive_buffer_errors(str(snmp)) == -1
+
+
+def test_igmp_devices_names_the_devices_that_joined_the_group(tmp_path):
+    igmp = tmp_path / "igmp"
+    igmp.write_text("Idx\tDevice    : Count Querier\tGroup    Users Timer\tReporter\n"
+                    "1\tlo        :     1      V3\n\t\t\t\t010000E0     1 0:00000000\t\t0\n"
+                    "4\teth0      :     2      V3\n\t\t\t\t02A34AEF     2 0:00000000\t\t0\n"
+                    "\t\t\t\t010000E0     1 0:00000000\t\t0\n")
+    assert igmp_devices("239.74.163.2", str(igmp)) == ["eth0"]
+    assert igmp_devices("224.0.0.1", str(igmp)) == ["eth0", "lo"]
+    assert igmp_devices("239.1.1.1", str(igmp)) == []
