@@ -1,7 +1,8 @@
 """The embedded bus's transport, measured: python-can-remote through our server against udp_multicast.
 
-Every figure is between separate processes on this host, each transport in turn, with the
-bench's own client (`hil.can.bus.open_bus`):
+Every figure is between separate processes on this host, the transports interleaved round by
+round (full size: 3 rounds; counts summed over the rounds, maxima the largest, other figures
+the median round's), with the bench's own client (`hil.can.bus.open_bus`):
 
 - `remote`: the embedded bus, `python -m hil.can.embedded` (a python-can-remote server on
   127.0.0.1), every client a `BufferedRemoteBus`;
@@ -49,7 +50,8 @@ TITLE = "embedded bus transport: python-can-remote server vs udp_multicast, betw
 
 ROOT = Path(__file__).resolve().parent.parent
 PERIOD = 1e-3
-SIZES = {"full": {"exchange_s": 10.0, "load_s": 10.0}, "smoke": {"exchange_s": 0.5, "load_s": 0.5}}
+SIZES = {"full": {"rounds": 3, "exchange_s": 10.0, "load_s": 10.0},
+         "smoke": {"rounds": 1, "exchange_s": 0.5, "load_s": 0.5}}
 PING_ID, PONG_ID = 0x100, 0x101
 UDP_GROUP = "239.74.163.2"
 SPIN_S = 2e-4  # the sender sleeps to this long before each deadline, then spins
@@ -95,6 +97,26 @@ def sequence_faults(seqs: Sequence[int], sent: int) -> dict[str, int]:
         highest = max(highest, s)
     lost = sum(1 for s in range(sent) if s not in seen)
     return {"lost": lost, "duplicated": duplicated, "reordered": reordered}
+
+
+_SUMMED = ("lost", "duplicated", "reordered", "missing", "drops", "errors", "sent")
+
+
+def combine_rounds(rounds: Sequence[dict[str, float]]) -> dict[str, float]:
+    """One transport's rounds as one: counts summed, maxima the largest, the rest the median round's."""
+    out: dict[str, float] = {}
+    for key in rounds[0]:
+        values = sorted(r[key] for r in rounds)
+        if key.endswith(_SUMMED):
+            out[key] = sum(v for v in values if v > 0) if any(v >= 0 for v in values) else -1
+        elif key.endswith("_max"):
+            out[key] = values[-1]
+        else:
+            n = len(values)
+            out[key] = values[n // 2] if n % 2 else (values[n // 2 - 1] + values[n // 2]) / 2
+    out["rounds_with_loss"] = sum(1 for r in rounds if r["load_r1_lost"] > 0 or r["load_r2_lost"] > 0)
+    out["rounds"] = len(rounds)
+    return out
 
 
 def listening(port: int, proto: str, proc_net: str = _PROC_NET) -> list[str]:
@@ -520,6 +542,8 @@ def _add_transport(r: Result, name: str, f: dict[str, float]) -> None:
               "stamp_jitter_p50", "stamp_jitter_p99", "stamp_jitter_max", "late_p99",
               "load_rtt_p50", "load_rtt_p99", "load_rtt_max", "load_r1_own_jitter_p99", "load_r1_own_jitter_max"):
         r.add(f"{name}_{k}", f[k], "s")
+    rounds = f"in {f['rounds']:.0f} round{'s' if f['rounds'] != 1 else ''}"
+    r.add(f"{name}_rounds_with_loss", f["rounds_with_loss"], "", rounds + " (counts below: summed over them)")
     r.add(f"{name}_rtt_missing", f["rtt_missing"], "", f"of {f['sent']:.0f} pings")
     r.add(f"{name}_pings_lost", f["pings_lost"], "", "at the receiver, no load")
     r.add(f"{name}_load_bus", f["load_bus"], "%", f"{f['load_sent']:.0f} load frames sent")
@@ -535,42 +559,56 @@ def _add_transport(r: Result, name: str, f: dict[str, float]) -> None:
               "dropped by the kernel, its receive buffer full (-1: not a UDP socket)")
 
 
+def _one_round(t: Transport, cfg: dict, tmp: Path) -> dict[str, float]:
+    with t:
+        f = exchange(t, cfg["exchange_s"], tmp)
+        f.update(full_load(t, cfg["load_s"], tmp))
+    return f
+
+
+def _add_setup(r: Result, t: Transport, tmp: Path) -> None:
+    """What the transport listens on, and what a receiver sees when it dies (once per transport)."""
+    with t:
+        bound = t.bound()
+        sd = shutdown_udp(t.spec, tmp) if t.name == "udp" else shutdown_remote()
+    r.add(f"{t.name}_binds_loopback_only", float(loopback_only(bound)), "", ", ".join(bound))
+    joined = getattr(t, "joined_on", None)
+    if joined is not None:
+        r.add(f"{t.name}_joins_off_loopback", float(any(d != "lo" for d in joined)), "",
+              f"joins {UDP_GROUP} on {', '.join(joined) or 'nothing'}")
+    r.notes.append(f"{t.name}: listens on {', '.join(bound) or 'nothing'}"
+                   + (f", joins {UDP_GROUP} on {', '.join(joined)}" if joined else "") + "; "
+                   f"msg.timestamp stamped by {t.stamped_by}")
+    r.add(f"{t.name}_shutdown_seen_s", sd["seconds"], "s", sd["seen"])
+    r.add(f"{t.name}_shutdown_left_listening", len(sd["left"]), "sockets", ", ".join(sd["left"]))
+    if "reaped" in sd:
+        r.add(f"{t.name}_shutdown_server_reaped", float(sd["reaped"]))
+    r.notes.append(f"{t.name}: when the {'sender' if t.name == 'udp' else 'server'} is killed a receiver sees "
+                   f"{sd['seen']}" + (f" after {sd['seconds'] * 1e3:.1f} ms" if math.isfinite(sd["seconds"]) else ""))
+
+
 def run(size: str) -> Result:
     if size not in SIZES:
         raise ValueError(f"size must be one of {sorted(SIZES)}, got {size!r}")
     cfg = SIZES[size]
     r = Result(NAME, TITLE, size)
-    figures: dict[str, dict] = {}
+    transports = (RemoteTransport(), UdpTransport())
+    rounds: dict[str, list[dict]] = {t.name: [] for t in transports}
     with tempfile.TemporaryDirectory(prefix="bench-transports-") as tmp:
-        for t in (RemoteTransport(), UdpTransport()):
-            with t:
-                bound = t.bound()
-                f = exchange(t, cfg["exchange_s"], Path(tmp))
-                f.update(full_load(t, cfg["load_s"], Path(tmp)))
-                figures[t.name] = f
-                _add_transport(r, t.name, f)
-                r.add(f"{t.name}_binds_loopback_only", float(loopback_only(bound)), "", ", ".join(bound))
-                joined = getattr(t, "joined_on", None)
-                if joined is not None:
-                    r.add(f"{t.name}_joins_off_loopback", float(any(d != "lo" for d in joined)), "",
-                          f"joins {UDP_GROUP} on {', '.join(joined) or 'nothing'}")
-                r.notes.append(f"{t.name}: listens on {', '.join(bound) or 'nothing'}"
-                               + (f", joins {UDP_GROUP} on {', '.join(joined)}" if joined else "") + "; "
-                               f"msg.timestamp stamped by {t.stamped_by}")
-                if t.name == "udp":
-                    sd = shutdown_udp(t.spec, Path(tmp))
-                else:
-                    sd = shutdown_remote()
-                r.add(f"{t.name}_shutdown_seen_s", sd["seconds"], "s", sd["seen"])
-                r.add(f"{t.name}_shutdown_left_listening", len(sd["left"]), "sockets", ", ".join(sd["left"]))
-                if "reaped" in sd:
-                    r.add(f"{t.name}_shutdown_server_reaped", float(sd["reaped"]))
-                r.notes.append(f"{t.name}: when the {'sender' if t.name == 'udp' else 'server'} is killed a "
-                               f"receiver sees {sd['seen']}"
-                               + (f" after {sd['seconds'] * 1e3:.1f} ms" if math.isfinite(sd["seconds"]) else ""))
+        for i in range(cfg["rounds"]):  # interleaved A B, B A, ...: each sees the same machine
+            for t in (transports if i % 2 == 0 else transports[::-1]):
+                rounds[t.name].append(_one_round(t, cfg, Path(tmp)))
+        figures = {name: combine_rounds(rs) for name, rs in rounds.items()}
+        for t in transports:
+            _add_transport(r, t.name, figures[t.name])
+            _add_setup(r, t, Path(tmp))
     for k in ("rtt_p50", "rtt_p99", "own_jitter_p99", "load_rtt_p99"):
         r.add(f"udp_over_remote_{k}", figures["udp"][k] / figures["remote"][k], "x")
-    for name in figures:
+    for name, rs in rounds.items():
+        r.notes.append(f"{name}, per round: load frames lost " + ", ".join(
+            f"{x['load_r1_lost']:.0f}/{x['load_r2_lost']:.0f}" for x in rs) + "; round trip p99 under load "
+            + ", ".join(f"{x['load_rtt_p99'] * 1e3:.2f}" for x in rs) + " ms; quiet p99 "
+            + ", ".join(f"{x['rtt_p99'] * 1e3:.2f}" for x in rs) + " ms")
         for i in (1, 2):
             r.target(f"{name}_load_r{i}_lost", "==", 0, "frames")
             r.target(f"{name}_load_r{i}_reordered", "==", 0, "frames")

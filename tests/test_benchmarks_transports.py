@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from benchmarks.transports import (
+    combine_rounds,
     igmp_devices,
     jitter,
     listening,
@@ -116,3 +117,20 @@ def test_igmp_devices_names_the_devices_that_joined_the_group(tmp_path):
     assert igmp_devices("239.74.163.2", str(igmp)) == ["eth0"]
     assert igmp_devices("224.0.0.1", str(igmp)) == ["eth0", "lo"]
     assert igmp_devices("239.1.1.1", str(igmp)) == []
+
+
+def _round(lost1, rtt_p99, rtt_max, drops=-1):
+    return {"load_r1_lost": lost1, "load_r2_lost": 0, "rtt_p99": rtt_p99, "rtt_max": rtt_max, "sent": 10,
+            "load_r1_socket_drops": drops}
+
+
+def test_rounds_combine_counts_summed_maxima_largest_the_rest_median():
+    c = combine_rounds([_round(0, 3.0, 5.0), _round(7, 1.0, 9.0), _round(2, 2.0, 4.0)])
+    assert c["load_r1_lost"] == 9 and c["sent"] == 30
+    assert c["rtt_max"] == 9.0 and c["rtt_p99"] == 2.0
+    assert c["rounds_with_loss"] == 2 and c["rounds"] == 3
+
+
+def test_a_count_not_measured_in_any_round_stays_not_measured():
+    assert combine_rounds([_round(0, 1.0, 1.0), _round(0, 1.0, 1.0)])["load_r1_socket_drops"] == -1
+    assert combine_rounds([_round(0, 1.0, 1.0, drops=4), _round(0, 1.0, 1.0, drops=0)])["load_r1_socket_drops"] == 4
