@@ -43,6 +43,8 @@ import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from can.interfaces.udp_multicast.utils import is_msgpack_installed
+
 from benchmarks.core import Result
 
 NAME = "transports"
@@ -592,7 +594,10 @@ def run(size: str) -> Result:
         raise ValueError(f"size must be one of {sorted(SIZES)}, got {size!r}")
     cfg = SIZES[size]
     r = Result(NAME, TITLE, size)
-    transports = (RemoteTransport(), UdpTransport())
+    transports: tuple[Transport, ...] = (RemoteTransport(), UdpTransport())
+    if not is_msgpack_installed(raise_exception=False):  # udp_multicast's dependency, not the bench's
+        transports = transports[:1]
+        r.notes.append("udp_multicast not measured: it needs msgpack (pip install msgpack)")
     rounds: dict[str, list[dict]] = {t.name: [] for t in transports}
     with tempfile.TemporaryDirectory(prefix="bench-transports-") as tmp:
         for i in range(cfg["rounds"]):  # interleaved A B, B A, ...: each sees the same machine
@@ -602,7 +607,7 @@ def run(size: str) -> Result:
         for t in transports:
             _add_transport(r, t.name, figures[t.name])
             _add_setup(r, t, Path(tmp))
-    for k in ("rtt_p50", "rtt_p99", "own_jitter_p99", "load_rtt_p99"):
+    for k in ("rtt_p50", "rtt_p99", "own_jitter_p99", "load_rtt_p99") if "udp" in figures else ():
         r.add(f"udp_over_remote_{k}", figures["udp"][k] / figures["remote"][k], "x")
     for name, rs in rounds.items():
         r.notes.append(f"{name}, per round: load frames lost " + ", ".join(
