@@ -43,6 +43,7 @@ import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+import can
 from can.interfaces.udp_multicast.utils import is_msgpack_installed
 
 from benchmarks.core import Result
@@ -204,9 +205,7 @@ def loopback_only(addresses: Sequence[str]) -> bool:
 
 # ---------------------------------------------------------------- worker processes
 
-def _ping(seq: int):
-    import can
-
+def _ping(seq: int) -> can.Message:
     return can.Message(arbitration_id=PING_ID, is_extended_id=False, data=_SEQ.pack(seq) + bytes(4))
 
 
@@ -251,8 +250,6 @@ def _sender(bus, t0: float, t_end: float) -> dict:
 
 def _echo(bus, t0: float, t_end: float) -> dict:
     answered = 0
-    import can
-
     while time.monotonic() < t_end + 0.3:
         msg = bus.recv(0.05)
         if msg is not None and msg.arbitration_id == PING_ID:
