@@ -22,6 +22,7 @@ from hil.can.batching import batch
 from hil.diag.transport import ServerPort
 from hil.errors import ProfileError
 from hil.lockstep import COMMAND, EcuTurn, EcuTurns, FrameKinds, lockstep_sync, sync_frame, sync_id
+from hil import rt
 from hil.proc import StopFlag
 from hil.sections import EcuSection, RunContext
 
@@ -156,6 +157,7 @@ class EcuProcess:
                 msg = bus.recv(0.0) if n < 64 else None
             if self.core.control(now) is not None:
                 self.send_command(now)
+                rt.in_slack(period - (clock() - now))  # the next sensor frame is a period after this one
             if self.uds.busy:  # consecutive frames paced by the tester's STmin
                 self.uds.poll()
             self.core.tick(now)

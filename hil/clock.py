@@ -4,7 +4,9 @@
 not accumulate; after a stall it catches up at most `max_catch_up` periods (the rest
 are dropped and counted); `wait(poll)` sleeps in `poll(timeout)` (a bus receive, so frames
 are handled while waiting) until `spin` seconds before the deadline and then
-polls with timeout 0 until it passes. Lateness statistics are kept per cycle.
+polls with timeout 0 until it passes (a spin of at most `spin`, 0.2 ms by default: a SCHED_FIFO loop
+sleeps the rest of its period). Before it waits, the loop's slack goes to the garbage collector where a
+real-time loop holds it (hil.rt.in_slack). Lateness statistics are kept per cycle.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+
+from hil import rt
 
 
 class PeriodicClock:
@@ -48,6 +52,7 @@ class PeriodicClock:
         self.k += 1
         self.deadline = self.t0 + self.k * self.period
         clock = self._clock
+        rt.in_slack(self.deadline - clock())
         while True:
             remaining = self.deadline - clock()
             if remaining <= 0:

@@ -29,7 +29,8 @@ except ImportError:  # pragma: no cover - python-can-remote is a dependency, but
 from hil.can.bus import add_bus_arguments, bus_spec_from_args, default_bus_spec, open_bus
 from hil.can.codec import FrameCodec, load_station_dbc
 from hil.errors import EXIT_BENCH, HilError
-from hil.proc import StopFlag, announce, die_with_parent, raise_priority, report
+from hil import rt
+from hil.proc import StopFlag, announce, die_with_parent, report
 from hil.profile import Profile, load_profile
 from hil.sections import uds_ids as diag_uds_ids
 
@@ -62,7 +63,8 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
     parser.add_argument("--lockstep", action="store_true",
                         help="advance one frame period per exchange of frames, not by the wall clock")
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                        help="SCHED_FIFO priority of the loop where permitted (0, the default: normal scheduling)")
+                        help="SCHED_FIFO priority of the loop where permitted, memory locked and the garbage "
+                             "collector held in its slack (hil.rt; 0, the default: normal scheduling)")
     args = parser.parse_args(argv)
     e2e = None if args.e2e is None else args.e2e == "on"
     die_with_parent()
@@ -82,11 +84,8 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
     try:
         own = getattr(profile, section)
         loop = make_loop(own, profile.run, bus, codec, lockstep=args.lockstep, **options(profile))
-        announce(kind, bus=str(spec), **ready_fields(own))
-        sched = raise_priority(args.rt_priority)
-        gc.collect()
-        gc.freeze()  # start-up objects out of the collector's way: shorter pauses in the loop
-        stats = loop.run(stop)
+        sched, stats = _run_loop(loop, stop, args.rt_priority,
+                                 lambda got: announce(kind, bus=str(spec), rt=got, **ready_fields(own)))
     except HilError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -101,6 +100,31 @@ def run_endpoint(kind: str, prog: str, description: str, make_loop: Callable[...
     cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     report(kind, scheduling=sched, cpus=cpus, **stats)  # cpus: where it ran (the bench may place it)
     return 0
+
+
+def _run_loop(loop: Loop, stop: StopFlag, rt_priority: int,
+              ready: Callable[[str], None]) -> tuple[str, dict[str, Any]]:
+    """The loop, at SCHED_FIFO `rt_priority` where permitted (hil.rt); ready(what it got) once it is set.
+
+    Returns (what it got, in words: the closing report's `scheduling`; the loop's statistics).
+    """
+    granted, got = rt.enter(rt_priority)
+    gc.collect()
+    gc.freeze()  # start-up objects out of the collector's way: shorter pauses in the loop
+    loop_gc = rt.LoopGc() if granted else None
+    if loop_gc is not None:
+        got.append("gc off in loop")
+    ready(", ".join(got))
+    rt.hold_gc(loop_gc)
+    try:
+        stats = loop.run(stop)
+    finally:
+        rt.hold_gc(None)
+    if loop_gc is not None:
+        g = loop_gc.stats
+        stats = {**stats, "gc_collections": g.collections, "gc_max_pause_s": g.max_pause_s,
+                 "gc_total_pause_s": g.total_pause_s}
+    return ", ".join(got), stats
 
 
 def _ignore_stop_signals() -> None:

@@ -120,23 +120,3 @@ def parse_report_lines(text: str) -> list[dict[str, Any]]:
             except json.JSONDecodeError:
                 continue
     return out
-
-
-def raise_priority(fifo_priority: int) -> str:
-    """Ask for real-time scheduling (SCHED_FIFO at `fifo_priority`) for this process's loop.
-
-    Where that is not permitted (no CAP_SYS_NICE, not Linux) fall back to a lower nice
-    value, and to nothing; returns what it got, for the process's report.
-    """
-    if fifo_priority <= 0:
-        return "default"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
-        return f"SCHED_FIFO {fifo_priority}"
-    except (AttributeError, PermissionError, OSError):
-        pass
-    try:
-        os.nice(-10)
-        return "nice -10"
-    except (AttributeError, PermissionError, OSError):
-        return "default"

@@ -15,6 +15,7 @@ from typing import Protocol
 
 import can
 
+from hil import rt
 from hil.affinity import place_this_thread
 from hil.bench.record import RunRecord
 from hil.bench.states import EcuStates
@@ -62,6 +63,9 @@ class BusLogger(threading.Thread):
         #: a placed run: drain the bus every `poll` s instead of a wake-up per frame, on these CPUs (hil.affinity)
         self.poll: float | None = None
         self.cpus: frozenset[int] | None = None
+        #: a real-time run's SCHED_FIFO priority for this thread (hil.rt; 0: normal), and what it got
+        self.rt_priority = 0
+        self.rt_got = ""
         #: a receiver of every frame from the bus, after it is logged (the end-of-run UDS link's feed)
         self.tap: Callable[[can.Message], object] | None = None
 
@@ -75,6 +79,8 @@ class BusLogger(threading.Thread):
         # SIGKILL of the bench: docs/robustness.md)
         if self.cpus is not None:
             place_this_thread(self.cpus)
+        if self.rt_priority:  # memory is the process's: the bench locks it (hil.bench.rt_run)
+            self.rt_got = ", ".join(rt.enter(self.rt_priority, lock=False)[1])
         try:
             poll = self.poll
             while self.running:

@@ -36,6 +36,8 @@ class RunResult:
     mode: str = "realtime"
     sim_s: float | None = None  # lockstep: simulated seconds run, and the wall time they took
     wall_s: float | None = None
+    #: a real-time run: process -> the scheduling it got (hil.rt, the log's `rt` record)
+    rt: dict[str, str] = field(default_factory=dict)
 
     @property
     def speedup(self) -> float | None:

@@ -55,6 +55,7 @@ from hil.bench.prepare import log_path_for, placement_for, run_metadata, torque_
 from hil.bench.record import RunRecord
 from hil.bench.requests import RequestLoop
 from hil.bench.restbus import RestBus, RestbusThread
+from hil.bench.rt_run import bench_scheduling, fallbacks, rt_record, summary
 from hil.bench.states import EcuStates
 from hil.bench.turn_parties import TURN_BUS_SPEC, TurnEndpoint
 from hil.bench.verdicts import ERROR, FAIL, PASS, evaluate
@@ -72,6 +73,7 @@ from hil.log.writer import RunLogWriter
 from hil.log.writer_process import WriterProcess
 from hil.measures import METRICS
 from hil.profile import Profile, default_dbc, value_labels
+from hil import rt
 from hil.sections import REQUEST_LABELS, RequestStep
 
 MODE_LABEL = REQUEST_LABELS["mode"]
@@ -113,6 +115,8 @@ class RunOptions:
     #: lockstep only: "turns" runs the virtual plant and ECU in this process on a TurnBus, "processes" as child
     #: processes on a bus; None: turns unless a bus is given (hil.bench.turn_parties)
     engine: str | None = None
+    #: real-time runs: "auto" asks for SCHED_FIFO where permitted (hil.rt), "off" keeps normal scheduling
+    rt: str = rt.AUTO
 
 
 @contextlib.contextmanager
@@ -208,6 +212,9 @@ class BenchRun:
                              "clock and cannot wait for the bench's frames; run it in real time (no --lockstep)")
         #: the in-process lockstep bus of the turns engine (None: the parties are processes or hardware on a bus)
         self.hub: TurnBus | None = TurnBus() if self._turns_engine(opts) else None
+        #: role -> SCHED_FIFO priority (hil.rt); None: normal scheduling (--rt off, lockstep)
+        self.rt_plan = rt.plan(rt.parse_mode(opts.rt), opts.lockstep)
+        self.rt_got: dict[str, str] = {}  # what each process got (the log's `rt` record)
         self.ecu: Endpoint = self._endpoint("ecu")
         if "status" in self.absent:  # no status frame: the ECU is there from its first command frame
             self.ecu.alive_role = "command"
@@ -261,7 +268,8 @@ class BenchRun:
     def _endpoint(self, role: str) -> Endpoint:
         if self.hub is not None:
             return TurnEndpoint(role, ALIVE_ROLE[role], self.p, self.hub, self.codec)
-        return make_endpoint(role, getattr(self.o, role), self._child_args())
+        prio = ["--rt-priority", str(self.rt_plan[role])] if self.rt_plan else []
+        return make_endpoint(role, getattr(self.o, role), self._child_args() + prio)
 
     def _child_args(self) -> list[str]:
         """The flags the internal endpoints' programs get beyond the profile and the bus."""
@@ -436,7 +444,8 @@ class BenchRun:
                 for ep in (self.plant, self.ecu):  # stopped the other way round: the ECU first
                     running.callback(self._stop_endpoint, ep, result.reports)
                 try:
-                    with _start_up_frozen():
+                    with _start_up_frozen(), bench_scheduling(self.rt_plan and self.rt_plan["bench"]) as got:
+                        self.rt_got["bench"] = got
                         error, aborted = self._run_on_bus(self._bus, spec, logger, running), False
                 except KeyboardInterrupt:
                     error, aborted = "interrupted (Ctrl-C)", True
@@ -456,7 +465,7 @@ class BenchRun:
             return spec
         spec = self.o.bus or default_bus_spec()
         if spec is None:
-            self.embedded = start_embedded_bus_process()
+            self.embedded = start_embedded_bus_process(rt_priority=self.rt_plan["bus"] if self.rt_plan else 0)
             stack.callback(self.embedded.stop)
             spec = self.embedded.spec
             if self.placement is not None:
@@ -472,6 +481,8 @@ class BenchRun:
         p, o = self.p, self.o
         metadata = run_metadata(p, spec, embedded=self.embedded is not None, lockstep=o.lockstep, ecu=o.ecu,
                                 plant=o.plant, placement=self.placement, tpn=self.torque_per_newton)
+        if not o.lockstep:  # what each process got goes in the `rt` record once they run (_log_rt)
+            metadata["rt"] = o.rt
         # a foreign DBC with the bench's frames added: the merge, so that the attachment describes every frame
         dbc_text = self.db.as_dbc_string().encode() if self.bench_frames else p.station.dbc.read_bytes()
         attachments = [(p.station.dbc.name, "text/x-dbc", dbc_text),
@@ -499,6 +510,8 @@ class BenchRun:
             return logger
         if self.placement is not None:  # the logger has a CPU of its own: it polls there
             logger.poll, logger.cpus = LOGGER_POLL, self.placement.bench
+        if self.rt_plan:
+            logger.rt_priority = self.rt_plan["bench"]
         logger.start()
         running.callback(logger.stop)
         return logger
@@ -521,7 +534,20 @@ class BenchRun:
                 self._event("process_start", process=ep.role, pid=ep.pid, module=getattr(ep, "module", ""))
         if self.o.lockstep:
             return self._run_lockstep(bus, logger)
+        self._log_rt()
         return self._await_first_frames(logger) or self._run_realtime(logger, running)
+
+    def _log_rt(self) -> None:
+        """What each process of a real-time run got (hil.rt): the log's `rt` record; a refusal said on the console."""
+        got = self.rt_got = rt_record(self.plant, self.ecu, self.rt_got.get("bench", "SCHED_OTHER"),
+                                      self.embedded.pid if self.embedded else None,
+                                      self.rt_plan and self.rt_plan["bus"])
+        if self._logger is not None and self._logger.rt_got:
+            got["bench"] += f"; logger thread {self._logger.rt_got}"
+        with self.lock:
+            self.writer.add_metadata("rt", got)
+        for line in fallbacks(got) if self.rt_plan else ():
+            self.console.print(f"[yellow]real time:[/] {line}: the run goes on at normal priority")
 
     def _await_first_frames(self, logger: BusLogger) -> str | None:
         """Until both endpoints' alive frames are on the bus; why not, if a child died meanwhile."""
@@ -781,6 +807,7 @@ class BenchRun:
                                    dtc_error=None if ro is None else ro.error)
         if error is None and not aborted and not o.lockstep:
             error = self._lost_real_time(result.metrics)
+        result.rt = self.rt_got
         ls = logger.lockstep
         if ls is not None and ls.wall_start is not None:
             result.sim_s = ls.tick * ls.dt
@@ -869,6 +896,8 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
     if res.speedup:
         console.print(f"lockstep: {res.sim_s:.3f} s simulated in {res.wall_s:.3f} s of wall time "
                       f"({res.speedup:.1f}x real time)")
+    if res.rt:
+        console.print(f"scheduling: {summary(res.rt)}")
     if res.error:
         console.print(f"[red]bench error:[/] {res.error}")
     console.print(f"log: {res.log_path}")

@@ -502,6 +502,7 @@ class SuiteOptions:
     executor: str = "local"  # where the cases run: a name in hil.bench.case_launch.LAUNCHERS
     scheduler: str | None = None  # a cluster executor's scheduler address (tcp://HOST:PORT)
     engine: str | None = None  # every case's `hil run --engine` (None: its default)
+    rt: str = "auto"  # every real-time case's `hil run --rt` (hil.rt)
     launcher: Launcher | None = None  # made already (the CLI starts the fork server early); None: by executor
     grace: float = 20.0  # after Ctrl-C, how long running cases get to finish their logs before SIGTERM
     kill_wait: float = 5.0  # between SIGINT, SIGTERM and SIGKILL to a case's process group
@@ -607,6 +608,8 @@ class SuiteRun:
             args.append("--lockstep")
         if self.o.engine is not None:
             args += ["--engine", self.o.engine]
+        if not self.o.lockstep and self.o.rt != "auto":
+            args += ["--rt", self.o.rt]
         placement = plan(slot=slot)  # jobs side by side: their chains on different CPUs (hil.affinity)
         if placement is not None:
             args += ["--chain-cpu", str(min(placement.chain))]

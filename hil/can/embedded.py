@@ -63,6 +63,7 @@ from can_remote.websocket import (
 )
 
 import hil
+from hil import rt
 from hil.can.bus import BusSpec
 from hil.can.embedded_process import DEFAULT_HOST, EmbeddedBusProcess, check_port, start_embedded_bus_process
 from hil.can.remote import BINARY_HEADER, FLAG_OWN, FLAGS_OFFSET, FrameReader, binary_payload, message_from_binary
@@ -553,7 +554,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                  "Prints 'READY <url>' when listening.")
     parser.add_argument("--host", default=DEFAULT_HOST, help="address to listen on (default 127.0.0.1 only)")
     parser.add_argument("--port", type=int, default=0, help="TCP port (default 0: a free port)")
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="SCHED_FIFO priority of the server's threads where permitted, memory locked (hil.rt; "
+                             "0, the default: normal scheduling)")
     args = parser.parse_args(argv)
+    if args.rt_priority > 0:  # before the server starts its threads: they inherit it
+        granted, got = rt.enter(args.rt_priority)
+        if not granted:
+            print(f"embedded bus: {', '.join(got)}: normal scheduling", file=sys.stderr, flush=True)
     if not is_loopback(args.host):
         print(f"warning: the embedded bus on {args.host} is reachable from the network and has no authentication",
               file=sys.stderr)

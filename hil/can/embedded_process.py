@@ -110,8 +110,10 @@ def _read_line(popen: subprocess.Popen[bytes], deadline: float) -> bytes | None:
     return buffer.split(b"\n", 1)[0]
 
 
-def start_embedded_bus_process(host: str = DEFAULT_HOST, port: int = 0, timeout: float = 10.0) -> EmbeddedBusProcess:
-    """Start the embedded bus in its own process and wait for it to listen.
+def start_embedded_bus_process(host: str = DEFAULT_HOST, port: int = 0, timeout: float = 10.0,
+                               rt_priority: int = 0) -> EmbeddedBusProcess:
+    """Start the embedded bus in its own process and wait for it to listen (at SCHED_FIFO `rt_priority`
+    where permitted, hil.rt; 0: normal scheduling).
 
     It runs in its own session, so a Ctrl-C at the terminal reaches the bench, which
     then stops it in order. Raises HilTimeout (with its stderr) if it is not ready in
@@ -124,6 +126,8 @@ def start_embedded_bus_process(host: str = DEFAULT_HOST, port: int = 0, timeout:
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
     stderr_file = tempfile.TemporaryFile()
     command = [sys.executable, "-m", "hil.can.embedded", "--host", host, "--port", str(port)]
+    if rt_priority > 0:
+        command += ["--rt-priority", str(rt_priority)]
     popen = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=stderr_file,
                              env=env, start_new_session=True)
     process = EmbeddedBusProcess(popen, stderr_file)

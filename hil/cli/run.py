@@ -37,6 +37,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "others (a wake-up across CPUs costs more than a lockstep tick's work); default auto: "
                         "the last CPU this process may use where the bench runs both the plant and the ECU; "
                         "off: leave it to the OS")
+    p.add_argument("--rt", choices=("auto", "off"), default="auto",
+                   help="real-time runs: auto (the default) runs the embedded bus, the plant, the ECU and the bench "
+                        "at SCHED_FIFO 81/80/79/70 where permitted (root, CAP_SYS_NICE or RLIMIT_RTPRIO), memory "
+                        "locked, and says so where not; off: normal scheduling. Lockstep runs ignore it")
     p.add_argument("--log", type=Path, default=None, metavar="FILE",
                    help="write the MCAP log to FILE (default: OUT/<profile>_<date>-<time>.mcap)")
     p.add_argument("--allow-outside-paths", action="store_true",
@@ -59,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
                       live=not args.no_live, console=console,
                       e2e=None if args.e2e is None else args.e2e == "on", lockstep=args.lockstep,
                       log_path=args.log, allow_outside_paths=args.allow_outside_paths, chain_cpu=chain_cpu,
-                      engine=args.engine)
+                      engine=args.engine, rt=args.rt)
     result = BenchRun(profile, opts).run()
     print_result(Console(), profile, result)
     return result.exit_code

@@ -47,6 +47,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-live", action="store_true", help="no progress bar (a line per finished case only)")
     p.add_argument("--engine", choices=("turns", "processes"), default=None,
                    help="lockstep engine of every case (hil run --engine; default: turns without a bus given)")
+    p.add_argument("--rt", choices=("auto", "off"), default="auto",
+                   help="real-time cases: their `hil run --rt` (auto: SCHED_FIFO where permitted; off: normal)")
     p.add_argument("--executor", choices=sorted(LAUNCHERS), default="local",
                    help="where the cases run: local (default): here, --jobs at a time, each forked from a process "
                         "that imported the bench once; cold: a new interpreter per case; dask: tasks on a Dask "
@@ -122,7 +124,7 @@ def _run(args: argparse.Namespace, launcher) -> int:
     opts = SuiteOptions(out_dir=out, jobs=jobs, lockstep=lockstep, bus_argv=tuple(spec.to_argv()) if spec else (),
                         own_buses=own_buses, live=not args.no_live, console=Console(stderr=True),
                         case_timeout=args.case_timeout, executor=args.executor, scheduler=args.scheduler,
-                        engine=args.engine, launcher=launcher)
+                        engine=args.engine, launcher=launcher, rt=args.rt)
     result = SuiteRun(suite, opts).run()
     if args.junit is not None:
         write_junit(args.junit, result.summary())

@@ -1,0 +1,245 @@
+"""Real-time scheduling of a real-time run's processes: their SCHED_FIFO priorities, memory locked, gc held.
+
+`hil run --rt auto` (the default) asks for SCHED_FIFO where the process may (root, CAP_SYS_NICE, or
+a non-zero RLIMIT_RTPRIO, whose value is then the ceiling); `--rt off` and lockstep runs keep normal
+scheduling. The order, highest first (docs/design-notes.md, "Real-time scheduling"):
+
+- the embedded bus (81): the wire between the others. It stamps every frame as it forwards it, so
+  its wake-up latency is in every figure the log gives; its work per frame is short and bounded.
+- the plant (80): the physics clock; a late wake-up of its is a late sensor frame for the ECU.
+- the ECU (79): woken by the plant's sensor frame, it runs when the plant has sent it.
+- the bench (70): its requests (every 10 ms, the ECU times them out in tens of ms) and its logger,
+  which only drains the bus: it may wait for the others.
+
+A process that got SCHED_FIFO also locks its memory (mlockall: no page fault in the loop) and keeps
+the garbage collector out of its loop (`LoopGc`). Nothing here is fatal: a refusal falls back to
+normal scheduling and says so.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import gc
+import os
+import time
+from dataclasses import dataclass
+
+from hil.errors import InputError
+
+try:
+    import resource
+except ImportError:  # not Unix: no RLIMIT_RTPRIO, and no SCHED_FIFO either
+    resource = None  # type: ignore[assignment]
+
+#: `--rt` values
+AUTO, OFF = "auto", "off"
+MODES = (AUTO, OFF)
+#: SCHED_FIFO priority of each process of a real-time run (where the ceiling allows all of them)
+PRIORITY = {"bus": 81, "plant": 80, "ecu": 79, "bench": 70}
+#: the highest of them: a lower ceiling moves them all down by the difference (order kept, floor 1)
+TOP = max(PRIORITY.values())
+#: mlockall flags (linux/mman.h)
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
+#: CAP_SYS_NICE's bit in /proc/self/status CapEff
+CAP_SYS_NICE = 23
+#: the loop's young collections: at most one every GC_EVERY cycles, only with GC_SLACK s left to the deadline
+GC_EVERY = 100
+GC_SLACK = 0.3e-3
+
+
+def parse_mode(text: str) -> str:
+    """`--rt`: auto or off; anything else is bad input."""
+    if text not in MODES:
+        raise InputError(f"bad --rt {text!r}", key="--rt", expected=" or ".join(MODES))
+    return text
+
+
+def _cap_sys_nice() -> bool:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("CapEff:"):
+                    return bool(int(line.split()[1], 16) >> CAP_SYS_NICE & 1)
+    except (OSError, ValueError):
+        pass
+    return False
+
+
+def ceiling() -> int:
+    """The highest SCHED_FIFO priority this process may take: 99 with CAP_SYS_NICE, else RLIMIT_RTPRIO (0: none)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return 0
+    if _cap_sys_nice():
+        return os.sched_get_priority_max(os.SCHED_FIFO)
+    try:
+        soft, _hard = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    except (AttributeError, OSError):
+        return 0
+    return 99 if soft == resource.RLIM_INFINITY else int(soft)
+
+
+def plan(mode: str, lockstep: bool) -> dict[str, int] | None:
+    """role -> the SCHED_FIFO priority each process asks for; None: normal scheduling (off, or lockstep).
+
+    Below a ceiling of RLIMIT_RTPRIO all move down together; with no ceiling at all (0) they are asked
+    for all the same: the OS's refusal (PermissionError) is the answer each process reports.
+    """
+    if mode == OFF or lockstep:
+        return None
+    top = ceiling()
+    shift = TOP - top if 0 < top < TOP else 0
+    return {role: max(1, prio - shift) for role, prio in PRIORITY.items()}
+
+
+def _libc() -> ctypes.CDLL | None:
+    try:
+        return ctypes.CDLL(None, use_errno=True)
+    except OSError:
+        return None
+
+
+def lock_memory() -> str:
+    """mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT): "mlockall", or why not.
+
+    MCL_ONFAULT locks each page as it is first touched instead of faulting in every mapping at once: a
+    plant process stays at its 46 MB resident instead of 156 MB (every page of numpy's and the others'
+    libraries, every thread stack's 8 MB), and the loop's pages, touched in its first cycles, stay in.
+    A kernel without it (before 4.4) gets the two flags alone.
+    """
+    libc = _libc()
+    if libc is None or not hasattr(libc, "mlockall"):
+        return "no mlockall"
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) == 0:
+        return "mlockall"
+    if ctypes.get_errno() == errno.EINVAL and libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+        return "mlockall"
+    return f"mlockall failed ({os.strerror(ctypes.get_errno())})"
+
+
+def unlock_memory() -> None:
+    libc = _libc()
+    if libc is not None and hasattr(libc, "munlockall"):
+        libc.munlockall()
+
+
+def set_fifo(priority: int, *, reset_on_fork: bool = False) -> str | None:
+    """SCHED_FIFO `priority` for the calling thread (threads it starts later inherit it, unless reset_on_fork:
+    then neither they nor processes it starts do); None if done, else why not."""
+    policy = os.SCHED_FIFO | (os.SCHED_RESET_ON_FORK if reset_on_fork else 0)
+    try:
+        os.sched_setscheduler(0, policy, os.sched_param(priority))
+    except PermissionError:
+        return "not permitted"
+    except (AttributeError, OSError) as exc:
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+def enter(priority: int, *, reset_on_fork: bool = False, lock: bool = True) -> tuple[bool, list[str]]:
+    """SCHED_FIFO, then memory locked (only where FIFO was granted); (granted, what it got, in words)."""
+    if priority <= 0:
+        return False, ["SCHED_OTHER"]
+    why = set_fifo(priority, reset_on_fork=reset_on_fork)
+    if why is not None:
+        return False, [f"SCHED_OTHER (SCHED_FIFO {priority} {why})"]
+    return True, [f"SCHED_FIFO {priority}", *([lock_memory()] if lock else [])]
+
+
+def describe_pid(pid: int) -> str:
+    """What process `pid` (its main thread) runs with, read from outside: its class and priority, locked memory."""
+    try:
+        policy = os.sched_getscheduler(pid) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+        prio = os.sched_getparam(pid).sched_priority
+    except (AttributeError, OSError):
+        return "unknown"
+    name = {os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}.get(policy, "SCHED_OTHER")
+    out = [f"{name} {prio}" if name != "SCHED_OTHER" else name]
+    if _vm_locked_kb(pid):  # the size of the locked mappings, not what is resident (MCL_ONFAULT)
+        out.append("mlockall")
+    return ", ".join(out)
+
+
+def _vm_locked_kb(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmLck:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0
+
+
+@dataclass
+class GcStats:
+    collections: int = 0
+    max_pause_s: float = 0.0
+    total_pause_s: float = 0.0
+
+
+class LoopGc:
+    """The collector out of a real-time loop: off for the loop, the young generation collected only in its slack.
+
+    The loops call `in_slack(seconds to their next deadline)` once a cycle, after the cycle's work; every
+    collection (ours, and any other) is timed through gc.callbacks for the closing report.
+    """
+
+    def __init__(self, every: int = GC_EVERY, slack: float = GC_SLACK):
+        self.every, self.slack = max(1, every), slack
+        self.stats = GcStats()
+        self._cycles = 0
+        self._t = 0.0
+        self._was_enabled = True
+
+    def _timed(self, phase: str, _info: dict) -> None:
+        if phase == "start":
+            self._t = time.perf_counter()
+            return
+        pause = time.perf_counter() - self._t
+        self.stats.collections += 1
+        self.stats.total_pause_s += pause
+        self.stats.max_pause_s = max(self.stats.max_pause_s, pause)
+
+    def start(self) -> None:
+        self._was_enabled = gc.isenabled()
+        gc.disable()
+        gc.callbacks.append(self._timed)
+
+    def in_slack(self, remaining: float) -> None:
+        self._cycles += 1
+        if self._cycles >= self.every and remaining > self.slack:
+            self._cycles = 0
+            gc.collect(0)
+
+    def stop(self) -> GcStats:
+        if self._timed in gc.callbacks:
+            gc.callbacks.remove(self._timed)
+        if self._was_enabled:
+            gc.enable()
+        return self.stats
+
+
+#: the process's loop collector while a real-time loop runs (gc is process-wide: so is its policy)
+_loop_gc: LoopGc | None = None
+
+
+def hold_gc(loop_gc: LoopGc | None) -> None:
+    """Install (or, with None, remove) the process's loop collector; `in_slack` calls go to it."""
+    global _loop_gc
+    if _loop_gc is not None:
+        _loop_gc.stop()
+    _loop_gc = loop_gc
+    if loop_gc is not None:
+        loop_gc.start()
+
+
+def in_slack(remaining: float) -> None:
+    """Called by a real-time loop once a cycle with `remaining` s to its next deadline; a no-op without hold_gc."""
+    if _loop_gc is not None:
+        _loop_gc.in_slack(remaining)
+
+
+__all__ = ["AUTO", "MODES", "OFF", "PRIORITY", "GcStats", "LoopGc", "ceiling", "describe_pid", "enter",
+           "hold_gc", "in_slack", "lock_memory", "parse_mode", "plan", "set_fifo",
+           "unlock_memory"]
