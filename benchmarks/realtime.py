@@ -53,8 +53,9 @@ def _pct(a: np.ndarray, q: float) -> float:
     return float(np.percentile(a, q)) if a.size else math.nan
 
 
-def one_run(duration: float, bus: str, chain_cpu: int | None = None) -> dict[str, float]:
-    """One real-time run; chain_cpu as `hil run --chain-cpu` (None: auto, -1: off)."""
+def one_run(duration: float, bus: str, chain_cpu: int | None = None, rt: str = "auto") -> dict[str, float]:
+    """One real-time run; chain_cpu as `hil run --chain-cpu` (None: auto, -1: off), rt as `hil run --rt`."""
+    from hil import rt as hil_rt
     from hil.affinity import place_process, plan
     from hil.bench.runner import BenchRun, RunOptions
     from hil.can.bus import BusSpec
@@ -65,7 +66,8 @@ def one_run(duration: float, bus: str, chain_cpu: int | None = None) -> dict[str
     period = p.plant.frame_period
     server = None
     if bus == "embedded":
-        server = start_embedded_bus_process()
+        prio = hil_rt.plan(rt, lockstep=False)  # as hil run schedules the embedded bus it starts itself
+        server = start_embedded_bus_process(rt_priority=prio["bus"] if prio else 0)
         spec = server.spec
         placement = plan(chain_cpu)
         if placement is not None:  # as hil run places the embedded bus it starts itself
@@ -79,7 +81,7 @@ def one_run(duration: float, bus: str, chain_cpu: int | None = None) -> dict[str
             cpu0, wall0 = time.process_time(), time.perf_counter()
             srv0 = _cpu_s(server.pid) if server else math.nan
             res = BenchRun(p, RunOptions(out_dir=Path(tmp), log_path=log, live=False, bus=spec,
-                                         chain_cpu=chain_cpu)).run()
+                                         chain_cpu=chain_cpu, rt=rt)).run()
             wall = time.perf_counter() - wall0
             out["bench_cpu"] = (time.process_time() - cpu0) / wall
             if server is not None:
