@@ -165,6 +165,8 @@ def test_rt_off_runs_everything_at_normal_priority(tmp_path):
     stops = _stops(log)
     assert stops["plant"]["scheduling"] == stops["ecu"]["scheduling"] == "SCHED_OTHER"
     assert "gc_collections" not in stops["plant"]
+    info = hil("info", str(log), cwd=tmp_path, timeout=60)
+    assert "Metadata 'rt'" in info.stdout and "SCHED_OTHER" in info.stdout, info.stdout + info.stderr
 
 
 @pytest.mark.slow

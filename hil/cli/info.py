@@ -97,7 +97,17 @@ def _print_metadata(console: Console, metadata: dict[str, dict[str, str]]) -> No
         for key in sorted(hil, key=_key_order):
             table.add_row(f"  {key}", hil[key])
         console.print(table)
-    others = sorted(k for k in metadata if k not in ("hil", "hil.log", "hil.log.stats"))
+    rt = metadata.get("rt")  # a real-time run: the scheduling each process got (hil.rt)
+    if rt:
+        console.print("[bold]Metadata 'rt'[/bold] (scheduling)")
+        grid = Table.grid(padding=(0, 2))
+        grid.add_column(style="bold", no_wrap=True)
+        grid.add_column(overflow="fold")
+        for key in ("plant", "ecu", "bus", "bench"):
+            if key in rt:
+                grid.add_row(f"  {key}", rt[key])
+        console.print(grid)
+    others = sorted(k for k in metadata if k not in ("hil", "hil.log", "hil.log.stats", "rt"))
     if others:
         console.print(f"[bold]Other metadata records[/bold]: {', '.join(others)}", markup=True)
     console.print()
