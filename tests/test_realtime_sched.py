@@ -21,6 +21,7 @@ from mcap.reader import make_reader
 
 from hil import rt
 from hil.bench.runner import BenchRun, RunOptions
+from hil.bench.suite import SuiteOptions, SuiteRun, load_suite
 from hil.errors import InputError
 from hil.profile import load_profile
 
@@ -93,6 +94,17 @@ def test_loop_gc_collects_the_young_generation_only_in_slack_and_at_most_every_n
     assert gc.isenabled() == was
     rt.in_slack(1.0)  # no loop collector held: a no-op
     assert lg.stats.collections == 1
+
+
+def test_a_suite_hands_rt_off_to_its_real_time_cases_only(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(f'[suite]\nname = "s"\n[[cases]]\nprofile = "{PROFILE}"\n')
+    suite = load_suite(path)
+    case = suite.cases[0]
+    argv = SuiteRun(suite, SuiteOptions(out_dir=tmp_path / "a", lockstep=False, rt="off")).run_args(case, [])
+    assert argv[argv.index("--rt") + 1] == "off"
+    assert "--rt" not in SuiteRun(suite, SuiteOptions(out_dir=tmp_path / "b", lockstep=False)).run_args(case, [])
+    assert "--rt" not in SuiteRun(suite, SuiteOptions(out_dir=tmp_path / "c", rt="off")).run_args(case, [])
 
 
 # ------------------------------------------------------------------ the calls, in processes of their own
