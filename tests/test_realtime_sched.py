@@ -20,6 +20,7 @@ from hilrun import hil
 from mcap.reader import make_reader
 
 from hil import rt
+from hil.bench.rt_run import bench_scheduling
 from hil.bench.runner import BenchRun, RunOptions
 from hil.bench.suite import SuiteOptions, SuiteRun, load_suite
 from hil.errors import InputError
@@ -132,6 +133,19 @@ def test_reset_on_fork_keeps_the_bench_children_and_threads_normal():
                   "capture_output=True, text=True).stdout.strip(); "
                   "print(os.sched_getparam(0).sched_priority, seen[0] == os.SCHED_OTHER, child == str(os.SCHED_OTHER))")
     assert out == "70 True True"
+
+
+@needs_fifo
+def test_the_bench_thread_gets_its_scheduling_and_memory_back_after_the_run():
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    with bench_scheduling(70) as got:
+        assert got == "SCHED_FIFO 70, mlockall"
+        assert os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
+        assert rt.describe_pid(os.getpid()) == "SCHED_FIFO 70, mlockall"
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    assert rt.describe_pid(os.getpid()) == "SCHED_OTHER"  # memory unlocked too
+    with bench_scheduling(None) as got:
+        assert got == "SCHED_OTHER" and os.sched_getscheduler(0) == before[0]
 
 
 @no_nice
