@@ -10,7 +10,10 @@ vcan0 where it exists): the apply, then 58 s of holding with the loop closed. Fi
 - the plant loop's own lateness at its deadlines (its clock's figures) and missed cycles;
 - sensor-to-command latency: a sensor frame on the bus -> the next command on the bus;
 - CPU of each process (plant, ECU, bench, bus server) as a share of one core;
-- bus load.
+- bus load;
+- the machine's own limit in the same run: cyclictest (rt-tests) at the bench's scheduling class
+  and period, just before each bench run, and the bench's jitter as a ratio to it (issue 15: p99
+  and max <= 2x cyclictest's); the same with `--rt off` against cyclictest at normal scheduling.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks import cyclictest
 from benchmarks.core import Result
 
 NAME = "realtime"
@@ -120,43 +124,89 @@ def one_run(duration: float, bus: str, chain_cpu: int | None = None, rt: str = "
     return out
 
 
+def _bench_fifo(rt: str) -> int | None:
+    """The plant's SCHED_FIFO priority in a real-time run at `--rt rt` here (None: normal scheduling)."""
+    from hil import rt as hil_rt
+
+    prio = hil_rt.plan(rt, lockstep=False)
+    return prio["plant"] if prio and hil_rt.ceiling() > 0 else None
+
+
+def _limit(r: Result, pre: str, period: float, duration: float, fifo: int | None) -> cyclictest.Latency | None:
+    """cyclictest at the bench's class and period, just before the bench's run; its figures under `pre`."""
+    if cyclictest.available() is None:
+        return None
+    lat = cyclictest.measure(period, duration, fifo)
+    note = f"cyclictest {lat.policy}, {period * 1e3:g} ms, {lat.cycles} wake-ups"
+    for key, v in (("p50", lat.p50), ("p99", lat.p99), ("p99.9", lat.p999), ("max", lat.max)):
+        r.add(f"{pre}cyclictest_{key}", v, "s", note)
+    return lat
+
+
+def _judged(r: Result, pre: str, f: dict[str, float], lat: cyclictest.Latency | None) -> None:
+    """The bench against the machine's limit measured just before it: ratios, and the issue's targets."""
+    if lat is not None:
+        r.add(f"{pre}plant_jitter_p99_over_cyclictest", f["plant_jitter_p99"] / lat.p99 if lat.p99 else math.nan,
+              "x", "plant period jitter p99 / cyclictest p99, same class and period")
+        r.add(f"{pre}plant_jitter_max_over_cyclictest", f["plant_jitter_max"] / lat.max if lat.max else math.nan,
+              "x", "plant period jitter max / cyclictest max")
+        r.target(f"{pre}plant_jitter_p99_over_cyclictest", "<=", 2.0, "x")
+        r.target(f"{pre}plant_jitter_max_over_cyclictest", "<=", 2.0, "x")
+    r.target(f"{pre}missed_cycles", "<=", 0)
+    r.target(f"{pre}latency_p99", "<=", 0.5e-3, "s")
+
+
+def _add_run(r: Result, pre: str, f: dict[str, float], what: str) -> None:
+    if "error_text" in f:
+        r.notes.append(f"{what}: the run reported: {f.pop('error_text')}")
+        f.pop("error", None)
+    for k in ("plant_jitter_p50", "plant_jitter_p99", "plant_jitter_p99.9", "plant_jitter_max",
+              "ecu_jitter_p50", "ecu_jitter_p99", "ecu_jitter_p99.9", "ecu_jitter_max",
+              "plant_late_p99", "plant_late_max", "latency_p50", "latency_p99", "latency_max"):
+        r.add(pre + k, f[k], "s")
+    r.add(pre + "missed_cycles", f["missed_cycles"], "", f"of {f['cycles']:.0f} cycles")
+    for k in ("plant_cpu", "ecu_cpu", "bench_cpu", "server_cpu"):
+        if k in f:
+            r.add(pre + k, f[k] * 100.0, "% of a core")
+    r.add(pre + "bus_load", f["bus_load"], "%")
+
+
 def run(size: str) -> Result:
     from hil.can.bus import default_bus_spec
+    from hil.profile import load_profile
 
     r = Result(NAME, TITLE, size)
     duration = 0.6 if size == "smoke" else 60.0
+    period = load_profile(PROFILE).plant.frame_period
+    if cyclictest.available() is None:
+        r.notes.append(cyclictest.INSTALL)
     buses = ["embedded"]
     spec = default_bus_spec()
     if spec is not None and spec.interface == "socketcan":
         buses.append("vcan0")
+    fifo = _bench_fifo("auto")
     for bus in buses:
-        f = one_run(duration, bus)
-        if "error_text" in f:
-            r.notes.append(f"{bus}: the run reported: {f.pop('error_text')}")
-            f.pop("error", None)
         pre = "" if bus == "embedded" else "vcan0_"
-        for k in ("plant_jitter_p50", "plant_jitter_p99", "plant_jitter_p99.9", "plant_jitter_max",
-                  "ecu_jitter_p50", "ecu_jitter_p99", "ecu_jitter_p99.9", "ecu_jitter_max",
-                  "plant_late_p99", "plant_late_max", "latency_p50", "latency_p99", "latency_max"):
-            r.add(pre + k, f[k], "s")
-        r.add(pre + "missed_cycles", f["missed_cycles"], "", f"of {f['cycles']:.0f} cycles")
-        for k in ("plant_cpu", "ecu_cpu", "bench_cpu", "server_cpu"):
-            if k in f:
-                r.add(pre + k, f[k] * 100.0, "% of a core")
-        r.add(pre + "bus_load", f["bus_load"], "%")
-        r.target(pre + "plant_jitter_p99", "<=", 100e-6, "s")
-        r.target(pre + "plant_jitter_max", "<=", 1e-3, "s")
-        r.target(pre + "missed_cycles", "<=", 0)
-        r.target(pre + "latency_p99", "<=", 1e-3, "s")
+        lat = _limit(r, pre, period, duration, fifo)  # the machine's limit, then the bench: same class, period
+        f = one_run(duration, bus)
+        _add_run(r, pre, f, bus)
+        _judged(r, pre, f, lat)
     if len(buses) == 1:
         r.notes.append("no vcan0 on this machine: the embedded bus only")
-    # side by side: the same run with the processes left to the OS (--chain-cpu off), a third as long
-    f = one_run(max(0.6, duration / 3), "embedded", chain_cpu=-1)
-    if "error_text" in f:
-        r.notes.append(f"unplaced: the run reported: {f.pop('error_text')}")
-    for k in ("plant_jitter_p99", "plant_jitter_max", "latency_p50", "latency_p99", "latency_max"):
-        r.add("unplaced_" + k, f[k], "s", "the same, --chain-cpu off")
-    r.add("unplaced_missed_cycles", f["missed_cycles"], "", f"of {f['cycles']:.0f} cycles")
-    r.notes.append("the 60 s run has the plant, the ECU and the bus server on one CPU and the bench on the other "
-                   "(hil run's default, hil.affinity); unplaced_* is a 20 s run with --chain-cpu off")
+    # side by side: normal scheduling (--rt off), a third as long, against cyclictest at normal scheduling
+    short = max(0.6, duration / 3)
+    lat = _limit(r, "rt_off_", period, short, None)
+    f = one_run(short, "embedded", rt="off")
+    _add_run(r, "rt_off_", f, "--rt off")
+    if lat is not None:
+        r.add("rt_off_plant_jitter_p99_over_cyclictest", f["plant_jitter_p99"] / lat.p99 if lat.p99 else math.nan,
+              "x")
+        r.add("rt_off_plant_jitter_max_over_cyclictest", f["plant_jitter_max"] / lat.max if lat.max else math.nan,
+              "x")
+    r.notes.append(f"the {duration:g} s run at `hil run`'s defaults: --rt auto ("
+                   + (f"the plant at SCHED_FIFO {fifo}" if fifo else "normal scheduling: not permitted here")
+                   + "), the plant, the ECU and the bus server on one CPU and the bench on the other (hil.affinity); "
+                   f"rt_off_* is a {short:g} s run with --rt off. Each run follows a cyclictest of the same length, "
+                   "class and period (cyclictest_*): the bench's plant period jitter |interval - period| of its "
+                   "frames' bus timestamps is judged as a ratio to cyclictest's wake-up latency")
     return r
