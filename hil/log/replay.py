@@ -11,8 +11,9 @@ Three pieces (STYLE 10), so each is testable alone:
   is absolute (a late frame does not push the later ones back) and in integer ns;
 - the sink: `Player` sends each frame at its deadline on a hybrid clock (sleep until
   ~0.1 ms before, then spin on `perf_counter_ns`) and records the achieved send time
-  (taken when the frame is handed to `bus.send`), so the timing error is measured. It reads
-  ahead while it has time to spare, so frames due at one instant go out back to back.
+  (taken when the frame is handed to `bus.send`), so the timing error is measured. A thread
+  reads ahead (hil.log.prefetch), so reading the log is never on the schedule and frames due at
+  one instant go out back to back.
 
 `replay_against_ecu()` runs `python -m ecu_sim.replay_check` as a program by module
 name (hil never imports ecu_sim): the re-run is bus-free and deterministic, see that
@@ -21,7 +22,6 @@ module. `--against-ecu external` (a real ECU on the bus) is not implemented.
 
 from __future__ import annotations
 
-import collections
 import json
 import math
 import os
@@ -35,8 +35,10 @@ from pathlib import Path
 
 import can
 
+from hil import rt
 from hil.can.batching import batch
 from hil.errors import HilTimeout, InputError, LogError
+from hil.log.prefetch import Prefetched
 from hil.log.reader import RunLogReader
 
 SENDERS = ("ecu", "plant", "bench")
@@ -44,8 +46,6 @@ SENDERS = ("ecu", "plant", "bench")
 #: Spinning 0.5 ms, as first, burned half a core at 1 kHz and, on a 2-core machine shared with the
 #: bus server and a logger, doubled the captured p50 inter-frame error (docs/hil-and-replay.md)
 SPIN_NS = 100_000
-READ_AHEAD_NS = 2_000_000  # frames due this soon after the next one are read before it is sent
-READ_SLACK_NS = 300_000  # ... when there is more than this to spare before its deadline
 _MAX_SLEEP_S = 0.05  # sleep in slices this long at most, so a stop request is seen
 
 
@@ -139,34 +139,6 @@ class Player:
                     pass
                 return True
 
-    def _read_ahead(self, items: Iterable[tuple[int, can.Message]]) -> Iterator[tuple[int, can.Message]]:
-        """The items in order, each frame read (and decoded) before its deadline comes.
-
-        Reading a frame from the log takes tens of µs; frames due at one instant (a lockstep
-        tick's 3-5) must go out back to back, not with the reading of the next one between
-        them. So while there is time to spare before the next deadline (more than READ_SLACK_NS),
-        the frames due up to READ_AHEAD_NS after it are read into a buffer.
-        """
-        it = iter(items)
-        buf: collections.deque[tuple[int, can.Message]] = collections.deque()
-        done = False
-        clock = time.perf_counter_ns
-        while True:
-            if not buf:
-                nxt = next(it, None)
-                if nxt is None:
-                    return
-                buf.append(nxt)
-            if not done and buf[0][0] - clock() > READ_SLACK_NS:
-                horizon = buf[0][0] + READ_AHEAD_NS
-                while buf[-1][0] <= horizon:
-                    nxt = next(it, None)
-                    if nxt is None:
-                        done = True
-                        break
-                    buf.append(nxt)
-            yield buf.popleft()
-
     @staticmethod
     def _instants(items: Iterator[tuple[int, can.Message]]) -> Iterator[tuple[int, list[can.Message]]]:
         """(deadline, frames due then), in order: a lockstep log's tick is 3-5 frames at one instant."""
@@ -179,6 +151,27 @@ class Player:
                 nxt = next(items, None)
             yield deadline, group
 
+    def _one_pass(self, items: Iterator[tuple[int, can.Message]], stats: ReplayStats,
+                  errors: list[int]) -> tuple[int, int | None, int | None]:
+        """Send one pass's frames at their deadlines; (frames sent, first and last deadline)."""
+        clock = time.perf_counter_ns
+        first = last = None
+        n = 0
+        for deadline, group in self._instants(items):
+            rt.in_slack((deadline - clock()) / 1e9)  # a young collection, if one is due and there is time
+            if not self._wait_until(deadline):
+                break
+            achieved = clock()
+            with batch(self.bus):  # frames due at one instant leave in one write where the bus can
+                for msg in group:
+                    self.bus.send(msg)
+            errors.extend([achieved - deadline] * len(group))
+            stats.frames += len(group)
+            n += len(group)
+            first = deadline if first is None else first
+            last = deadline
+        return n, first, last
+
     def play(self, source: Callable[[int], Iterable[tuple[int, can.Message]]]) -> ReplayStats:
         """`source(origin_ns)` yields (deadline_ns, frame) — e.g. a `replay_frames` over a reader."""
         stats = ReplayStats()
@@ -188,20 +181,8 @@ class Player:
         origin = t_begin + 1_000_000  # 1 ms to get going
         try:
             while not self._stop.is_set():
-                first = last = None
-                n = 0
-                for deadline, group in self._instants(self._read_ahead(source(origin))):
-                    if not self._wait_until(deadline):
-                        break
-                    achieved = clock()
-                    with batch(self.bus):  # frames due at one instant leave in one write where the bus can
-                        for msg in group:
-                            self.bus.send(msg)
-                    errors.extend([achieved - deadline] * len(group))
-                    stats.frames += len(group)
-                    n += len(group)
-                    first = deadline if first is None else first
-                    last = deadline
+                with Prefetched(source(origin)) as ahead:  # read (and decoded) by a thread, off the schedule
+                    n, first, last = self._one_pass(iter(ahead), stats, errors)
                 stats.passes += 1
                 if not self.loop or n == 0 or (self.max_passes and stats.passes >= self.max_passes):
                     break
