@@ -196,6 +196,26 @@ def test_cli_replays_and_prints_the_timing_table(run_log, capsys):
     assert f"{N}" in out and "timing error p99" in out and "µs" in out
 
 
+def test_cli_replays_at_the_scheduling_asked_for_says_which_and_gives_it_back(run_log, capsys):
+    import gc
+    import os
+
+    from hil import rt
+
+    path, _ = run_log
+    assert main(["replay", str(path), "--bus", f"virtual:{uuid.uuid4()}", "--rt", "off"]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if "scheduling" in line)
+    assert "SCHED_OTHER" in row and "FIFO" not in row
+    plan = rt.plan("auto", lockstep=False)
+    if not (hasattr(os, "sched_getscheduler") and rt.ceiling() > 0):
+        pytest.skip("SCHED_FIFO is not permitted here: --rt auto falls back (tests/test_realtime_sched.py)")
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    assert main(["replay", str(path), "--bus", f"virtual:{uuid.uuid4()}"]) == 0  # --rt auto, the default
+    row = next(line for line in capsys.readouterr().out.splitlines() if "scheduling" in line)
+    assert f"SCHED_FIFO {plan['plant']}" in row and "mlockall" in row
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before and gc.isenabled()
+
+
 # ------------------------------------------------------------------ against the ECU
 
 @pytest.mark.slow

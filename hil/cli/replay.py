@@ -20,6 +20,7 @@ import argparse
 import math
 import time
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 from rich.table import Table
@@ -58,6 +59,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sender", action="append", choices=SENDERS, default=None,
                    help="replay only this sender's frames (repeatable; default: all frames)")
     p.add_argument("--loop", action="store_true", help="replay again and again until Ctrl-C")
+    p.add_argument("--rt", choices=("auto", "off"), default="auto",
+                   help="auto (default): the player at SCHED_FIFO where permitted (the plant's priority; an "
+                        "embedded bus started here above it), memory locked, the collector in its slack; off: "
+                        "normal scheduling")
     p.add_argument("--wait", type=_nonneg, default=2.0, metavar="S",
                    help="when the embedded bus is started here: seconds to wait for listeners (default 2)")
     p.add_argument("--against-ecu", choices=("internal",), default=None,
@@ -124,25 +129,41 @@ def _against_ecu(args: argparse.Namespace, con: Console) -> int:
     return 0
 
 
+def _play(args: argparse.Namespace, bus: Any, hold_gc: bool) -> Any:
+    """The log onto the bus; with real time, the collector kept to the player's slack (hil.rt.LoopGc)."""
+    from hil import rt
+    from hil.log.replay import replay_log
+
+    if hold_gc:
+        rt.hold_gc(rt.LoopGc())
+    try:
+        return replay_log(args.log, bus, speed=args.speed, start=args.start, stop=args.stop, senders=args.sender,
+                          loop=args.loop)
+    finally:
+        if hold_gc:
+            rt.hold_gc(None)
+
+
 def _onto_bus(args: argparse.Namespace, con: Console) -> int:
     from hil.can.bus import bus_spec_from_args, default_bus_spec, open_bus
     from hil.can.embedded_process import start_embedded_bus_process
+    from hil import rt
+    from hil.bench.rt_run import bench_scheduling
     from hil.log.reader import RunLogReader
-    from hil.log.replay import replay_log
 
     RunLogReader(args.log).close()  # a file that is not MCAP at all: exit 2 before any bus is opened
     spec = bus_spec_from_args(args) or default_bus_spec()
+    plan = rt.plan(args.rt, lockstep=False)
     embedded = None
     try:
         if spec is None:
-            embedded = start_embedded_bus_process()
+            embedded = start_embedded_bus_process(rt_priority=plan["bus"] if plan else 0)
             spec = embedded.spec
             con.print(f"embedded CAN bus on {spec} (python-can: -i remote -c {spec.channel}); "
                       f"replay starts in {args.wait:g} s", highlight=False)
             time.sleep(args.wait)
-        with open_bus(spec) as bus:
-            stats = replay_log(args.log, bus, speed=args.speed, start=args.start, stop=args.stop,
-                               senders=args.sender, loop=args.loop)
+        with open_bus(spec) as bus, bench_scheduling(plan and plan["plant"]) as got:
+            stats = _play(args, bus, plan is not None)
     finally:
         if embedded is not None:
             embedded.close()
@@ -155,6 +176,7 @@ def _onto_bus(args: argparse.Namespace, con: Console) -> int:
     t.add_row("timing error p50", _fmt(stats.error_p50_us, " µs"))
     t.add_row("timing error p99", _fmt(stats.error_p99_us, " µs"))
     t.add_row("timing error max", _fmt(stats.error_max_us, " µs"))
+    t.add_row("scheduling", got)
     con.print(t)
     if stats.interrupted:
         con.print("interrupted: stopped after the frames above")
