@@ -111,6 +111,9 @@ def run(size: str) -> Result:
             "hil_replay": lambda url: [sys.executable, "-m", "hil.cli.main", "replay", str(log), "--bus",
                                        f"remote:{url}"],
             "can_player": lambda url: [sys.executable, "-m", "can.player", "-i", "remote", "-c", url, str(asc)],
+            # side by side, not judged: hil replay at normal scheduling, as can.player runs
+            "hil_replay_rt_off": lambda url: [sys.executable, "-m", "hil.cli.main", "replay", str(log), "--bus",
+                                              f"remote:{url}", "--rt", "off"],
         }
         rounds = 1 if size == "smoke" else ROUNDS
         errs: dict[str, list[np.ndarray]] = {tag: [] for tag in players}
@@ -121,6 +124,8 @@ def run(size: str) -> Result:
                 # interleaved, the order swapped every round (hil, player | player, hil | ...): both see the
                 # same machine; the figure is every round's pair, not an average or a best round
                 order = list(players) if k % 2 == 0 else list(players)[::-1]
+                if size == "smoke":
+                    order = order[:2]
                 p99 = {}
                 for tag in order:
                     cap = tmp_path / f"{tag}_{k}.log"
@@ -136,7 +141,9 @@ def run(size: str) -> Result:
         wins = sum(1 for k in range(rounds)
                    if r.figure(f"round{k + 1}_p99_hil_over_player").value <= 1.0)
         for tag in players:
-            e = np.concatenate(errs[tag]) if errs[tag] else np.asarray([])
+            if not errs[tag]:
+                continue
+            e = np.concatenate(errs[tag])
             r.add(f"{tag}_captured", captured[tag], "", f"of {len(logged)} frames, fewest of the rounds")
             for q in (50, 99):
                 r.add(f"{tag}_err_p{q}", float(np.percentile(e, q)) if e.size else math.nan, "s",
@@ -149,7 +156,9 @@ def run(size: str) -> Result:
         r.target("hil_replay_captured", ">=", len(logged))
         r.target("rounds_hil_at_or_below_player", ">=", rounds)
     r.notes.append("both send on an absolute schedule (start + logged offset); hil replay sleeps to 0.1 ms "
-                   "before each deadline and spins the rest, and sends the frames due at one instant in one write; "
-                   "can.player (MessageSync) only sleeps, and not at all for less than 0.1 ms, so its sends land "
-                   "by the sleep's granularity")
+                   "before each deadline and spins the rest, sends the frames due at one instant in one write, reads "
+                   "the log in a thread of its own (hil.log.prefetch) and, at its default --rt auto, runs at "
+                   "SCHED_FIFO where permitted; hil_replay_rt_off is the same at normal scheduling, as can.player "
+                   "runs (not judged). can.player (MessageSync) only sleeps, and not at all for less than 0.1 ms, so "
+                   "its sends land by the sleep's granularity")
     return r
