@@ -90,6 +90,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from hil import rt
 from hil.affinity import plan
 from hil.bench import dask_cases  # noqa: F401  (registers the "dask" executor; distributed only when used)
 from hil.bench.case_launch import LAUNCHERS, CaseFiles, Launcher, RunningCase
@@ -622,8 +623,9 @@ class SuiteRun:
         files = CaseFiles(log=self.cases_dir / f"{case.name}.mcap", stdout=self.cases_dir / f"{case.name}.stdout.txt",
                           stderr=self.cases_dir / f"{case.name}.stderr.txt")
         bus, bus_argv = None, list(self.o.bus_argv)
-        if self.o.own_buses:
-            bus = start_embedded_bus_process()
+        if self.o.own_buses:  # scheduled as `hil run` schedules the embedded bus it starts itself (hil.rt)
+            prio = rt.plan(self.o.rt, self.o.lockstep)
+            bus = start_embedded_bus_process(rt_priority=prio["bus"] if prio else 0)
             bus_argv = bus.spec.to_argv()
         try:
             running = self.launcher.start(case, self.run_args(case, bus_argv, slot), files, self.timeout_for(case),
