@@ -18,10 +18,13 @@ normal scheduling and says so.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import errno
 import gc
 import os
+import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -125,7 +128,8 @@ def unlock_memory() -> None:
 
 def set_fifo(priority: int, *, reset_on_fork: bool = False) -> str | None:
     """SCHED_FIFO `priority` for the calling thread (threads it starts later inherit it, unless reset_on_fork:
-    then neither they nor processes it starts do); None if done, else why not."""
+    then neither they nor processes it starts do); None if done, else why not. The thread is watched from
+    then on (`WATCHDOG`): one that stops sleeping goes back to normal scheduling."""
     policy = os.SCHED_FIFO | (os.SCHED_RESET_ON_FORK if reset_on_fork else 0)
     try:
         os.sched_setscheduler(0, policy, os.sched_param(priority))
@@ -133,7 +137,81 @@ def set_fifo(priority: int, *, reset_on_fork: bool = False) -> str | None:
         return "not permitted"
     except (AttributeError, OSError) as exc:
         return f"{type(exc).__name__}: {exc}"
+    WATCHDOG.watch(threading.get_native_id())
     return None
+
+
+class FifoWatchdog:
+    """A SCHED_FIFO thread that stops sleeping is put back to normal scheduling: never a starved machine.
+
+    A real-time loop sleeps most of each period; one that cannot keep up (a machine too slow for the
+    period: seen under qemu's emulation, where the plant's cycle outgrew 1 ms and, with the bench's logger,
+    kept both CPUs from the ECU, which never finished starting) would run without end at a priority
+    above everything else, Linux's RT throttling its only limit. A thread of this process, above every
+    priority of the run, reads each watched thread's CPU time every WINDOW s; one that used more than
+    SHARE of a CPU in that window is set to SCHED_OTHER, and `demoted` says which and when.
+    """
+
+    WINDOW = 0.5
+    SHARE = 0.9
+
+    def __init__(self) -> None:
+        self._ticks: dict[int, int] = {}
+        self.demoted: list[str] = []
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+    def watch(self, tid: int) -> None:
+        if not os.path.exists(f"/proc/self/task/{tid}/stat"):
+            return  # (Linux only: elsewhere nothing is watched)
+        with self._lock:
+            self._ticks[tid] = _cpu_ticks(tid)
+            if self._thread is None or not self._thread.is_alive():
+                self._thread = threading.Thread(target=self._run, name="hil-rt-watchdog", daemon=True)
+                self._thread.start()
+
+    def forget(self, tid: int) -> None:
+        with self._lock:
+            self._ticks.pop(tid, None)
+
+    def _run(self) -> None:
+        with contextlib.suppress(OSError, AttributeError):  # above the run's priorities, where it may
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(TOP + 1, 99)))
+        while True:
+            time.sleep(self.WINDOW)
+            with self._lock:
+                for tid, before in list(self._ticks.items()):
+                    now = _cpu_ticks(tid)
+                    if now < 0:  # the thread has ended
+                        del self._ticks[tid]
+                    elif (now - before) / self._hz > self.SHARE * self.WINDOW:
+                        self._demote(tid, (now - before) / self._hz / self.WINDOW)
+                    else:
+                        self._ticks[tid] = now
+
+    def _demote(self, tid: int, share: float) -> None:
+        del self._ticks[tid]
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        note = f"thread {tid} used {share:.0%} of a CPU at SCHED_FIFO over {self.WINDOW:g} s: normal scheduling now"
+        self.demoted.append(note)
+        with contextlib.suppress(OSError, ValueError):
+            print(f"hil: real time: {note} (the machine cannot keep the period)", file=sys.stderr, flush=True)
+
+
+def _cpu_ticks(tid: int) -> int:
+    """utime + stime of a thread of this process, in clock ticks (-1: no such thread)."""
+    try:
+        with open(f"/proc/self/task/{tid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return int(fields[11]) + int(fields[12])
+    except (OSError, IndexError, ValueError):
+        return -1
+
+
+#: the process's watchdog over its SCHED_FIFO threads
+WATCHDOG = FifoWatchdog()
 
 
 def enter(priority: int, *, reset_on_fork: bool = False, lock: bool = True) -> tuple[bool, list[str]]:
@@ -240,6 +318,6 @@ def in_slack(remaining: float) -> None:
         _loop_gc.in_slack(remaining)
 
 
-__all__ = ["AUTO", "MODES", "OFF", "PRIORITY", "GcStats", "LoopGc", "ceiling", "describe_pid", "enter",
+__all__ = ["AUTO", "MODES", "OFF", "PRIORITY", "WATCHDOG", "FifoWatchdog", "GcStats", "LoopGc", "ceiling", "describe_pid", "enter",
            "hold_gc", "in_slack", "lock_memory", "parse_mode", "plan", "set_fifo",
            "unlock_memory"]

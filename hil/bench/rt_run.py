@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 from collections.abc import Iterator
 
 from hil import rt
@@ -34,6 +35,7 @@ def bench_scheduling(priority: int | None) -> Iterator[str]:
         yield ", ".join(got)
     finally:
         if granted:
+            rt.WATCHDOG.forget(threading.get_native_id())
             rt.unlock_memory()
             if before is not None:
                 with contextlib.suppress(OSError):
