@@ -115,11 +115,8 @@ def _run_loop(loop: Loop, stop: StopFlag, rt_priority: int,
     if loop_gc is not None:
         got.append("gc off in loop")
     ready(", ".join(got))
-    rt.hold_gc(loop_gc)
-    try:
+    with rt.gc_held(loop_gc):
         stats = loop.run(stop)
-    finally:
-        rt.hold_gc(None)
     if loop_gc is not None:
         g = loop_gc.stats
         stats = {**stats, "gc_collections": g.collections, "gc_max_pause_s": g.max_pause_s,

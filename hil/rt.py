@@ -26,6 +26,7 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 from hil.errors import InputError
@@ -312,6 +313,16 @@ def hold_gc(loop_gc: LoopGc | None) -> None:
         loop_gc.start()
 
 
+@contextlib.contextmanager
+def gc_held(loop_gc: LoopGc | None) -> Iterator[LoopGc | None]:
+    """hold_gc(loop_gc) for the block (a loop's run), the collector back as it was after it."""
+    hold_gc(loop_gc)
+    try:
+        yield loop_gc
+    finally:
+        hold_gc(None)
+
+
 def in_slack(remaining: float) -> None:
     """Called by a real-time loop once a cycle with `remaining` s to its next deadline; a no-op without hold_gc."""
     if _loop_gc is not None:
@@ -319,5 +330,5 @@ def in_slack(remaining: float) -> None:
 
 
 __all__ = ["AUTO", "MODES", "OFF", "PRIORITY", "WATCHDOG", "FifoWatchdog", "GcStats", "LoopGc", "ceiling", "describe_pid", "enter",
-           "hold_gc", "in_slack", "lock_memory", "parse_mode", "plan", "set_fifo",
+           "gc_held", "hold_gc", "in_slack", "lock_memory", "parse_mode", "plan", "set_fifo",
            "unlock_memory"]

@@ -134,14 +134,9 @@ def _play(args: argparse.Namespace, bus: Any, hold_gc: bool) -> Any:
     from hil import rt
     from hil.log.replay import replay_log
 
-    if hold_gc:
-        rt.hold_gc(rt.LoopGc())
-    try:
+    with rt.gc_held(rt.LoopGc() if hold_gc else None):
         return replay_log(args.log, bus, speed=args.speed, start=args.start, stop=args.stop, senders=args.sender,
                           loop=args.loop)
-    finally:
-        if hold_gc:
-            rt.hold_gc(None)
 
 
 def _onto_bus(args: argparse.Namespace, con: Console) -> int:
