@@ -286,39 +286,30 @@ def test_a_bench_without_permission_falls_back_says_so_and_passes(tmp_path):
         assert got[role].startswith(f"SCHED_OTHER (SCHED_FIFO {prio} not permitted)"), got
 
 
+def _fifo_child(body: str) -> subprocess.CompletedProcess[str]:
+    """`body` in a new interpreter whose main thread took SCHED_FIFO 10 (hil.rt.set_fifo) at time t."""
+    if not sys.platform.startswith("linux") or rt.ceiling() <= 0:
+        pytest.skip("SCHED_FIFO is not permitted here")
+    code = "import os, time\nfrom hil import rt\nassert rt.set_fifo(10) is None\nt = time.monotonic()\n" + body
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    return res
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO, /proc/self/task")
 def test_a_fifo_thread_that_stops_sleeping_goes_back_to_normal_scheduling():
     """A loop too slow for its period must not hold a CPU at real-time priority: the watchdog demotes it."""
-    from hil import rt as hil_rt
-
-    if hil_rt.ceiling() <= 0:
-        pytest.skip("SCHED_FIFO is not permitted here")
-    code = (
-        "import os, time\n"
-        "from hil import rt\n"
-        "assert rt.set_fifo(10) is None\n"
-        "t = time.monotonic()\n"
+    res = _fifo_child(
         "while time.monotonic() - t < 3 and os.sched_getscheduler(0) == os.SCHED_FIFO:\n"
         "    pass\n"
-        "print(os.sched_getscheduler(0) == os.SCHED_OTHER, round(time.monotonic() - t, 2))\n"
-    )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
+        "print(os.sched_getscheduler(0) == os.SCHED_OTHER, round(time.monotonic() - t, 2))\n")
     demoted, after = res.stdout.split()
     assert demoted == "True" and float(after) < 2.0, res.stdout
     assert "used" in res.stderr and "normal scheduling now" in res.stderr
 
 
 def test_a_fifo_thread_that_sleeps_most_of_its_period_is_left_alone():
-    from hil import rt as hil_rt
-
-    if hil_rt.ceiling() <= 0 or not sys.platform.startswith("linux"):
-        pytest.skip("SCHED_FIFO is not permitted here")
-    code = (
-        "import os, time\n"
-        "from hil import rt\n"
-        "assert rt.set_fifo(10) is None\n"
-        "t = time.monotonic()\n"
+    res = _fifo_child(
         "while time.monotonic() - t < 1.5:\n"
         "    s = time.perf_counter()\n"
         "    while time.perf_counter() - s < 0.0003:\n"  # 0.3 ms of work in each 1 ms
@@ -326,6 +317,4 @@ def test_a_fifo_thread_that_sleeps_most_of_its_period_is_left_alone():
         "    time.sleep(0.0007)\n"
         "print(os.sched_getscheduler(0) == os.SCHED_FIFO, len(rt.WATCHDOG.demoted))\n"
     )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
     assert res.stdout.split() == ["True", "0"], res.stdout + res.stderr

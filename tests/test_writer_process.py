@@ -48,6 +48,19 @@ def _read_plain(path: Path) -> list[tuple[str, int, bytes]]:
         return [(ch.topic, m.log_time, m.data) for _s, ch, m in make_reader(f).iter_messages(log_time_order=False)]
 
 
+def _bench_that_dies(code: str) -> int:
+    """Run `code` (a bench that prints its log process's pid, then os._exit(9)s), wait up to 30 s for that process
+    to end; its pid."""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert res.returncode == 9, res.stderr
+    child = int(res.stdout.split()[0])
+    deadline = time.monotonic() + 30
+    while Path(f"/proc/{child}").exists() and time.monotonic() < deadline:  # it finishes once the pipe closes
+        time.sleep(0.05)
+    return child
+
+
 def test_the_forked_writer_writes_the_same_messages_as_the_writer(tmp_path):
     db = load_dbc(DBC)
     frames = _frames(db)
@@ -90,13 +103,7 @@ w.flush()
 print(w.pid, flush=True)
 os._exit(9)
 """
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    assert res.returncode == 9, res.stderr
-    child = int(res.stdout.split()[0])
-    deadline = time.monotonic() + 30
-    while Path(f"/proc/{child}").exists() and time.monotonic() < deadline:  # it finishes once the pipe closes
-        time.sleep(0.05)
+    _bench_that_dies(code)
     assert [t for t, _lt, _d in _read_plain(log)].count("/can/frames") == 95
 
 
@@ -118,13 +125,7 @@ w.flush()
 print(w.pid, flush=True)
 os._exit(9)
 """
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    assert res.returncode == 9, res.stderr
-    child = int(res.stdout.split()[0])
-    deadline = time.monotonic() + 30
-    while Path(f"/proc/{child}").exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
+    child = _bench_that_dies(code)
     assert not Path(f"/proc/{child}").exists()
     assert not marker.exists(), marker.read_text()
     assert [t for t, _lt, _d in _read_plain(log)].count("/can/frames") == 1
