@@ -40,7 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import can
@@ -122,21 +122,27 @@ def combine_rounds(rounds: Sequence[dict[str, float]]) -> dict[str, float]:
     return out
 
 
-def listening(port: int, proto: str, proc_net: str = _PROC_NET) -> list[str]:
-    """The local addresses of sockets on ``port`` (tcp: listening only; udp: all), from /proc/net."""
-    out = []
-    for table, family in ((proto, socket.AF_INET), (proto + "6", socket.AF_INET6)):
+def _socket_rows(proc_net: str, *tables: str) -> Iterator[tuple[str, list[str]]]:
+    """(table, its row's fields) of each socket in these /proc/net tables (a table that cannot be read: none)."""
+    for table in tables:
         try:
             lines = Path(proc_net, table).read_text().splitlines()[1:]
         except OSError:
             continue
         for line in lines:
-            fields = line.split()
-            addr, state = fields[1], fields[3]
-            host_hex, port_hex = addr.rsplit(":", 1)
-            if int(port_hex, 16) != port or (proto == "tcp" and state != "0A"):  # 0A: LISTEN
-                continue
-            out.append(_proc_address(host_hex, family))
+            yield table, line.split()
+
+
+def listening(port: int, proto: str, proc_net: str = _PROC_NET) -> list[str]:
+    """The local addresses of sockets on ``port`` (tcp: listening only; udp: all), from /proc/net."""
+    out = []
+    for table, fields in _socket_rows(proc_net, proto, proto + "6"):
+        family = socket.AF_INET6 if table.endswith("6") else socket.AF_INET
+        addr, state = fields[1], fields[3]
+        host_hex, port_hex = addr.rsplit(":", 1)
+        if int(port_hex, 16) != port or (proto == "tcp" and state != "0A"):  # 0A: LISTEN
+            continue
+        out.append(_proc_address(host_hex, family))
     return sorted(set(out))
 
 
@@ -159,15 +165,9 @@ def igmp_devices(group: str, igmp: str = f"{_PROC_NET}/igmp") -> list[str]:
 
 def socket_drops(inode: int, proc_net: str = _PROC_NET) -> int:
     """Datagrams the kernel dropped for the UDP socket with this inode (its receive buffer was full); -1: none."""
-    for table in ("udp", "udp6"):
-        try:
-            lines = Path(proc_net, table).read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            fields = line.split()
-            if len(fields) >= 13 and int(fields[9]) == inode:
-                return int(fields[-1])
+    for _table, fields in _socket_rows(proc_net, "udp", "udp6"):
+        if len(fields) >= 13 and int(fields[9]) == inode:
+            return int(fields[-1])
     return -1
 
 
