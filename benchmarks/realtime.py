@@ -71,7 +71,7 @@ def one_run(duration: float, bus: str, chain_cpu: int | None = None, rt: str = "
     server = None
     if bus == "embedded":
         prio = hil_rt.plan(rt, lockstep=False)  # as hil run schedules the embedded bus it starts itself
-        server = start_embedded_bus_process(rt_priority=prio["bus"] if prio else 0)
+        server = start_embedded_bus_process(rt_priority=hil_rt.priority(prio, "bus"))
         spec = server.spec
         placement = plan(chain_cpu)
         if placement is not None:  # as hil run places the embedded bus it starts itself

@@ -96,6 +96,11 @@ def plan(mode: str, lockstep: bool) -> dict[str, int] | None:
     return {role: max(1, prio - shift) for role, prio in PRIORITY.items()}
 
 
+def priority(plan_: dict[str, int] | None, role: str) -> int:
+    """The SCHED_FIFO priority `plan()` gives `role`; 0 (normal scheduling) without a plan."""
+    return plan_[role] if plan_ else 0
+
+
 def _libc() -> ctypes.CDLL | None:
     try:
         return ctypes.CDLL(None, use_errno=True)
@@ -330,5 +335,5 @@ def in_slack(remaining: float) -> None:
 
 
 __all__ = ["AUTO", "MODES", "OFF", "PRIORITY", "WATCHDOG", "FifoWatchdog", "GcStats", "LoopGc", "ceiling", "describe_pid", "enter",
-           "gc_held", "hold_gc", "in_slack", "lock_memory", "parse_mode", "plan", "set_fifo",
+           "gc_held", "hold_gc", "in_slack", "lock_memory", "parse_mode", "plan", "priority", "set_fifo",
            "unlock_memory"]

@@ -270,7 +270,7 @@ class BenchRun:
     def _endpoint(self, role: str) -> Endpoint:
         if self.hub is not None:
             return TurnEndpoint(role, ALIVE_ROLE[role], self.p, self.hub, self.codec)
-        prio = ["--rt-priority", str(self.rt_plan[role])] if self.rt_plan else []
+        prio = ["--rt-priority", str(rt.priority(self.rt_plan, role))] if self.rt_plan else []
         return make_endpoint(role, getattr(self.o, role), self._child_args() + prio)
 
     def _child_args(self) -> list[str]:
@@ -456,7 +456,7 @@ class BenchRun:
             for ep in (self.plant, self.ecu):  # stopped the other way round: the ECU first
                 running.callback(self._stop_endpoint, ep, result.reports)
             try:
-                with _start_up_frozen(), bench_scheduling(self.rt_plan and self.rt_plan["bench"]) as got:
+                with _start_up_frozen(), bench_scheduling(rt.priority(self.rt_plan, "bench")) as got:
                     self.rt_got["bench"] = got
                     error, aborted = self._run_on_bus(self._bus, spec, logger, running), False
             except KeyboardInterrupt:
@@ -477,7 +477,7 @@ class BenchRun:
             return spec
         spec = self.o.bus or default_bus_spec()
         if spec is None:
-            self.embedded = start_embedded_bus_process(rt_priority=self.rt_plan["bus"] if self.rt_plan else 0)
+            self.embedded = start_embedded_bus_process(rt_priority=rt.priority(self.rt_plan, "bus"))
             stack.callback(self.embedded.stop)
             spec = self.embedded.spec
             if self.placement is not None:
@@ -555,7 +555,7 @@ class BenchRun:
         """What each process of a real-time run got (hil.rt): the log's `rt` record; a refusal said on the console."""
         got = self.rt_got = rt_record(self.plant, self.ecu, self.rt_got.get("bench", "SCHED_OTHER"),
                                       self.embedded.pid if self.embedded else None,
-                                      self.rt_plan and self.rt_plan["bus"])
+                                      rt.priority(self.rt_plan, "bus"))
         if self._logger is not None and self._logger.rt_got:
             got["bench"] += f"; logger thread {self._logger.rt_got}"
         with self.lock:

@@ -624,8 +624,7 @@ class SuiteRun:
                           stderr=self.cases_dir / f"{case.name}.stderr.txt")
         bus, bus_argv = None, list(self.o.bus_argv)
         if self.o.own_buses:  # scheduled as `hil run` schedules the embedded bus it starts itself (hil.rt)
-            prio = rt.plan(self.o.rt, self.o.lockstep)
-            bus = start_embedded_bus_process(rt_priority=prio["bus"] if prio else 0)
+            bus = start_embedded_bus_process(rt_priority=rt.priority(rt.plan(self.o.rt, self.o.lockstep), "bus"))
             bus_argv = bus.spec.to_argv()
         try:
             running = self.launcher.start(case, self.run_args(case, bus_argv, slot), files, self.timeout_for(case),

@@ -152,12 +152,12 @@ def _onto_bus(args: argparse.Namespace, con: Console) -> int:
     embedded = None
     try:
         if spec is None:
-            embedded = start_embedded_bus_process(rt_priority=plan["bus"] if plan else 0)
+            embedded = start_embedded_bus_process(rt_priority=rt.priority(plan, "bus"))
             spec = embedded.spec
             con.print(f"embedded CAN bus on {spec} (python-can: -i remote -c {spec.channel}); "
                       f"replay starts in {args.wait:g} s", highlight=False)
             time.sleep(args.wait)
-        with open_bus(spec) as bus, bench_scheduling(plan and plan["plant"]) as got:
+        with open_bus(spec) as bus, bench_scheduling(rt.priority(plan, "plant")) as got:
             stats = _play(args, bus, plan is not None)
     finally:
         if embedded is not None:
