@@ -15,6 +15,7 @@ from hil.affinity import Placement, plan
 from hil.bench.endpoints import INTERNAL
 from hil.can.bus import BusSpec
 from hil.can.busload import nominal_load
+from hil.outputs import claim
 from hil.params import build_params
 from hil.plant.registry import PLANTS
 from hil.profile import Profile
@@ -23,9 +24,11 @@ from hil.profile import Profile
 BUS_LOAD_BUDGET = 0.5
 
 
-def log_path_for(log_path: Path | None, out_dir: Path, name: str) -> Path:
-    """The given path (its folder made), else OUT_DIR/<name>_<date>-<time>[_n].mcap, never an existing file."""
+def log_path_for(log_path: Path | None, out_dir: Path, name: str, overwrite: bool = False) -> Path:
+    """The given path (its folder made; an existing file only with overwrite: InputError otherwise), else
+    OUT_DIR/<name>_<date>-<time>[_n].mcap, never an existing file."""
     if log_path is not None:
+        claim(log_path, overwrite=overwrite, key="--log")
         log_path.parent.mkdir(parents=True, exist_ok=True)
         return log_path
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -106,6 +106,8 @@ class RunOptions:
     lockstep: bool = False
     #: the MCAP file to write (default: OUT_DIR/<profile>_<date>-<time>.mcap)
     log_path: Path | None = None
+    #: replace log_path if it exists (default: refuse, exit 2)
+    overwrite: bool = False
     #: file paths in the profile may point outside its folder (the children load it the same way)
     allow_outside_paths: bool = False
     #: the CPU the plant, ECU and embedded bus share (hil.affinity); None: picked by cpu_slot where the bench
@@ -431,7 +433,7 @@ class BenchRun:
     def run(self) -> RunResult:
         """Start everything under one ExitStack, run, judge; what was started is stopped on every path."""
         p, o = self.p, self.o
-        log_path = log_path_for(o.log_path, o.out_dir, p.name)
+        log_path = log_path_for(o.log_path, o.out_dir, p.name, o.overwrite)
         warn_bus_load(self.console, self.db, p.station.bitrate)
         result = RunResult(outcome=ERROR, exit_code=EXIT_BENCH, log_path=log_path,
                            mode="lockstep" if o.lockstep else "realtime")
@@ -445,7 +447,7 @@ class BenchRun:
                 if self.writer is None:
                     raise
                 self.interrupts.taken()
-                result.decide("interrupted (Ctrl-C)", True)
+                result.decide(self.interrupts.reason, True, self.interrupts.exit_code)
         return result
 
     def _run_logged(self, stack: contextlib.ExitStack, spec: BusSpec, result: RunResult) -> None:
@@ -461,7 +463,7 @@ class BenchRun:
                     error, aborted = self._run_on_bus(self._bus, spec, logger, running), False
             except KeyboardInterrupt:
                 self.interrupts.taken()
-                error, aborted = "interrupted (Ctrl-C)", True
+                error, aborted = self.interrupts.reason, True
             running.close()
             self._judge(result, logger, error, aborted)
         except HilError as exc:
@@ -831,7 +833,7 @@ class BenchRun:
         if ls is not None and ls.wall_start is not None:
             result.sim_s = ls.tick * ls.dt
             result.wall_s = (ls.wall_end or time.time()) - ls.wall_start
-        result.decide(error, aborted)
+        result.decide(error, aborted, self.interrupts.exit_code)
 
     def _metrics(self, reports: dict[str, dict]) -> dict[str, float]:
         """compute_metrics on the record, the run's times moved into the record's; the children's loop figures."""

@@ -16,13 +16,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("log", type=Path, help="an MCAP run log")
     p.add_argument("--format", "-f", required=True, choices=sorted(EXPORT_FORMATS))
     p.add_argument("-o", "--output", type=Path, help="output file (default: the log's name with the format's suffix)")
+    p.add_argument("--overwrite", action="store_true", help="replace the output file if it exists (default: refuse)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from hil.log.interop import export_log
 
-    out, stats = export_log(args.log, args.format, args.output)
+    out, stats = export_log(args.log, args.format, args.output, overwrite=args.overwrite)
     con = Console()
     con.print(f"{stats.frames} frames -> {out}")
     for problem in stats.problems:

@@ -27,6 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     rec.add_argument("log", type=Path, metavar="LOG.mcap", help="the log to recover (read only)")
     rec.add_argument("-o", "--output", type=Path, default=None, metavar="OUT.mcap",
                      help="the file to write (default: LOG.recovered.mcap beside LOG)")
+    rec.add_argument("--overwrite", action="store_true", help="replace OUT if it exists (default: refuse)")
     rec.add_argument("--keep-corrupt", action="store_true",
                      help="also keep the messages of chunks that fail their CRC, as far as they parse "
                           "(their bytes may be wrong; default: skip those chunks)")
@@ -37,7 +38,7 @@ def recover_command(args: argparse.Namespace, console: Console | None = None) ->
     from hil.log.recover import recover_log
 
     console = console or Console(highlight=False)
-    rec = recover_log(args.log, args.output, keep_corrupt=args.keep_corrupt)
+    rec = recover_log(args.log, args.output, keep_corrupt=args.keep_corrupt, overwrite=args.overwrite)
     table = Table(title=f"recovered from {rec.source.name}", title_justify="left")
     table.add_column("topic")
     table.add_column("messages", justify="right")

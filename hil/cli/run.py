@@ -43,6 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "locked, and says so where not; off: normal scheduling. Lockstep runs ignore it")
     p.add_argument("--log", type=Path, default=None, metavar="FILE",
                    help="write the MCAP log to FILE (default: OUT/<profile>_<date>-<time>.mcap)")
+    p.add_argument("--overwrite", action="store_true", help="replace the --log FILE if it exists (default: refuse)")
     p.add_argument("--allow-outside-paths", action="store_true",
                    help="let file paths in the profile (its DBC) point outside the profile's folder")
     p.add_argument("--no-live", action="store_true", help="no progress bar or live line")
@@ -62,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     opts = RunOptions(out_dir=args.out, bus=bus_spec_from_args(args), ecu=args.ecu, plant=args.plant,
                       live=not args.no_live, console=console,
                       e2e=None if args.e2e is None else args.e2e == "on", lockstep=args.lockstep,
-                      log_path=args.log, allow_outside_paths=args.allow_outside_paths, chain_cpu=chain_cpu,
+                      log_path=args.log, overwrite=args.overwrite, allow_outside_paths=args.allow_outside_paths, chain_cpu=chain_cpu,
                       engine=args.engine, rt=args.rt)
     result = BenchRun(profile, opts).run()
     print_result(Console(), profile, result)

@@ -26,6 +26,7 @@ from hil.can.codec import DEFAULT_DBC, load_dbc
 from hil.errors import InputError, LogError
 from hil.log.reader import RunLogReader
 from hil.log.writer import RunLogWriter
+from hil.outputs import claim
 
 #: --format -> file suffix python-can chooses its writer by
 EXPORT_FORMATS = {"asc": ".asc", "blf": ".blf", "csv": ".csv", "log": ".log", "trc": ".trc", "mf4": ".mf4"}
@@ -73,13 +74,15 @@ class Transfer:
     problems: list[str] = field(default_factory=list)
 
 
-def export_log(src: Path, fmt: str, out: Path | None = None) -> tuple[Path, Transfer]:
+def export_log(src: Path, fmt: str, out: Path | None = None, *, overwrite: bool = False) -> tuple[Path, Transfer]:
+    """The run's frames into `out` (default: SRC with the format's suffix); an existing `out` only with overwrite."""
     if fmt not in EXPORT_FORMATS:
         raise InputError(f"unknown export format {fmt!r}", expected="one of " + ", ".join(EXPORT_FORMATS))
     out = out or src.with_suffix(EXPORT_FORMATS[fmt])
     if out.suffix.lower() != EXPORT_FORMATS[fmt]:
         raise InputError(f"output file {out} does not end in {EXPORT_FORMATS[fmt]}",
                          expected=f"a {EXPORT_FORMATS[fmt]} file for --format {fmt}")
+    claim(out, overwrite=overwrite, key="-o", source=src)
     stats = Transfer()
     fd_frames = 0
     with RunLogReader(src) as reader:
@@ -100,16 +103,17 @@ def _senders(db) -> dict[int, str]:
     return {m.frame_id: m.senders[0].lower() for m in db.messages if m.senders}
 
 
-def import_log(src: Path, out: Path | None = None, dbc: Path = DEFAULT_DBC) -> tuple[Path, Transfer]:
+def import_log(src: Path, out: Path | None = None, dbc: Path = DEFAULT_DBC, *,
+               overwrite: bool = False) -> tuple[Path, Transfer]:
+    """A python-can log as an MCAP run log at `out` (default: SRC with .mcap); an existing `out` only with
+    overwrite (the default name is often the run log the file was exported from)."""
     if not src.is_file():
         raise LogError("log not found", file=str(src))
     if src.suffix.lower() not in IMPORT_SUFFIXES:
         raise InputError(f"cannot import {src.suffix or 'a file without suffix'}", file=str(src),
                          expected="a python-can log: " + ", ".join(IMPORT_SUFFIXES))
     db = load_dbc(dbc)
-    out = out or src.with_suffix(".mcap")
-    if out.resolve() == src.resolve():
-        raise InputError("the MCAP would overwrite the source", file=str(out))
+    out = claim(out or src.with_suffix(".mcap"), overwrite=overwrite, key="-o", source=src)
     senders = _senders(db)
     stats = Transfer()
     metadata = {"mode": "imported", "source": str(src), "source_format": src.suffix.lower().lstrip("."),

@@ -50,6 +50,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from hil import __version__ as HIL_VERSION
 from hil.errors import InputError, LogError
+from hil.outputs import claim
 
 MAGIC = b"\x89MCAP0\r\n"
 RECOVER_METADATA = "hil.log.recover"
@@ -650,12 +651,12 @@ def default_output(src: Path) -> Path:
 
 
 def recover_log(src: str | os.PathLike[str], out: str | os.PathLike[str] | None = None, *,
-                keep_corrupt: bool = False) -> Recovery:
+                keep_corrupt: bool = False, overwrite: bool = False) -> Recovery:
     """Write everything readable of `src` to `out` (default: SRC.recovered.mcap) as a finished MCAP file.
 
     keep_corrupt: also write the messages of chunks that fail their CRC, as far as their
     records parse (they may hold wrong bytes; the recover record says so).
-    LogError if src is not MCAP or holds nothing readable; InputError if out is src.
+    LogError if src is not MCAP or holds nothing readable; InputError if out is src, or exists and not overwrite.
     """
     src = Path(src)
     out = Path(out) if out is not None else default_output(src)
@@ -667,6 +668,7 @@ def recover_log(src: str | os.PathLike[str], out: str | os.PathLike[str] | None 
         if out.exists() and out.resolve() == src.resolve():
             raise InputError("the output is the log itself: recover writes a new file and never changes the log",
                              file=str(out), key="-o", expected="another file name")
+        claim(out, overwrite=overwrite, key="-o")
         check_magic(buf, src)
         return _recover(buf, src, out, keep_corrupt)
     finally:
