@@ -131,7 +131,7 @@ def _ignore_stop_signals() -> None:
     The bench still ends a child that hangs from here: SIGKILL after its grace period."""
     import signal
 
-    for sig in (signal.SIGTERM, signal.SIGINT):
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
 
 

@@ -55,14 +55,16 @@ def die_with_parent() -> bool:
 
 
 class StopFlag:
-    """Set by SIGTERM/SIGINT (or the parent going away); the loop polls `.set`."""
+    """Set by SIGTERM/SIGINT/SIGHUP (or the parent going away); the loop polls `.set`. SIGHUP: a closed
+    terminal hangs up its whole process group, the bench's children with it; they stop as the bench does."""
 
     def __init__(self) -> None:
         self.set = False
         self.signal: int | None = None
         self._ppid = expected_parent()
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, self._handler)
+        for sig in (signal.SIGTERM, signal.SIGINT, getattr(signal, "SIGHUP", None)):
+            if sig is not None:
+                signal.signal(sig, self._handler)
 
     def _handler(self, signum: int, _frame: object) -> None:
         self.set = True

@@ -1,10 +1,12 @@
-"""hil.interrupts.RunInterrupts: a real SIGINT to this process, remembered, deferred, and left alone where the
+"""hil.interrupts.RunInterrupts: a real SIGINT (SIGTERM, SIGHUP) to this process, remembered, deferred, and left alone where the
 handler is not Python's default."""
 
 from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 
 import pytest
 
@@ -50,3 +52,43 @@ def test_another_handler_is_left_in_place(monkeypatch):
         assert seen == [signal.SIGINT] and not ints.pending
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def _signal(sig: int) -> None:
+    os.kill(os.getpid(), sig)
+    for _ in range(10_000):
+        pass
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_sigterm_and_sighup_are_taken_as_ctrl_c_with_their_own_exit_code(sig):
+    with RunInterrupts() as ints:
+        with pytest.raises(KeyboardInterrupt):
+            _signal(sig)
+        assert ints.signum == sig and ints.exit_code == 128 + sig
+        assert ints.reason == f"interrupted ({signal.Signals(sig).name})"
+    assert signal.getsignal(sig) is signal.SIG_DFL  # given back as it was
+
+
+def test_ctrl_c_keeps_its_name_and_130():
+    with RunInterrupts() as ints:
+        with pytest.raises(KeyboardInterrupt):
+            _sigint()
+        assert (ints.reason, ints.exit_code) == ("interrupted (Ctrl-C)", 130)
+
+
+def test_a_second_sigterm_while_stopping_kills_as_before():
+    """A supervisor that escalates (a suite: SIGINT, then SIGTERM) still ends a run that does not stop: the
+    second signal takes its default action. In a child process, which it kills."""
+    code = ("import os, signal, time\n"
+            "from hil.interrupts import RunInterrupts\n"
+            "with RunInterrupts() as ints:\n"
+            "    try:\n"
+            "        os.kill(os.getpid(), signal.SIGINT); time.sleep(1)\n"
+            "    except KeyboardInterrupt:\n"
+            "        print('stopping', flush=True)\n"
+            "    os.kill(os.getpid(), signal.SIGTERM); time.sleep(5)\n"
+            "    print('not killed', flush=True)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
+    assert proc.returncode == -signal.SIGTERM, (proc.returncode, proc.stdout, proc.stderr)
+    assert proc.stdout.splitlines() == ["stopping"]

@@ -43,10 +43,11 @@ class RunResult:
     def speedup(self) -> float | None:
         return self.sim_s / self.wall_s if self.sim_s and self.wall_s else None
 
-    def decide(self, error: str | None, aborted: bool) -> None:
-        """Outcome and exit code: ABORTED (130) on Ctrl-C, ERROR (3) on the bench's error, else the verdicts'."""
+    def decide(self, error: str | None, aborted: bool, interrupted_code: int = EXIT_INTERRUPTED) -> None:
+        """Outcome and exit code: ABORTED (128 + the signal: 130 on Ctrl-C, 143 SIGTERM, 129 SIGHUP), ERROR (3) on
+        the bench's error, else the verdicts'."""
         if aborted:
-            self.outcome, self.exit_code, self.error = ABORTED, EXIT_INTERRUPTED, error
+            self.outcome, self.exit_code, self.error = ABORTED, interrupted_code, error
         elif error is not None:
             self.outcome, self.exit_code, self.error = ERROR, EXIT_BENCH, error
         else:

@@ -4,7 +4,7 @@ Writing a frame to MCAP (its JSON, two records, the indexes) costs several times
 tick's parties spend on it, and a thread would hold the same interpreter lock. `WriterProcess` forks
 a child that owns a `RunLogWriter`; the parent sends it batches of frames and JSON records through a
 pipe, in call order, so the file is the one the writer would have written in the parent, byte for
-byte. The child ignores Ctrl-C and SIGTERM (the bench decides when the log ends) and finishes the file
+byte. The child ignores Ctrl-C, SIGTERM and SIGHUP (the bench decides when the log ends) and finishes the file
 when told to close or when the pipe closes (the bench died): what was sent is never lost.
 
 Same calls as RunLogWriter for what the bench uses: write_frame, write_json, close. A batch goes
@@ -67,7 +67,7 @@ class WriterProcess:
         status_r, status_w = os.pipe()
         # a Ctrl-C to the process group while forking must not reach the child before it ignores it (it would
         # die without a word, the log unwritten): held back over the fork, the bench gets it right after
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
         try:
             pid = os.fork()
         except BaseException:
@@ -198,7 +198,7 @@ def _send_status(fd: int, obj: BaseException | None) -> None:
 def _child(ops_fd: int, status_fd: int, path: Any, db: Any, kwargs: dict, sink: Callable | None,
            mask: set) -> int:
     """The child's whole life: open the writer, apply batches until told to close (or the pipe closes)."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # (a closed terminal HUPs the whole group)
         signal.signal(sig, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # (what was held back over the fork is ignored now)
     try:

@@ -128,6 +128,44 @@ def test_ctrl_c_stops_cleanly_with_exit_130_and_a_finished_aborted_log(tmp_path,
                                           f"log ABORTED, {took:.2f} s to stop")
 
 
+# ---------------------------------------------------------------- SIGTERM, SIGHUP
+
+@pytest.mark.parametrize(("sig", "group", "lockstep"), [
+    (signal.SIGTERM, False, False),  # a CI job's timeout, `kill PID`: the bench alone, in real time
+    (signal.SIGTERM, False, True),
+    (signal.SIGHUP, True, False),  # a closed terminal: the whole foreground group, the children too
+    (signal.SIGHUP, False, True),
+], ids=["term-bench-realtime", "term-bench-lockstep", "hup-group-realtime", "hup-bench-lockstep"])
+def test_sigterm_and_sighup_end_the_run_as_ctrl_c_does(tmp_path, sig, group, lockstep):
+    """Issue 21, item 2: SIGTERM and SIGHUP ended `hil run` in 0.05 s with no table, no verdict and a log the
+    mcap library could not read. Now: exit 128 + the signal, the table printed, a finished log whose verdict
+    is ABORTED naming the signal, every record readable by the plain mcap reader."""
+    name = signal.Signals(sig).name
+    with BenchProcess(tmp_path, lockstep=lockstep, duration=30) as bench:
+        bench.wait_running()
+        port, kids = bench.bus_port(), bench.children()
+        bench.wait_logged(100)  # mid-run
+        bench.signal(sig, group=group)
+        rc = bench.finish(60)
+        output = bench.out + bench.err
+        _after_the_run(bench, kids, port)
+    assert rc == 128 + sig, output
+    assert "Traceback" not in output, output
+    assert "ABORTED" in bench.out and "final_angle_error" in bench.out, bench.out  # the table, on stdout
+    assert f"interrupted ({name})" in output, output
+    with RunLogReader(bench.log) as log:
+        assert log.complete, log.problems
+        verdict = _verdict(log)
+    assert verdict["outcome"] == "ABORTED" and verdict["exit_code"] == 128 + sig, verdict
+    assert verdict["error"] == f"interrupted ({name})"
+    with open(bench.log, "rb") as f:  # the library's own reader, through the summary and index
+        reader = make_reader(f)
+        counted = reader.get_summary().statistics.message_count
+        assert sum(1 for _ in reader.iter_messages()) == counted > 0
+    record("process", survived=True, note=f"{name} to the {'process group' if group else 'bench'} "
+                                          f"({'lockstep' if lockstep else 'real time'}): exit {rc}, log ABORTED")
+
+
 # ---------------------------------------------------------------- SIGKILL of the bench
 
 def _observe(spec: BusSpec, frames: list[tuple[int, int, bytes]], stop: threading.Event) -> None:
