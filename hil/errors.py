@@ -1,8 +1,8 @@
 """One exception family for the bench; each class carries the `hil` exit code it maps to.
 
 Exit codes (DESIGN.md): 0 passed, 1 a verdict failed, 2 bad input or usage,
-3 the bench itself failed (bus gone, a process died), 130 interrupted (Ctrl-C,
-the shell's 128 + SIGINT).
+3 the bench itself failed (bus gone, a process died), 128 + the signal when interrupted
+(130 Ctrl-C, 143 SIGTERM, 129 SIGHUP, as the shell reports a process the signal ended).
 """
 
 from __future__ import annotations

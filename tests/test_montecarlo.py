@@ -155,7 +155,7 @@ def test_the_same_file_gives_byte_identical_cases_every_time_and_in_another_proc
 def test_the_example_suite_loads_200_cases(capsys):
     assert main(["suite", str(ROOT / "suites" / "montecarlo_iepb.toml"), "--list"]) == 0
     out = capsys.readouterr().out
-    assert "200 cases" in out and "mc-000" in out and "mc-199" in out
+    assert "200 cases" in out and "tolerances-000" in out and "tolerances-199" in out
 
 
 # ---------------------------------------------------------------- bad input
