@@ -123,3 +123,20 @@ METRICS: dict[str, MetricDef] = dict([
     _m("dtcs", "1", None, "the ECU's DTCs with testFailed or confirmedDTC set, read over UDS (0x19 0x02, mask "
        "0xFF) at the end of the run (verdicts: includes = \"C1100-87\", excludes = [...])", kind="dtcs"),
 ])
+
+#: the bench's own figures (its timing on the bus, the frames it saw, what it injected), shown apart from the
+#: device's metrics; the children's loop figures (`<role>_loop_<figure>`, real time) are the bench's too
+BENCH_FIGURES = frozenset({"plant_period_p50", "plant_jitter_p50", "plant_jitter_p99", "plant_jitter_max",
+                           "ecu_jitter_p99", "latency_p50", "latency_p99", "frames_total", "frames_unknown",
+                           "sensor_frames", "command_frames", "bus_load", "faults_injected"})
+
+
+def is_bench_figure(name: str) -> bool:
+    return name in BENCH_FIGURES or "_loop_" in name
+
+
+def unit_of(name: str) -> str:
+    """A metric's unit as the records write it; a loop figure's from its name (`..._s`: s, else a count)."""
+    if name in METRICS:
+        return METRICS[name].unit
+    return "s" if name.endswith("_s") else "1"

@@ -18,6 +18,7 @@ from typing import Any
 from hil.can.codec import DEFAULT_DBC, bench_labels
 from hil.can.roles import BENCH_ROLES, DEFAULT_ROLES, OPTIONAL_ROLES, REQUIRED_ROLES
 from hil.faults import KINDS, SENSOR_DIMENSIONS
+from hil.format import unit_text
 from hil.measures import METRICS
 from hil.overrides import OVERRIDE_ALIASES
 from hil.plant.registry import PLANTS
@@ -67,7 +68,12 @@ def _unit(kind: str) -> str:
         return _PLAIN[kind]
     if kind in _DIMENSION_OF:
         return _DIMENSION_OF[kind]
-    return f"{kind} ({SI_UNIT.get(kind, '?')})"
+    return f"{kind} ({_spelt(SI_UNIT.get(kind, '?'))})"
+
+
+def _spelt(unit: str) -> str:
+    """A unit as the bench's tables write it (hil.format: N·m), a count's as "1"."""
+    return unit_text(unit) or unit
 
 
 def _limits(k: Key) -> str:
@@ -139,7 +145,7 @@ def _sensors_and_ecu() -> list[str]:
 
 def _flow() -> list[str]:
     metrics = ["| metric | unit | needs (else not measured) | what it is |", "| --- | --- | --- | --- |",
-               *(f"| `{m.name}` | {m.unit} | {', '.join(n.replace('|', ' or ') for n in m.needs) or '-'}"
+               *(f"| `{m.name}` | {_spelt(m.unit)} | {', '.join(n.replace('|', ' or ') for n in m.needs) or '-'}"
                  f"{f' ({m.without})' if m.without else ''} | {m.description} |" for m in METRICS.values())]
     faults = ["| kind | class | targets | parameters | what it does |", "| --- | --- | --- | --- | --- |"]
     for kd in KINDS.values():
@@ -148,7 +154,7 @@ def _flow() -> list[str]:
     return [
         *_table("[[requests]]", "The brake requests, in time order; each holds until the next. A target (and "
                 "a signal's every value) stays within its type's limit (the ECU refuses angle and torque targets beyond it too): "
-                + ", ".join(f"{t} {lim:g} {SI_UNIT[TARGET_TYPES[t]]}" for t, lim in TARGET_LIMITS.items()) + ".",
+                + ", ".join(f"{t} {lim:g} {_spelt(SI_UNIT[TARGET_TYPES[t]])}" for t, lim in TARGET_LIMITS.items()) + ".",
                 declared(RequestStep)),
         *_table("[requests.signal]", "A demand waveform (hil/demand.py) instead of a constant target.",
                 SIGNAL_KEYS),

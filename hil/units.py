@@ -19,6 +19,8 @@ UNITS: dict[str, tuple[str, float]] = {
     "s": ("time", 1.0),
     "ms": ("time", 1e-3),
     "us": ("time", 1e-6),
+    "µs": ("time", 1e-6),  # (as the bench's tables write them: a limit copied from one reads back)
+    "ns": ("time", 1e-9),
     "V": ("voltage", 1.0),
     "mV": ("voltage", 1e-3),
     "A": ("current", 1.0),
@@ -27,6 +29,7 @@ UNITS: dict[str, tuple[str, float]] = {
     "kN": ("force", 1e3),
     "Nm": ("torque", 1.0),
     "N.m": ("torque", 1.0),
+    "N·m": ("torque", 1.0),
     "rad/s": ("speed", 1.0),
     "rpm": ("speed", 2.0 * math.pi / 60.0),
     "%": ("ratio", 0.01),
@@ -45,7 +48,9 @@ SI_UNIT = {"angle": "rad", "time": "s", "voltage": "V", "current": "A", "force":
            "speed": "rad/s", "ratio": "1", "resistance": "ohm", "length": "m", "frequency": "Hz",
            "bitrate": "bit/s"}
 
-_QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z%/.]+)\s*$")
+#: the characters of a unit ("µs" and "N·m" as the tables write them)
+UNIT_CHARS = "A-Za-z%/.µ·"
+QUANTITY = re.compile(rf"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([{UNIT_CHARS}]+)\s*$")
 
 
 class UnitError(ValueError):
@@ -72,7 +77,7 @@ def parse_quantity(value: object, dimension: str) -> float:
         raise UnitError(f"unit-less value {value!r}; expected {expected}")
     if not isinstance(value, str):
         raise UnitError(f"got {type(value).__name__} {value!r}; expected {expected}")
-    m = _QUANTITY.match(value)
+    m = QUANTITY.match(value)
     if not m:
         raise UnitError(f"cannot read {value!r} as a quantity; expected {expected}")
     number, unit = float(m.group(1)), m.group(2)

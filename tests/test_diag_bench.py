@@ -181,7 +181,7 @@ def test_dtcs_not_read_fail_with_the_reason():
     assert not r.passed and r.detail == why and r.codes is None and math.isnan(r.value)
     line = junit_tree({"cases": [{"name": "c", "outcome": "FAIL", "verdicts": [r.as_dict()]}]})
     text = "".join(line.getroot().itertext())
-    assert "dtcs = no UDS response in 0.2 s" in text and "excludes C1100-87" in text
+    assert "dtcs = not read (no UDS response in 0.2 s" in text and "excludes C1100-87" in text
 
 
 # ------------------------------------------------------------------ runs

@@ -219,7 +219,7 @@ def test_junit_counts_and_elements_match_the_outcomes(tmp_path):
     assert cases["a"].find("failure") is None and cases["a"].find("error") is None
     failure = cases["b"].find("failure")
     assert "final_angle_error" in failure.get("message")
-    assert "final_angle_error = 3.2 rad, limits >= -0.5 and <= 0.5 rad" in failure.text
+    assert "final_angle_error = 3.2 rad, limits -0.5 .. 0.5 rad" in failure.text  # (as hil run writes them)
     assert "the plant died" in cases["c"].find("error").get("message")
     assert cases["d"].find("error") is not None
     assert cases["e"].find("skipped") is not None

@@ -15,7 +15,8 @@ The layout is the one pytest's junitxml writes and Jenkins, GitLab and most CI r
 
 A case's <properties> are what pytest's `record_property` writes (its "xunit1" family);
 CI that follows the strict xunit2 schema ignores them, the same facts are also in
-<system-out>. Texts are stripped of characters XML 1.0 cannot carry.
+<system-out>. Values, units and limits are written as `hil run` writes them (hil.format:
+"motor_off_time = 20.54 ms, limits <= 25 ms"). Texts are stripped of characters XML 1.0 cannot carry.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
+from hil.format import MISSING, NOT_MEASURED, quantity, verdict_line
+
 _ILLEGAL_XML = re.compile("[^\u0009\u000a\u000d\u0020-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
 _MESSAGE_BUDGET = 500  # characters of a failure/error message attribute (the element text has it all)
 
@@ -34,25 +37,9 @@ def _x(text: Any) -> str:
     return _ILLEGAL_XML.sub("?", str(text))
 
 
-def _fmt(v: Any) -> str:
-    return f"{v:.6g}" if isinstance(v, float) else str(v)
-
-
-def _verdict_line(v: dict[str, Any]) -> str:
-    unit = v.get("unit") or ""
-    unit = "" if unit == "1" else f" {unit}"
-    value = v.get("value")
-    got = "not measured" if value is None else f"{_fmt(value)}{unit}"
-    lists = ("includes", "includes_any", "excludes")
-    if any(v.get(k) is not None for k in lists):  # a dtcs verdict: codes in SAE form
-        codes = v.get("codes")
-        got = (v.get("detail") or "not read") if codes is None else ", ".join(codes) or "none"
-        limits = "; ".join(f"{k} {', '.join(v[k])}" for k in lists if v.get(k) is not None)
-        return f"{v.get('metric') or v.get('name')} = {got}, {limits}"
-    limits = " and ".join(x for x in (f">= {_fmt(v['min'])}" if v.get("min") is not None else "",
-                                      f"<= {_fmt(v['max'])}" if v.get("max") is not None else "") if x)
-    name = v.get("metric") or v.get("name")
-    return f"{name} = {got}, limits {limits}{unit}" + (f" ({v['description']})" if v.get("description") else "")
+def _metric_line(name: str, value: Any, unit: str) -> str:
+    text = quantity(value, unit)
+    return f"{name} = {NOT_MEASURED if text == MISSING else text}"
 
 
 def _short(text: str) -> str:
@@ -88,7 +75,7 @@ def junit_tree(summary: dict[str, Any]) -> ET.ElementTree:
                 ET.SubElement(cp, "property", name=k, value=_x(c[k]))
         outcome, error = c["outcome"], c.get("error") or ""
         if outcome == "FAIL":
-            failed = [_verdict_line(v) for v in c.get("verdicts") or [] if v.get("passed") is False]
+            failed = [verdict_line(v) for v in c.get("verdicts") or [] if v.get("passed") is False]
             message = error or ("failed verdicts: " + "; ".join(failed))
             el = ET.SubElement(tc, "failure", message=_x(_short(message)), type="verdict")
             el.text = _x("\n".join(failed) if failed else message)
@@ -102,9 +89,7 @@ def junit_tree(summary: dict[str, Any]) -> ET.ElementTree:
         if c.get("log"):
             out.append(f"log: {c['log']}")
         units = c.get("units") or {}
-        for name, value in (c.get("metrics") or {}).items():
-            unit = units.get(name, "")
-            out.append(f"{name} = {'null' if value is None else _fmt(value)}{'' if unit in ('', '1') else ' ' + unit}")
+        out += [_metric_line(name, value, units.get(name, "")) for name, value in (c.get("metrics") or {}).items()]
         ET.SubElement(tc, "system-out").text = _x("\n".join(out))
     ET.indent(root)
     return ET.ElementTree(root)

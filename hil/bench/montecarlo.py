@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.units import SI_UNIT, UNITS
+from hil.units import QUANTITY, SI_UNIT, UNITS
 
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile: a two-sided 95 % interval
 MAX_DRAWS = 100_000  # draws of one value before its bounds are declared too tight to sample
@@ -37,7 +37,6 @@ DISTRIBUTIONS = {  # dist -> (required fields, optional fields)
     "lognormal": (("sigma",), ("mu", "median", "min", "max")),
     "choice": (("values",), ("weights", "min", "max")),
 }
-_QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z%/.]+)\s*$")
 _SCALARS = (str, int, float, bool)
 
 #: fail(key, message, expected) -> the exception to raise (the suite reader's, naming file and line)
@@ -140,7 +139,7 @@ def si_number(v: Any, key: str, fail: Fail) -> tuple[float, str | None]:
     if isinstance(v, bool) or not isinstance(v, (int, float, str)):
         raise fail(key, f"got {_kind(v)}", "a number or a quantity such as \"10 V\"")
     if isinstance(v, str):
-        m = _QUANTITY.match(v)
+        m = QUANTITY.match(v)
         if m is not None and m.group(2) in UNITS:
             dim, factor = UNITS[m.group(2)]
             return float(m.group(1)) * factor, dim

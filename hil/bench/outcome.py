@@ -16,7 +16,7 @@ from hil.bench.verdicts import ABORTED, ERROR, PASS, VerdictResult, outcome
 from hil.diag.dtc import format_dtc
 from hil.errors import EXIT_BENCH, EXIT_FAIL, EXIT_INTERRUPTED, EXIT_PASS
 from hil.lockstep import REQUEST_PERIOD
-from hil.measures import METRICS
+from hil.measures import unit_of
 
 #: the exit code of a run ended by Ctrl-C (128 + SIGINT)
 #: the figures of the children's loops (their HIL-REPORT) that a real-time run keeps as metrics
@@ -122,7 +122,7 @@ def metric_entries(result: RunResult) -> list[dict]:
         judged[vr.metric] = judged.get(vr.metric, True) and vr.passed
     out = []
     for name, value in sorted(result.metrics.items()):
-        unit = METRICS[name].unit if name in METRICS else ("s" if name.endswith("_s") else "1")
+        unit = unit_of(name)
         if isinstance(value, list):  # dtcs: the codes, and in the SAE form
             entry = {"name": name, "value": list(value), "unit": unit, "codes": [format_dtc(c) for c in value]}
         else:

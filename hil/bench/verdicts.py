@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from hil.diag.dtc import format_dtc
+from hil.format import verdict_limits
 from hil.measures import METRICS
 from hil.sections import VerdictSpec
 
@@ -49,13 +50,8 @@ class VerdictResult:
         return d
 
     def limits_text(self) -> str:
-        lists = (("includes", self.includes), ("includes any of", self.includes_any), ("excludes", self.excludes))
-        if any(v is not None for _k, v in lists):
-            return "; ".join(f"{k} {', '.join(v)}" for k, v in lists if v is not None)
-        if self.equals is not None:
-            return f"= {self.equals_label or ' or '.join(f'{x:g}' for x in self.equals)}"
-        return " ".join(x for x in (f">= {self.min:g}" if self.min is not None else "",
-                                    f"<= {self.max:g}" if self.max is not None else "") if x)
+        """What the metric had to be, as every table writes it (hil.format): "<= 25 ms", "= SENSOR_TIMEOUT"."""
+        return verdict_limits(self.as_dict())
 
 
 def evaluate(specs: tuple[VerdictSpec, ...], metrics: Mapping[str, Any],

@@ -13,8 +13,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from hil.bench.verdicts import evaluate
 from hil.can.codec import FrameCodec, RoleCodec, load_station_dbc
-from hil.diag.dtc import format_dtc
 from hil.lockstep import REQUEST_PERIOD
 from hil.measures import METRICS
 from hil.profile import Profile, load_profile
@@ -143,17 +143,10 @@ def _fault(f: Any, codec: FrameCodec, rest: dict[str, RoleCodec]) -> str:
 
 
 def _verdict(v: Any, codec: FrameCodec) -> str:
+    """The verdict's limits as `hil run` writes them (hil.format: "<= 25 ms", "includes C1100-87")."""
     m = METRICS[v.metric]
-    scale = 100.0 if m.unit == "%" else 1.0
-    if v.equals is not None:
-        limits = "= " + (" or ".join(v.equals_labels) or " or ".join(f"{x:g}" for x in v.equals))
-    else:
-        limits = " ".join(x for x in (f">= {v.min * scale:g} {m.unit}" if v.min is not None else "",
-                                      f"<= {v.max * scale:g} {m.unit}" if v.max is not None else "") if x)
-    for name in ("includes", "includes_any", "excludes"):  # the DTC verdicts' code lists
-        codes = getattr(v, name, None)
-        if codes:
-            limits = f"{name} " + ", ".join(format_dtc(int(c)) for c in codes)
+    (unjudged,) = evaluate((v,), {})
+    limits = unjudged.limits_text()
     return f"  {v.metric:<22} {limits or '-':<28} needs {_needs(m, v.metric, codec)}: {m.description}"
 
 

@@ -9,6 +9,10 @@ from rich.console import Console
 from rich.table import Table
 
 RULES = ("classic", "some-overshoot", "no-overshoot")
+#: the units of the relay experiment's figures: the relay's output d is the torque PID's output (rad of
+#: drive-shaft angle reference), the oscillation a brake torque; the gains' are the ECU's CascadeParams'
+UNITS = {"relay": "rad", "amplitude": "N m", "period": "s", "ku": "rad/(N m)",
+         "torque_kp": "rad/(N m)", "torque_ki": "rad/(N m·s)", "torque_kd": "rad·s/(N m)"}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -22,11 +26,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--rule", choices=RULES, default="no-overshoot",
                    help="Ziegler-Nichols rule for the gains (default: no-overshoot)")
     p.add_argument("--level", type=float, default=400.0, metavar="NM",
-                   help="brake torque the relay oscillates around [N m] (default 400)")
+                   help="brake torque the relay oscillates around [N·m] (default 400)")
     p.add_argument("--relay", type=float, default=None, metavar="D",
                    help="relay amplitude d in the torque PID's output unit (default: the ECU's relay default)")
     p.add_argument("--hysteresis", type=float, default=None, metavar="NM",
-                   help="relay hysteresis [N m] (default: the ECU's relay default)")
+                   help="relay hysteresis [N·m] (default: the ECU's relay default)")
     p.add_argument("--duration", type=float, default=30.0, metavar="S", help="length of the relay run [s] (default 30)")
     p.add_argument("--out", type=Path, default=Path("runs"), help="folder for the relay run's log and profile")
     p.add_argument("--lockstep", action="store_true",
@@ -53,13 +57,23 @@ def run(args: argparse.Namespace) -> int:
     t = Table(title=f"relay tuning of {args.profile.name}")
     t.add_column("quantity")
     t.add_column("value", justify="right")
-    for name, value in (("relay amplitude d", f"{res.relay:g}"), ("oscillation amplitude a", f"{res.amplitude:.4g} N m"),
-                        ("ultimate period Tu", f"{res.period:.4g} s"), ("ultimate gain Ku = 4d/(pi a)", f"{res.ku:.4g}"),
-                        ("rule", res.rule), ("torque_kp", f"{res.gains[0]:.6g}"), ("torque_ki", f"{res.gains[1]:.6g}"),
-                        ("torque_kd", f"{res.gains[2]:.6g}")):
+    for name, value in _rows(res):
         t.add_row(name, value)
     out.print(t)
     out.print(f"relay run log: {res.run.log_path}")
     if res.written:
         out.print(f"tuned profile: {res.written}")
     return 0
+
+
+def _rows(res) -> list[tuple[str, str]]:
+    """The table's rows, each value with its unit (hil.format)."""
+    from hil.format import quantity
+
+    kp, ki, kd = res.gains
+    return [("relay amplitude d", quantity(res.relay, UNITS["relay"])),
+            ("oscillation amplitude a", quantity(res.amplitude, UNITS["amplitude"])),
+            ("ultimate period Tu", quantity(res.period, UNITS["period"])),
+            ("ultimate gain Ku = 4d/(pi a)", quantity(res.ku, UNITS["ku"])), ("rule", res.rule),
+            ("torque_kp", quantity(kp, UNITS["torque_kp"])), ("torque_ki", quantity(ki, UNITS["torque_ki"])),
+            ("torque_kd", quantity(kd, UNITS["torque_kd"]))]

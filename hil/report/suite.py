@@ -38,9 +38,10 @@ from typing import Any
 import numpy as np
 
 from hil.errors import InputError
+from hil.format import unit_text  # (how a unit is written on an axis: Nm -> N·m, 1 -> nothing)
 from hil.report.series import RunData, controller_display
 from hil.report.summary import Case, Summary
-from hil.units import SI_UNIT, UNITS, UnitError, parse_quantity
+from hil.units import SI_UNIT, UNIT_CHARS, UNITS, UnitError, parse_quantity
 
 CONTROLLER_KEYS = ("controller", "ecu.controller")
 TARGET_KEYS = ("request.target", "target")
@@ -50,7 +51,7 @@ BAR_METRICS = ("overshoot", "settling_time", "torque_overshoot", "torque_rise_ti
                "torque_settling_time")
 MAX_OVERLAYS = 12
 
-_QUANTITY = re.compile(r"^\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*([A-Za-z%/.]+)\s*$")
+_QUANTITY = re.compile(rf"^\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*([{UNIT_CHARS}]+)\s*$")
 _NUMBER = re.compile(r"^\d+(?:\.\d+)?$")
 
 
@@ -332,11 +333,6 @@ def metric_unit(infos: Sequence[CaseInfo], metric: str) -> str:
     units = {i.case.units.get(metric, "") for i in infos if i.case.metric(metric) is not None}
     units.discard("")
     return units.pop() if len(units) == 1 else ""
-
-
-def unit_text(unit: str) -> str:
-    """How a unit is written on an axis: Nm -> N·m, 1 -> nothing."""
-    return {"Nm": "N·m", "N.m": "N·m", "1": "", "-": ""}.get(unit, unit)
 
 
 __all__ = ["Plan", "Experiment", "CaseInfo", "Overlay", "plan", "name_prefix", "param_number", "family", "is_seed_key", "metric_unit",
