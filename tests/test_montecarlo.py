@@ -20,9 +20,9 @@ from hil.bench.suite import (
     SuiteError,
     SuiteResult,
     load_suite,
-    print_summary,
     summary_dict,
 )
+from hil.bench.suite_table import print_summary
 from hil.cli.main import main
 from hil.overrides import parse_override
 from hil.profile import load_profile

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import can
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from hil.affinity import place_process
 from hil.bench.dtc_read import CLEAR_AT, clear_dtcs, diag_for, read_dtcs
@@ -48,6 +48,7 @@ from hil.bench.outcome import (
     ecu_reported,
     loop_metrics,
     lost_real_time,
+    metric_entries,
     timing_free,
     verdict_record,
 )
@@ -58,7 +59,7 @@ from hil.bench.restbus import RestBus, RestbusThread
 from hil.bench.rt_run import bench_scheduling, fallbacks, rt_record, summary
 from hil.bench.states import EcuStates
 from hil.bench.turn_parties import TURN_BUS_SPEC, TurnEndpoint
-from hil.bench.verdicts import ERROR, FAIL, PASS, evaluate
+from hil.bench.verdicts import ERROR, FAIL, evaluate
 from hil.can.bus import BusSpec, default_bus_spec, open_bus
 from hil.can.codec import DEFAULT_DBC, FrameCodec, load_dbc, merge_bench_frames
 from hil.can.turn_bus import TurnBus
@@ -74,6 +75,7 @@ from hil.log.writer import RunLogWriter
 from hil.log.writer_process import WriterProcess
 from hil.measures import METRICS
 from hil.profile import Profile, default_dbc, value_labels
+from hil.run_table import OUTCOME_STYLE, run_table
 from hil import rt
 from hil.sections import REQUEST_LABELS, RequestStep
 
@@ -876,49 +878,20 @@ class BenchRun:
 
 
 def print_result(console: Console, profile: Profile, res: RunResult) -> None:
-    table = Table(title=f"{profile.name}: {res.outcome}", title_style="bold green" if res.outcome == PASS
-                  else "bold red")
-    table.add_column("verdict / metric")
-    table.add_column("value", justify="right")
-    table.add_column("limits")
-    table.add_column("", justify="center")
-    for v in res.verdicts:
-        value = f"{v.value:.4g} {v.unit}" if v.value_label is None else f"{v.value:.0f} ({v.value_label})"
-        if v.includes is not None or v.excludes is not None:
-            value = "not read" if v.codes is None else ", ".join(v.codes) or "none"
-        table.add_row(v.metric, value, v.limits_text(), "[green]PASS[/]" if v.passed else "[red]FAIL[/]")
-    judged = {v.metric for v in res.verdicts}
-    for name in ("final_angle_error", "overshoot", "settling_time", "time_to_contact", "power_cut_time",
-                 "final_torque", "torque_overshoot", "torque_rise_time", "torque_time_to_target",
-                 "torque_settling_time", "torque_steady_state_error", "torque_rms_error", "torque_max_error",
-                 "peak_current", "peak_speed", "final_force", "force_hold_drift", "release_final_angle",
-                 "release_time", "e2e_rejected_bench", "e2e_rejected_ecu", "frames_total", "bus_load",
-                 "plant_jitter_p50", "plant_jitter_p99", "plant_jitter_max", "latency_p50", "latency_p99",
-                 "plant_loop_late_p50_s", "plant_loop_late_p99_s", "plant_loop_late_max_s",
-                 "plant_loop_missed_cycles", "plant_loop_worst_wake_s", "plant_loop_dropped_periods",
-                 "plant_loop_cpu_s", "ecu_loop_cpu_s", "faults_injected", "fault_reaction_time", "motor_off_time",
-                 "safe_state_time", "ecu_fault_code", "plant_cut_time", "plant_duty_cuts"):
-        if name in judged or name not in res.metrics:
-            continue
-        v = res.metrics[name]
-        unit = METRICS[name].unit if name in METRICS else ("s" if name.endswith("_s") else "1")
-        if unit == "%":
-            v *= 100.0
-        if unit == "s" and ("jitter" in name or "latency" in name or "late" in name):
-            table.add_row(name, f"{v * 1e3:.3f} ms", "", "")
-        else:
-            table.add_row(name, f"{v:.4g} {unit}", "", "")
-    console.print(table)
+    """The run's table (hil.run_table: its verdicts, its metrics, the bench's figures dimmed) and its lines."""
+    record = {"outcome": res.outcome, "verdicts": [v.as_dict() for v in res.verdicts],
+              "metrics": metric_entries(res)}
+    console.print(run_table(record, f"{profile.name}: {res.outcome}", OUTCOME_STYLE.get(res.outcome)))
     for v in res.verdicts:
         if v.detail:
-            console.print(f"[red]{v.metric}:[/] {v.detail}")
+            console.print(f"[red]{v.metric}:[/] {escape(v.detail)}")
     if res.speedup:
         console.print(f"lockstep: {res.sim_s:.3f} s simulated in {res.wall_s:.3f} s of wall time "
                       f"({res.speedup:.1f}x real time)")
     if res.rt:
         console.print(f"scheduling: {summary(res.rt)}")
     if res.error:
-        console.print(f"[red]bench error:[/] {res.error}")
+        console.print(f"[red]bench error:[/] {escape(res.error)}")
     console.print(f"log: {res.log_path}")
 
 

@@ -69,7 +69,6 @@ import math
 import os
 import re
 import signal
-import sys
 import threading
 import time
 from collections import deque
@@ -88,7 +87,6 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
-from rich.table import Table
 
 from hil import rt
 from hil.affinity import plan
@@ -105,7 +103,8 @@ from hil.errors import (
     LogError,
     ProfileError,
 )
-from hil.bench.montecarlo import MonteCarlo, read_vary, summary_block, vary_line, yield_text
+from hil.bench.montecarlo import MonteCarlo, read_vary, summary_block, vary_line
+from hil.format import verdict_line
 from hil.log.reader import RunLogReader
 from hil.overrides import parse_override
 from hil.profile import load_profile
@@ -463,16 +462,7 @@ def read_verdict(log: Path) -> tuple[dict[str, Any] | None, str | None]:
 
 
 def failed_verdicts_text(verdicts: list[dict[str, Any]]) -> str:
-    parts = []
-    for v in verdicts:
-        if v.get("passed") is False:
-            unit = v.get("unit") or ""
-            unit = "" if unit == "1" else f" {unit}"
-            value = v.get("value")
-            got = "not measured" if value is None else f"{value:.4g}{unit}"
-            lim = " and ".join(x for x in (f">= {v['min']:g}" if v.get("min") is not None else "",
-                                           f"<= {v['max']:g}" if v.get("max") is not None else "") if x)
-            parts.append(f"{v.get('metric') or v.get('name')} = {got} (limits {lim}{unit})")
+    parts = [verdict_line(v, description=False) for v in verdicts if v.get("passed") is False]
     return "failed verdicts: " + "; ".join(parts) if parts else "failed"
 
 
@@ -811,48 +801,5 @@ def suite_progress(console: Console, disable: bool) -> Progress:
                     transient=False)
 
 
-# ---------------------------------------------------------------- the table
-
-def print_summary(console: Console, result: SuiteResult) -> None:
-    rs = result.results
-    counts = {o: sum(r.outcome == o for r in rs) for o in (PASS, FAIL, ERROR, ABORTED, NOT_RUN)}
-    title = f"{result.suite.name} ({result.mode}): " + ", ".join(f"{n} {o}" for o, n in counts.items() if n)
-    table = Table(title=title, title_style="bold green" if counts[PASS] == len(rs) else "bold red")
-    params = list(dict.fromkeys(k for r in rs for k in r.case.params))
-    judged = list(dict.fromkeys(str(v.get("metric")) for r in rs for v in r.verdicts))[:3]
-    table.add_column("case", overflow="fold")
-    table.add_column("outcome")
-    for k, short in _short_keys(dict.fromkeys(params)).items():
-        table.add_column(short, justify="right")
-    for m in judged:
-        unit = next((r.units.get(m) for r in rs if r.units.get(m)), "")
-        table.add_column(m + ("" if unit in ("", "1") else f" [{unit}]"), justify="right")
-    table.add_column("wall", justify="right")
-    table.add_column("why")
-    style = {PASS: "green", FAIL: "red", ERROR: "red", ABORTED: "yellow", NOT_RUN: "dim"}
-    for r in rs:
-        vals = []
-        for m in judged:
-            v = r.metrics.get(m)
-            passed = next((x.get("passed") for x in r.verdicts if x.get("metric") == m), None)
-            text = "" if v is None else f"{v:.4g}"
-            vals.append(f"[red]{text}[/]" if passed is False else text)
-        if r.outcome == FAIL:
-            why = ", ".join(str(v.get("metric")) for v in r.verdicts if v.get("passed") is False) or (r.error or "")
-        else:
-            why = "" if r.outcome == PASS else (r.error or "")
-            why = why if len(why) <= 120 else why[:117] + "..."
-        table.add_row(r.case.name, f"[{style[r.outcome]}]{r.outcome}[/]",
-                      *(str(r.case.params.get(k, "")) for k in params), *vals,
-                      "" if r.wall_s is None else f"{r.wall_s:.1f} s", why)
-    console.print(table)
-    if result.suite.montecarlo:
-        cases = [{"group": r.case.group, "outcome": r.outcome, "metrics": r.metrics} for r in rs]
-        for name, block in summary_block(result.suite.montecarlo, cases).items():
-            console.print(yield_text(name, block), highlight=False)
-    console.print(f"summary: {result.summary_path} and {result.csv_path.name}; logs in {result.out_dir / 'cases'}; "
-                  f"wall {result.wall_s:.1f} s")
-
-
 __all__ = ["Case", "CaseResult", "Suite", "SuiteError", "SuiteOptions", "SuiteResult", "SuiteRun", "load_suite",
-           "print_summary", "read_verdict", "summary_dict", "write_summary", "suite_exit_code", "value_text"]
+           "read_verdict", "summary_dict", "write_summary", "suite_exit_code", "value_text"]

@@ -139,31 +139,14 @@ def _topics(topics: dict[str, int], duration_s: float) -> Table:
 
 
 def _print_verdict(console: Console, verdict: dict[str, Any]) -> None:
+    """The outcome, and the verdicts and metrics as `hil run` and `hil report` show them (hil.run_table)."""
+    from hil.run_table import run_table
+
     outcome = str(verdict.get("outcome", "?"))
     style = {"PASS": "green", "FAIL": "red"}.get(outcome.upper(), "yellow")
     console.print(f"[bold]Verdict[/bold]: [{style}]{outcome}[/{style}]")
-    metrics = verdict.get("metrics")
-    if not isinstance(metrics, list) or not metrics:
-        return
-    table = Table(title="metrics", title_justify="left")
-    table.add_column("metric")
-    table.add_column("value", justify="right")
-    table.add_column("unit")
-    table.add_column("passed")
-    for metric in metrics:
-        if not isinstance(metric, dict):
-            continue
-        value = metric.get("value")
-        shown = f"{value:.6g}" if isinstance(value, float) else ("-" if value is None else str(value))
-        passed = metric.get("passed")
-        if passed is True:
-            mark = "[green]yes[/green]"
-        elif passed is False:
-            mark = "[red]no[/red]"
-        else:
-            mark = "-" if passed is None else str(passed)
-        table.add_row(str(metric.get("name", "?")), shown, str(metric.get("unit") or ""), mark)
-    console.print(table)
+    if verdict.get("verdicts") or verdict.get("metrics"):
+        console.print(run_table(verdict, "verdicts and metrics"))
 
 
 def _size(n: int) -> str:

@@ -98,9 +98,11 @@ def _report_summary(path: Path, out: Path, args: argparse.Namespace, console: Co
     if summary.interrupted:
         head.add_row("Interrupted", "[yellow]yes[/yellow]: the suite was stopped; the cases it did not run are NOT_RUN")
     console.print(head)
-    table, dropped = suite_table(the_plan, f"{summary.suite or path.stem}: cases", extra=args.metric,
-                                 width=console.width)
+    table, same, dropped = suite_table(the_plan, f"{summary.suite or path.stem}: cases", extra=args.metric,
+                                       width=console.width)
     console.print(table)
+    if same:
+        console.print(f"in every case: {', '.join(same)}", highlight=False)
     if dropped:
         console.print(f"[dim]left out for the terminal's width: {', '.join(dropped)} (a wider terminal, or "
                       f"--metric NAME, shows them)[/dim]")

@@ -79,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, launcher) -> int:
     from hil.bench.junit import write_junit
-    from hil.bench.suite import SuiteOptions, SuiteRun, load_suite, print_summary
+    from hil.bench.suite import SuiteOptions, SuiteRun, load_suite
+    from hil.bench.suite_table import print_summary
     from hil.can.bus import bus_spec_from_args, default_bus_spec
 
     spec = bus_spec_from_args(args)
