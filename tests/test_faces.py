@@ -167,7 +167,7 @@ def test_the_montecarlo_table_has_the_judged_metric_and_rounded_draws_and_no_con
     assert "0.2500369" not in text and "0.25 " in text  # drawn values to 4 significant digits
     assert same == ["final_force 13.69 kN", "force_hold_drift 0 N", "ecu_faults 0"]  # said once, under the table
     assert dropped == ["final_angle_error"] and max(len(line) for line in text.splitlines()) <= 80
-    assert row(text, "mc-1")[4] == "809.9"  # the failed sample's settling time, in the header's ms
+    assert row(text, "tolerances-1")[4] == "809.9"  # the failed sample's settling time, in the header's ms
 
 
 def test_the_grid_table_has_no_column_of_a_verdict_limit_and_names_break_at_their_dashes():
