@@ -40,7 +40,7 @@ FRAME_TARGETS = ("sensors", "force", "command", "request")
 SENSOR_DIMENSIONS = {"shaft_angle": "angle", "motor_current": "current", "clamp_force": "force"}
 PROCESS_TARGETS = ("plant", "ecu")
 #: the plant parameter a gap change moves, per actuator, and its dimension
-GAP_PARAMETER = {"iepb": ("gap_angle", "angle"), "fixewb": ("pad_gap", "length")}
+GAP_PARAMETER = {"iepb": ("gap_angle", "angle"), "fixewb": ("pad_gap", "length"), "fmu": ("gap_angle", "angle")}
 SI = {"angle": "rad", "time": "s", "voltage": "V", "current": "A", "force": "N", "ratio": "1", "length": "m",
       "frequency": "Hz"}
 

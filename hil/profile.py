@@ -24,6 +24,7 @@ from hil.can.roles import DEFAULT_ROLES, OPTIONAL_ROLES, MessageRole, RoleMap
 from hil.demand import PERIODIC, SHAPES, DemandSignal
 from hil.diag.dtc import format_dtc, parse_dtcs
 from hil.errors import DbcError, InputError, ProfileError
+from hil.fmu_section import check_fmu_faults, fmu_station, read_fmu_section
 from hil.faults import GAP_PARAMETER, KINDS, SENSOR_DIMENSIONS, FaultSpec, KindDef, unit_of, unused_ids
 from hil.measures import METRICS
 from hil.overrides import Applied, apply_overrides
@@ -536,12 +537,17 @@ def _restbus_value(rr: _Reader, k: str, sig: Any) -> tuple[float, str | None]:
 
 # ---------------------------------------------------------------- [plant], [sensors], [ecu]
 
-def _plant(top: _Reader, actuator: str, ctx: dict[str, Any]) -> PlantSection:
+def _plant(top: _Reader, actuator: str, ctx: dict[str, Any], path: Path, allow_outside: bool) -> PlantSection:
     pl = top.table_("plant")
     vals = pl.read_declared(PlantSection, ctx, "plant")
     if vals.get("wedge_model", "gs") != "gs" and actuator != "fixewb":
         raise pl.err("wedge_model", f"the {actuator} plant has no wedge", "gs, or actuator fixewb")
     params = _plant_params(pl, actuator)
+    if actuator == "fmu":  # [plant.fmu]: checked against the FMU's model description (hil/fmu_section.py)
+        pl.known.add("fmu")
+        vals["fmu"] = read_fmu_section(pl.table_("fmu"), path, allow_outside, ctx)
+    elif pl.has("fmu"):
+        raise pl.err("fmu", f"the {actuator} plant is a built-in model", 'actuator = "fmu" in [profile] for an FMU')
     pl.finish()
     se = top.table_("sensors")
     se.known.update(SENSOR_DIMENSIONS)
@@ -834,7 +840,7 @@ def _faults(top: _Reader, ld: _Loader, duration: float, requests: Sequence[Reque
         kd = KINDS[kind]
         targets = (*kd.targets, *station.restbus) if kd.klass == "frames" else kd.targets  # rest bus: by name
         target = r.str_("target", kd.targets[0] if len(kd.targets) == 1 else None, targets)
-        if kd.actuators is not None and actuator not in kd.actuators:
+        if kd.actuators is not None and actuator not in kd.actuators and actuator != "fmu":  # fmu: if mapped
             raise r.err("kind", f"the {actuator} plant has no {kind}", f"a fault of the {actuator} plant "
                         f"({kind} is for {', '.join(kd.actuators)})")
         when, start, stop = _fault_window(r, kd, duration, requests)
@@ -994,13 +1000,17 @@ def _load(path: Path, text: str, overrides: Sequence[str] = (), allow_outside_pa
     head = _head(top, path, ctx)
     station = _station(top, ld, allow_outside_paths, ctx)
     station = replace(station, restbus=_restbus(top.table_("restbus"), ld, station))
-    plant = _plant(top, head.actuator, ctx)
+    plant = _plant(top, head.actuator, ctx, path, allow_outside_paths)
+    if plant.fmu is not None:
+        station = fmu_station(station, plant.fmu)
     ecu = _ecu(top, ctx)
     diag = _diag(top, ctx)
     requests = _requests(top, ld, head.duration)
     _check_request_labels(ld, station, requests)
     verdicts = _verdicts(top, ld, station)
     faults = _faults(top, ld, head.duration, requests, head.actuator, station)
+    if plant.fmu is not None:
+        check_fmu_faults(faults, plant.fmu, ld.error)
     top.finish()
     return Profile(name=head.name, path=path, description=head.description, duration=head.duration,
                    seed=head.seed, station=station, plant=plant, ecu=ecu, requests=requests, verdicts=verdicts,

@@ -18,6 +18,7 @@ from typing import Any
 from hil.can.codec import DEFAULT_DBC, bench_labels
 from hil.can.roles import BENCH_ROLES, DEFAULT_ROLES, OPTIONAL_ROLES, REQUIRED_ROLES
 from hil.faults import KINDS, SENSOR_DIMENSIONS
+from hil.fmu_section import FmuSection
 from hil.measures import METRICS
 from hil.overrides import OVERRIDE_ALIASES
 from hil.plant.registry import PLANTS
@@ -98,6 +99,8 @@ def _plant_params() -> list[str]:
            "hil/plant/*.py `param(...)`): with its unit where it is a plain SI unit, else a plain number "
            "in the unit shown.", ""]
     for name in sorted(PLANTS):
+        if not dataclasses.fields(PLANTS[name].params_type):
+            continue  # the FMU plant: its parameters are the FMU's ([plant.fmu.start], below)
         out += [f"### actuator = \"{name}\"", "", "| key | unit | default | limits | source | what it is |",
                 "| --- | --- | --- | --- | --- | --- |"]
         for f in dataclasses.fields(PLANTS[name].params_type):
@@ -180,6 +183,12 @@ def reference() -> str:
                 declared(RestbusEntry)),
         *_table("[plant]", "The plant process's settings; `actuator` is in `[profile]`.", declared(PlantSection)),
         *_plant_params(),
+        *_table("[plant.fmu]", "`actuator = \"fmu\"`: a user's FMU (FMI 2.0 or 3.0 co-simulation) run by FMPy in "
+                "the plant process (docs/bring-your-own-plant.md). Every name is checked against the FMU's model "
+                "description when the profile loads. Its sensors default to the resolution (scale) and range "
+                "(min/max) of the DBC signals that carry them; a quantity with no mapped output is absent "
+                "(no `clamp_force`: the force role is absent). Plant faults need their parameters mapped in "
+                "`[plant.fmu.parameters]`.", declared(FmuSection)),
         *_sensors_and_ecu(),
         *_table("[diag]", "UDS diagnostics (docs/diagnostics.md): at the end of a run the bench reads the ECU's "
                 "DTCs (0x19 0x02, mask 0xFF) on these IDs, logs them on `/diag/dtcs` and judges the `dtcs` "

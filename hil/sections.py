@@ -223,6 +223,8 @@ class PlantSection:
     wedge_model: str = key("gs", "str", "FIXEWB only: the clamp force from the paper's identified G(s), or "
                            "`physical`, from the wedge's angle and the pad and calliper stiffness (docs/fixewb.md)",
                            readers=("plant",), choices=("gs", "physical"))
+    #: [plant.fmu]: the FMU an `actuator = "fmu"` runs (hil/fmu_section.py FmuSection), else None
+    fmu: Any = None
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,8 @@ MAX_LINES = 80
 ALLOWED_LOCAL: dict[str, str] = {
     "matplotlib": "plotting is optional (the `plot` extra); hil report says how to install it",
     "distributed": "the Dask executor is optional (the `cluster` extra); hil suite says how to install it",
+    "fmpy": "only an FMU plant needs it (hil/plant/fmu*.py): `import fmpy` costs 0.33 s (lxml, its own numpy "
+            "use), which an IEPB run's plant process and `hil check` of a built-in plant do not pay",
 }
 
 #: modules that import project modules (and rich) inside functions on purpose, and why (a prefix ending in

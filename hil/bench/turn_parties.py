@@ -76,8 +76,12 @@ class TurnEndpoint(Endpoint):
     def stop(self) -> dict:
         if self.loop is None:
             return {}
-        rep = self.loop.lockstep_report(cpu=time.process_time() - self._cpu0, wall=time.perf_counter() - self._wall0)
-        self.loop = None
+        loop, self.loop = self.loop, None
+        try:
+            rep = loop.lockstep_report(cpu=time.process_time() - self._cpu0, wall=time.perf_counter() - self._wall0)
+        finally:
+            if hasattr(loop, "close"):  # the plant's model (an FMU's instance), as its process's loop does
+                loop.close()
         if self.node is not None:
             self.node.shutdown()
         return {**rep, "exit_code": 0, "engine": "turns"}

@@ -149,6 +149,13 @@ class Plant(ABC):
         """What the model says about the run beyond its state (the plant process's report carries it)."""
         return {}
 
+    def logged(self) -> dict[str, float]:
+        """Model quantities the log keeps every truth period beyond PLANT_Truth ({}: none; an FMU's `log`)."""
+        return {}
+
+    def close(self) -> None:
+        """Release what the model holds outside Python (an FMU's instance); the built-in models hold nothing."""
+
     # -- parameters changed mid-run (faults: wear, supply sag, demagnetisation, ...) ------
     params: Any
 

@@ -44,12 +44,14 @@ from hil.lockstep import (
 )
 from hil.plant.base import Plant, PlantInput
 from hil.plant.registry import make_plant
-from hil.plant.sensors import build_sensors
+from hil.plant.sensors import build_sensors, dbc_sensor_defaults
 from hil.proc import StopFlag
 from hil.sections import PlantSection, RunContext
 
 SAFE_INPUT = PlantInput(duty=0.0, enable=False)
 MAX_CUTS_REPORTED = 100
+#: samples of the model's logged quantities a run keeps (an hour at 10 ms)
+MAX_LOGGED = 360_000
 
 
 class PlantProcess:
@@ -62,9 +64,15 @@ class PlantProcess:
         self.bus = bus
         self.codec = codec
         options = {"wedge_model": section.wedge_model} if section.wedge_model != "gs" else {}
+        fmu = section.actuator == "fmu"
+        if fmu:  # a user's FMU (hil/plant/fmu.py): its sensors default to the DBC signals' resolution and range
+            options = {"fmu": section.fmu, "frame_period": section.frame_period}
         self.plant = plant or make_plant(section.actuator, section.params, **options)
         rng = np.random.default_rng(run.seed)
-        self.sensors = build_sensors(section.actuator, section.sensors, rng)
+        self.sensors = build_sensors(section.actuator, section.sensors, rng,
+                                     dbc_sensor_defaults(codec) if fmu else None)
+        #: (run time, values) of the plant's `logged()` quantities, every truth period
+        self.logged: list[tuple[float, dict[str, float]]] = []
         self.cmd_rx = E2EReceiver("command", section.command_timeout)
         self.u = SAFE_INPUT
         self.last_cmd: float | None = None
@@ -199,7 +207,12 @@ class PlantProcess:
             self._send("sensors", self._sens.encode({"angle": angle, "current": current},
                                                     self._sensor_counter.next()), t)
 
-    def send_truth(self) -> None:
+    def send_truth(self, t: float | None = None) -> None:
+        """PLANT_Truth (and PLANT_Thermal) now; the model's logged quantities too, at run time t."""
+        if t is not None and len(self.logged) < MAX_LOGGED:
+            values = self.plant.logged()
+            if values:
+                self.logged.append((round(t, 9), values))
         if self._truth is None:
             return
         st = self.plant.state
@@ -213,8 +226,16 @@ class PlantProcess:
             self.thermal_frames += 1
 
     def run(self, stop: StopFlag) -> dict[str, float]:
-        if self.lockstep:
-            return self.run_lockstep(stop)
+        try:
+            return self.run_lockstep(stop) if self.lockstep else self._run_realtime(stop)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Release the model (an FMU's instance and its folder); the process's loop calls it on every path."""
+        self.plant.close()
+
+    def _run_realtime(self, stop: StopFlag) -> dict[str, float]:
         period = self.s.frame_period
         truth_every = max(1, round(self.s.truth_period / period))
         clock = PeriodicClock(period, max_catch_up=self.s.max_catch_up)
@@ -227,10 +248,11 @@ class PlantProcess:
                 # timing figures count from the first command: the loop is closed, start-up is over
                 startup_missed = clock.missed
                 clock.reset_stats()
-            self.step(periods, clock.now())
+            now = clock.now()
+            self.step(periods, now)
             n += 1
             if n % truth_every == 0:
-                self.send_truth()
+                self.send_truth(self.run_time(now))
                 if n % 100 == 0:
                     stop.check_parent()
         stats = clock.stats()
@@ -246,6 +268,11 @@ class PlantProcess:
 
     def _fault_report(self) -> dict:
         out: dict = {"duty_cuts": [[t, after] for t, after in self.cuts], **self.plant.report()}
+        if self.logged:  # the bench writes them to /plant/<model> (hil.bench.plant_log)
+            names = list(self.logged[0][1])
+            out["plant_log"] = {"topic": f"/plant/{self.plant.name}", "names": names,
+                                "t": [t for t, _ in self.logged],
+                                "values": [[v.get(n) for n in names] for _, v in self.logged]}
         if "model_range" in out:  # the model's time -> run time
             out["model_range"] = {**out["model_range"], "t": out["model_range"]["t"] - self._sim_at_t0}
         if self.faults:
@@ -355,7 +382,7 @@ class PlantProcess:
     def _lockstep_send(self, ls: _LockstepRun, t: float) -> None:
         with batch(self.bus):  # the tick's frames in one write where the bus can
             if ls.turns.tick % ls.truth_every == 0:
-                self.send_truth()
+                self.send_truth(t)
             self._send_measurements(ls.state, 1, t)
             if ls.sync.plant:
                 self.bus.send(sync_frame(self._sync_id, "plant"))

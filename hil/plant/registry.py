@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from hil.params import build_params
 from hil.plant.base import Plant
 from hil.plant.fixewb import FixewbPlant
+from hil.plant.fmu import FmuPlant
 from hil.plant.iepb import IepbPlant
 from hil.registry import Registry
 from hil.units import UNITS
@@ -41,7 +42,7 @@ def parameter_dimensions(name: str) -> dict[str, str | None]:
 
 def make_plant(name: str, overrides: Mapping[str, object] | None = None, **options: object) -> Plant:
     """A plant by registry name with its default parameters plus `overrides`; options go to its
-    constructor (the FIXEWB's wedge_model)."""
+    constructor (the FIXEWB's wedge_model; the FMU plant's fmu section and frame_period)."""
     cls = _plant_class(name)
     params = build_params(cls.params_type, overrides, what=f"{name} plant")  # type: ignore[attr-defined]
     return cls(params, **options)  # type: ignore[call-arg]
@@ -49,3 +50,4 @@ def make_plant(name: str, overrides: Mapping[str, object] | None = None, **optio
 
 register_plant(IepbPlant)
 register_plant(FixewbPlant)
+register_plant(FmuPlant)

@@ -120,14 +120,47 @@ FIXEWB_DEFAULT_SENSORS: dict[str, SensorSpec] = {
 DEFAULT_SENSORS: dict[str, dict[str, SensorSpec]] = {"iepb": IEPB_DEFAULT_SENSORS, "fixewb": FIXEWB_DEFAULT_SENSORS}
 
 
+#: sensor -> (role, field) of the DBC signal that carries it
+SENSOR_SIGNALS: dict[str, tuple[str, str]] = {"shaft_angle": ("sensors", "angle"),
+                                              "motor_current": ("sensors", "current"), "clamp_force": ("force", "force")}
+
+
+def dbc_sensor_defaults(codec: Any) -> dict[str, SensorSpec]:
+    """Sensors quantised to the resolution of the DBC signal that carries each, clipped to its range.
+
+    The defaults of a plant the bench does not know (an FMU): what the ECU sees is exactly what
+    the frame can encode. A role's `[roles.<role>.scale]` (signal unit -> bench unit) scales both;
+    a signal without min/max takes the range its raw bits can hold; an absent role leaves its sensor
+    ideal (nobody reads it).
+    """
+    out = {}
+    for name, (role, field_) in SENSOR_SIGNALS.items():
+        rc = codec.get(role)
+        if rc is None or field_ not in rc.spec.signals:
+            out[name] = SensorSpec()
+            continue
+        sig = rc.dbc_message.get_signal_by_name(rc.spec.signals[field_])
+        k = float(rc.spec.scale.get(field_, 1.0))
+        lo, hi = sig.minimum, sig.maximum
+        if lo is None or hi is None:
+            n = 2 ** sig.length
+            raw = (-(n // 2), n // 2 - 1) if sig.is_signed else (0, n - 1)
+            lo, hi = (sig.conversion.raw_to_scaled(r, False) for r in raw)
+        ends = sorted((float(lo) * k, float(hi) * k))
+        res = 0.0 if sig.is_float else abs(float(sig.conversion.scale) * k)
+        out[name] = SensorSpec(resolution=res, range_min=ends[0], range_max=ends[1])
+    return out
+
+
 def build_sensors(actuator: str, configs: Mapping[str, Any] | None = None,
-                  rng: np.random.Generator | None = None) -> dict[str, Sensor]:
-    """The plant's sensors: its defaults, with what `configs` sets (per sensor name).
+                  rng: np.random.Generator | None = None,
+                  defaults: Mapping[str, SensorSpec] | None = None) -> dict[str, Sensor]:
+    """The plant's sensors: its defaults (or `defaults`), with what `configs` sets (per sensor name).
 
     A config has resolution / range_min / range_max (None: keep the default),
     noise_std and lag, like SensorSpec; unknown sensor names raise ProfileError.
     """
-    defaults = DEFAULT_SENSORS.get(actuator)
+    defaults = DEFAULT_SENSORS.get(actuator) if defaults is None else dict(defaults)
     if defaults is None:
         raise ProfileError(f"no sensor defaults for plant {actuator!r}", key="actuator",
                            expected="one of " + ", ".join(sorted(DEFAULT_SENSORS)))
