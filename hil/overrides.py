@@ -18,7 +18,19 @@ from hil.errors import ProfileError
 #: short forms of `--set` keys
 OVERRIDE_ALIASES = {"target": "request.target", "controller": "ecu.controller", "seed": "profile.seed",
                     "duration": "profile.duration"}
-_KEY_PART = re.compile(r"^([A-Za-z_][A-Za-z0-9_-]*)(?:\[(\d+)\])?$")
+_KEY_PART = re.compile(r'^([A-Za-z_][A-Za-z0-9_-]*|"[^"]+")(?:\[(\d+)\])?$')
+_QUOTED_OR_DOT = re.compile(r'"[^"]*"|\.')
+
+
+def split_key(key: str) -> list[str]:
+    """A dotted key's parts; a part in double quotes keeps its dots, as in TOML (`plant.fmu.start."screw.mu"`)."""
+    parts, start = [], 0
+    for m in _QUOTED_OR_DOT.finditer(key):
+        if m.group() == ".":
+            parts.append(key[start:m.start()])
+            start = m.end()
+    parts.append(key[start:])
+    return parts
 
 
 @dataclass(frozen=True)
@@ -69,7 +81,7 @@ def parse_override(item: str, path: Path | str | None = None) -> tuple[str, Any]
     key, _, text = item.partition("=")
     key = key.strip()
     key = OVERRIDE_ALIASES.get(key, key)
-    if not key or not all(_KEY_PART.match(part) for part in key.split(".")):
+    if not key or not all(_KEY_PART.match(part) for part in split_key(key)):
         raise ProfileError(f"--set {item}: {key!r} is not a profile key", file=file,
                            expected="a dotted key such as plant.screw_friction, ecu.controller or requests[0].at")
     return key, _parse_value(text)
@@ -87,7 +99,7 @@ def apply_overrides(path: Path, data: dict[str, Any], items: Sequence[str]) -> A
     for item in items:
         key, value = parse_override(item, path)
         ov = Override(item=item, key=key, value=value)
-        parts = key.split(".")
+        parts = split_key(key)
         reqs = data.get("requests")
         reqs = reqs if isinstance(reqs, list) else []
         if parts[0] == "request":
@@ -119,7 +131,7 @@ def _set_key(data: dict[str, Any], parts: list[str], value: Any, fail: Any) -> t
     key, root = "", None
     for n, part in enumerate(parts):
         m = _KEY_PART.match(part)
-        name, index = m.group(1), m.group(2)
+        name, index = m.group(1).strip('"'), m.group(2)
         last = n == len(parts) - 1
         here = f"{key}.{name}" if key else name
         if not isinstance(node, dict):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -21,9 +22,11 @@ from typing import Any
 import can
 
 from hil.can.codec import FrameCodec, load_dbc
+from hil.bench.plant_log import FMU_MEDIA_TYPE
 from hil.can.roles import RoleMap
 from hil.errors import InputError, LogError
 from hil.log.reader import RunLogReader
+from hil.plant.fmu_model import sha256_of
 from hil.profile import Profile, load_profile
 
 
@@ -80,13 +83,47 @@ def _unpack_profile(reader: RunLogReader, log: Path, folder: Path) -> Path:
         raise LogError("the log holds no profile attachment (application/toml)", file=str(log),
                        expected="a log written by hil run, or --profile")
     name, data = tomls[0]
-    path = folder / Path(name).name
+    home = _fmu_home(reader, folder)  # where the profile goes so that its FMU's relative path stays in folder
+    path = home / Path(name).name
     path.write_bytes(data)
     # the profile names its DBC relative to itself: put the log's DBC beside it
     for n, m, d in reader.attachments:
         if m == "text/x-dbc":
-            (folder / Path(n).name).write_bytes(d)
+            (home / Path(n).name).write_bytes(d)
+    _put_fmu(reader, home)
     return path
+
+
+def _fmu_home(reader: RunLogReader, folder: Path) -> Path:
+    """folder, or a folder as deep in it as the FMU's path climbs out of the profile's ("../fmus/x.fmu")."""
+    name = reader.metadata.get("hil", {}).get("fmu.attachment") or ""
+    up = 0
+    for part in Path(os.path.normpath(name)).parts:
+        if part != "..":
+            break
+        up += 1
+    home = folder.joinpath(*(["p"] * up))
+    home.mkdir(parents=True, exist_ok=True)
+    return home
+
+
+def _put_fmu(reader: RunLogReader, home: Path) -> None:
+    """An FMU plant's run: its FMU where the profile names it, from the log's attachment; a log that keeps only
+    its SHA-256 (an FMU over 16 MB) links the original path if the file there still has that SHA-256."""
+    meta = reader.metadata.get("hil", {})
+    name = meta.get("fmu.attachment")
+    if not name:
+        return
+    target = home / name
+    data = next((d for n, m, d in reader.attachments if m == FMU_MEDIA_TYPE), None)
+    original = Path(meta.get("fmu.path", ""))
+    if data is None and not (original.is_file() and sha256_of(original) == meta.get("fmu.sha256")):
+        return  # nothing to put back: the profile's load says which file is missing
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if data is not None:
+        target.write_bytes(data)
+    else:
+        target.symlink_to(original)
 
 
 def logged_overrides(meta: dict[str, str], log: Path) -> list[str]:

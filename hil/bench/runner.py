@@ -42,6 +42,7 @@ from hil.bench.forked_logger import ForkedLogger, recording_sink
 from hil.bench.logger import LOGGER_POLL
 from hil.bench.logger import BusLogger
 from hil.bench.metrics import compute_metrics
+from hil.bench.plant_log import fmu_log_parts, write_plant_log
 from hil.bench.outcome import (
     RealTimeFacts,
     RunResult,
@@ -499,6 +500,9 @@ class BenchRun:
         dbc_text = self.db.as_dbc_string().encode() if self.bench_frames else p.station.dbc.read_bytes()
         attachments = [(p.station.dbc.name, "text/x-dbc", dbc_text),
                        (p.path.name, "application/toml", p.text.encode())]
+        fmu_attachments, fmu_meta = fmu_log_parts(p)  # an FMU plant: the FMU (or its SHA-256), which it was
+        attachments += fmu_attachments
+        metadata.update(fmu_meta)
         aliases = {self.codec[r].name: topic for r, topic in (("truth", "/plant/truth"),
                                                                ("internals", "/ecu/internals"),
                                                                ("thermal", "/plant/thermal")) if self.codec.get(r)}
@@ -531,6 +535,7 @@ class BenchRun:
 
     def _stop_endpoint(self, ep: Endpoint, reports: dict[str, dict]) -> None:
         rep = reports[ep.role] = ep.stop()
+        write_plant_log(self.writer, self.lock, self._t0_wall, rep)  # an FMU's `log` variables, out of the report
         if ep.kind == INTERNAL:
             self._event("process_stop", process=ep.role, pid=ep.pid, report=rep)
 

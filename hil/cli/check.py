@@ -17,6 +17,7 @@ from hil.can.codec import FrameCodec, RoleCodec, load_station_dbc
 from hil.diag.dtc import format_dtc
 from hil.lockstep import REQUEST_PERIOD
 from hil.measures import METRICS
+from hil.plant.fmu_model import variable_rows
 from hil.profile import Profile, load_profile
 
 #: who sends each role's frames in a run
@@ -70,6 +71,7 @@ def check_lines(p: Profile) -> list[str]:
                   "    " + _values(p.station.restbus[name], rc)]
     plant_cycles = {"sensors": _ms(p.plant.frame_period), "force": _ms(p.plant.frame_period),
                     "truth": _ms(p.plant.truth_period)}
+    lines += _fmu(p)
     lines += ["", *_frames("its plant sends (the plant emulator; --plant external: the rig)", codec, PLANT_ROLES,
                            plant_cycles)]
     lines += ["", *_frames("it expects to receive (the ECU)", codec, ECU_ROLES, {})]
@@ -77,6 +79,21 @@ def check_lines(p: Profile) -> list[str]:
     lines += ["", "faults:", *(_fault(f, codec, rest) for f in p.faults)] if p.faults else []
     lines += ["", "verdicts:", *(_verdict(v, codec) for v in p.verdicts)]
     return lines
+
+
+def _fmu(p: Profile) -> list[str]:
+    """An FMU plant: which FMU, its step, and its variables (name, causality, type, unit, start) with what maps each."""
+    fmu = getattr(p.plant, "fmu", None)
+    if fmu is None or fmu.info is None:
+        return []
+    i = fmu.info
+    n = round(p.plant.frame_period / fmu.step_s)
+    head = [f"plant: FMU {i.model_name} ({i.path.name}), FMI {i.fmi_version} co-simulation, by {i.generator}, "
+            f"GUID {i.guid}", f"  step {fmu.step_s * 1e3:g} ms ({n} per {p.plant.frame_period * 1e3:g} ms frame); "
+            f"binaries for {', '.join(i.platforms)}",
+            f"  {'variable':<{max([len(x) for x in i.variables] + [8])}} {'causality':<20} {'type':<8} "
+            f"{'unit':<8} {'start':<12} mapped as"]
+    return ["", *head, *variable_rows(i, fmu.mapped())]
 
 
 def _frames(title: str, codec: FrameCodec, roles: Iterable[str], cycles: dict[str, str]) -> list[str]:

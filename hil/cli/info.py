@@ -76,6 +76,12 @@ def _head(log: RunLogReader, topics: dict[str, int], start: int, end: int) -> Ta
     if log.profile:
         head.add_row("MCAP profile", log.profile)
     head.add_row("Writer", log.library or "-")
+    hil = log.metadata.get("hil", {})
+    if hil.get("fmu.name"):  # an FMU plant's run: which FMU, and whether the log holds it
+        kept = "attached" if hil.get("fmu.attached") == "true" else f"not attached (SHA-256 {hil.get('fmu.sha256')})"
+        head.add_row("FMU", f"{hil['fmu.name']} (FMI {hil.get('fmu.fmi_version', '?')}, by "
+                            f"{hil.get('fmu.generator', '?')}, GUID {hil.get('fmu.guid', '?')}), "
+                            f"{hil.get('fmu.path', '?')}: {kept}")
     stats = log.metadata.get("hil.log.stats")
     if stats:
         head.add_row("Frames", f"{stats.get('frames', '?')} logged, "
