@@ -69,7 +69,8 @@ FIRST_ORDER_C = CModel(
     variables=(Var("u_pwm", 0, "input", 0.0), Var("phi_m", 1, "output", unit="rad"),
                Var("omega_m", 2, "output", unit="rad/s"), Var("K", 3, "parameter", 1000.0, "tunable"),
                Var("tau", 4, "parameter", 0.05, "tunable", unit="s"),
-               Var("fail_at", 5, "parameter", 1e9, "tunable", unit="s"), Var("bridge_on", 100, "input", False)),
+               Var("fail_at", 5, "parameter", 1e9, "tunable", unit="s"), Var("screw.mu", 6, "parameter", 0.25, "tunable"),
+               Var("bridge_on", 100, "input", False)),
     code=r"""
 #include <math.h>
 static void model_init(M *m) { set_starts(m); }
