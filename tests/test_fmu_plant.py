@@ -29,7 +29,8 @@ from hil.plant.fmu import FmuPlant, FmuStepError
 from hil.plant.sensors import dbc_sensor_defaults
 from hil.profile import load_profile
 from tests.fmu_builders import build_c_fmu3, build_python_fmu
-from tests.fmu_models import FIRST_ORDER, FIRST_ORDER_C, IEPB_WRAPPED
+from hil.plant.iepb import IepbPlant
+from tests.fmu_models import FIRST_ORDER, FIRST_ORDER_C, IEPB_C, IEPB_WRAPPED
 from tests.hilrun import hil
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def fmus(tmp_path_factory) -> dict[str, Path]:
     out = tmp_path_factory.mktemp("fmus")
     return {"fmi2": build_python_fmu(FIRST_ORDER, out, "FirstOrder"), "fmi3": build_c_fmu3(FIRST_ORDER_C, out),
-            "iepb": build_python_fmu(IEPB_WRAPPED, out, "IepbWrapped")}
+            "iepb": build_python_fmu(IEPB_WRAPPED, out, "IepbWrapped"), "iepb_c": build_c_fmu3(IEPB_C, out)}
 
 
 FIRST_ORDER_TABLES = """
@@ -338,7 +339,7 @@ def _final_angle(log: Path) -> float:
 
 IEPB_TABLES = """
 [plant.fmu]
-path = "IepbWrapped.fmu"
+path = "{fmu}"
 log = ["omega_m", "stage"]
 
 [plant.fmu.inputs]
@@ -353,40 +354,71 @@ clamp_force = "F_clamp"
 stage = "stage"
 """
 
+#: a drive through every stage: apply, short (self-locking), release, open bridge, re-apply, return, end stop
+DRIVE = ((0.0, 1.0, True), (0.6, 0.0, True), (0.7, -1.0, True), (1.0, 0.0, False), (1.1, 0.3, True),
+         (1.3, 0.0, True), (1.4, -1.0, True), (1.9, 0.0, False))
+
+
+def test_the_independent_iepb_fmu_follows_the_built_in_iepb_open_loop(fmus, tmp_path):
+    """IEPB_C is the IEPB's physics written again in C from docs/parameters.md, with its own integrator (RK4 at
+    1 us, stick/slip by the friction band), FMI 3.0: against IepbPlant on a drive through every stage, each
+    frame's angle and force agree within the sensors' resolution (0.001 rad, 0.1 N)."""
+    shutil.copy(fmus["iepb_c"], tmp_path / "IepbC.fmu")
+    (tmp_path / "p.toml").write_text(HEAD + IEPB_TABLES.format(fmu="IepbC.fmu"))
+    fmu, ref = plant_of(tmp_path / "p.toml"), IepbPlant()
+    stages = set()
+    try:
+        worst_angle = worst_force = 0.0
+        for k in range(2200):
+            _, duty, enable = [x for x in DRIVE if x[0] <= k * 1e-3 + 1e-12][-1]
+            a, b = fmu.step(PlantInput(duty, enable), 1e-3), ref.step(PlantInput(duty, enable), 1e-3)
+            worst_angle = max(worst_angle, abs(a.shaft_angle - b.shaft_angle))
+            worst_force = max(worst_force, abs(a.clamp_force - b.clamp_force))
+            assert a.stage == b.stage, k
+            stages.add(b.stage)
+    finally:
+        fmu.close()
+    assert stages == {0, 1, 2, 3, 4}
+    assert worst_angle < 0.001 and worst_force < 0.1, (worst_angle, worst_force)
+    assert b.shaft_angle == -3.0  # the end stop
+
 
 @pytest.mark.slow
 def test_an_fmu_of_the_iepbs_physics_ends_where_the_iepb_does_on_iepb_smc_492(fmus, tmp_path):
-    """The FMU wraps the bench's own IEPB model (tests/fmu_models.py IEPB_WRAPPED: not an independent
-    implementation), so this holds the physics equal and tests the FMU path: FMPy, the slave, the mapping,
-    the DBC-derived sensors, the log. The lockstep logs must give the same final angle within the angle
-    sensor's resolution (0.001 rad)."""
+    """iepb_smc_492 in lockstep on `actuator = "iepb"` and on two FMUs of its physics: IEPB_C (independent: our
+    C from the equations, FMI 3.0) and IEPB_WRAPPED (the bench's own model inside a pythonfmu FMU, FMI 2.0: the
+    physics held equal, the FMU path tested). Each ends at the IEPB's final angle within the angle sensor's
+    resolution (0.001 rad); the FMU run logs its variables, attaches the FMU and re-runs from the log alone."""
     src = (ROOT / "bench_profiles" / "iepb_smc_492.toml").read_text()
-    shutil.copy(fmus["iepb"], tmp_path / "IepbWrapped.fmu")
-    (tmp_path / "fmu.toml").write_text(src.replace('actuator = "iepb"', 'actuator = "fmu"') + IEPB_TABLES)
+    for key, fmu in (("c", "IepbC.fmu"), ("wrapped", "IepbWrapped.fmu")):
+        shutil.copy(fmus["iepb_c" if key == "c" else "iepb"], tmp_path / fmu)
+        (tmp_path / f"{key}.toml").write_text(src.replace('actuator = "iepb"', 'actuator = "fmu"')
+                                              + IEPB_TABLES.format(fmu=fmu))
     (tmp_path / "iepb.toml").write_text(src)
     logs = {}
-    for name in ("fmu", "iepb"):
+    for name in ("c", "wrapped", "iepb"):
         res = hil("run", f"{name}.toml", "--lockstep", "--log", f"{name}.mcap", cwd=tmp_path)
         assert res.returncode == 0, res.stdout + res.stderr
         logs[name] = tmp_path / f"{name}.mcap"
-    assert abs(_final_angle(logs["fmu"]) - _final_angle(logs["iepb"])) <= 0.001
-    assert _final_angle(logs["fmu"]) == pytest.approx(492.0, abs=0.5)
-    with RunLogReader(logs["fmu"]) as r:
+    final = {k: _final_angle(v) for k, v in logs.items()}
+    assert abs(final["c"] - final["iepb"]) <= 0.001 and abs(final["wrapped"] - final["iepb"]) <= 0.001, final
+    assert final["iepb"] == pytest.approx(492.0, abs=0.5)
+    with RunLogReader(logs["c"]) as r:
         meta = r.metadata["hil"]
-        assert meta["fmu.name"] == "IepbWrapped" and meta["fmu.fmi_version"] == "2.0"
+        assert meta["fmu.name"] == "IepbC" and meta["fmu.fmi_version"] == "3.0"
         assert meta["fmu.attached"] == "true"
-        assert [n for n, m, _ in r.attachments if m == "application/x-fmu"] == ["IepbWrapped.fmu"]
+        assert [n for n, m, _ in r.attachments if m == "application/x-fmu"] == ["IepbC.fmu"]
         fmu_topic = [o for _, o in r.iter_json("/plant/fmu")]
         truth = [o for _, o in r.iter_json("/plant/truth")]
     assert len(fmu_topic) == len(truth) == 160  # every truth period of 1.6 s
     assert fmu_topic[-1]["stage"] == truth[-1]["Stage"] == 2
-    info = hil("info", "fmu.mcap", cwd=tmp_path)
-    assert "IepbWrapped (FMI 2.0, by PythonFMU" in info.stdout
+    info = hil("info", "c.mcap", cwd=tmp_path)
+    assert "IepbC (FMI 3.0, by brake-hil tests" in info.stdout
     # the log alone re-runs: the FMU comes back from its attachment, its original gone
-    (tmp_path / "IepbWrapped.fmu").unlink()
-    with open_logged_run(logs["fmu"]) as run:
+    (tmp_path / "IepbC.fmu").unlink()
+    with open_logged_run(logs["c"]) as run:
         assert run.profile.plant.fmu.info.sha256 == meta["fmu.sha256"]
-        assert run.profile.plant.fmu.path.name == "IepbWrapped.fmu"
+        assert run.profile.plant.fmu.path.name == "IepbC.fmu"
 
 
 @pytest.mark.slow
@@ -415,7 +447,8 @@ def test_an_fmu_plant_runs_in_real_time(fmus, tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
     with RunLogReader(tmp_path / "rt.mcap") as r:
         assert r.metadata["hil"]["mode"] == "realtime" and r.metadata["hil"]["fmu.name"] == "FirstOrder3"
-    assert 100.0 <= _final_angle(tmp_path / "rt.mcap") <= 140.0
+    final = _final_angle(tmp_path / "rt.mcap")
+    assert 100.0 <= final <= 140.0, (final, res.stdout)  # bang-bang: cut at 100 rad, the unloaded motor coasts
 
 
 def test_an_fmu_over_the_attach_limit_is_kept_by_its_sha256(fmus, tmp_path, monkeypatch):
