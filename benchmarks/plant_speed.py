@@ -35,6 +35,15 @@ Figures beside the brief's ratio (plant / the tight reference):
 - `*_half_substeps_rtf`: the same plant with `max_substep` doubled (2 substeps per
   frame instead of 4) and its errors: what the numerical parameter costs and buys;
 - in the notes: LSODA rtol 1e-6 free-running over the whole open-loop scenario.
+
+FMU rows (`actuator = "fmu"`, hil/plant/fmu.py), on the IEPB scenario, side by side with the built-in
+IEPB in the same rounds, each stepped through `FmuPlant` as the plant process steps it (inputs set,
+doStep, outputs read) with a 1 ms communication step: the FMUs the tests build (tests/fmu_models.py,
+into a temporary folder): `IepbC`, the IEPB's physics in our own C (FMI 3.0, RK4 at 1 us: its own
+cost is most of its figure), `FirstOrder3`, a trivial C model (FMI 3.0: what FMPy and the bench's
+FMU plant cost per step, the model nearly free), and `IepbWrapped`, the bench's own IEPB model inside
+a pythonfmu FMU (FMI 2.0: its figure less the built-in's is what pythonfmu and FMPy add). The
+errors of IepbC are against the same Radau reference as the built-in's.
 """
 
 from __future__ import annotations
@@ -54,6 +63,7 @@ from hil.plant.iepb import IepbParams
 from hil.plant.motor import DcMotor
 from hil.plant.registry import make_plant
 from hil.plant.screw_nut import ScrewNut
+from hil.profile import load_profile
 
 NAME = "plant_speed"
 TITLE = "plant model speed: IEPB / FIXEWB simulated s per CPU s, vs scipy solve_ivp on the same equations"
@@ -416,4 +426,106 @@ def run(size: str) -> Result:
                        f"plant / that = {c['plant_rtf'] / c['free_rtf']:.2g}")
         r.target(f"{name}_angle_err", "<", ANGLE_RESOLUTION, "rad")
         r.target(f"{name}_force_err", "<", FORCE_RESOLUTION, "N")
+    fmu_rows(r, cfg)
     return r
+
+
+# ---------------------------------------------------------------- FMU plants beside the built-in IEPB
+
+FMU_TABLES = """[profile]
+actuator = "fmu"
+duration = "1 s"
+[plant.fmu]
+path = "{fmu}"
+[plant.fmu.inputs]
+duty = "u_pwm"
+enable = "bridge_on"
+[plant.fmu.outputs]
+{outputs}
+"""
+IEPB_OUTPUTS = 'shaft_angle = "phi_m"\nspeed = "omega_m"\ncurrent = "i_m"\nclamp_force = "F_clamp"\nstage = "stage"'
+
+
+def _fmu_plant(folder, fmu, outputs: str):
+    """An FmuPlant from a profile of the FMU (the loader's checks included), as the plant process makes it."""
+    from hil.plant.fmu import FmuPlant
+
+    path = folder / f"{fmu.stem}.toml"
+    path.write_text(FMU_TABLES.format(fmu=fmu.name, outputs=outputs))
+    p = load_profile(path)
+    return FmuPlant(fmu=p.plant.fmu, frame_period=p.plant.frame_period)
+
+
+def step_fmu(folder, fmu, outputs: str, inputs: list[PlantInput]) -> tuple[float, np.ndarray, np.ndarray]:
+    """(CPU s, angle, force) per frame of the FMU stepped like the built-in (instantiation not timed)."""
+    plant = _fmu_plant(folder, fmu, outputs)
+    angle, force = [0.0] * len(inputs), [0.0] * len(inputs)
+    step = plant.step
+    try:
+        t0 = time.process_time()
+        for k, u in enumerate(inputs):
+            st = step(u, FRAME)
+            angle[k] = st.shaft_angle
+            force[k] = st.clamp_force
+        cpu = time.process_time() - t0
+    finally:
+        plant.close()
+    return cpu, np.asarray(angle), np.asarray(force)
+
+
+def _build_fmus(folder) -> tuple[dict, list[str]]:
+    """The test FMUs, built here; what could not be built, said why."""
+    from tests.fmu_builders import build_c_fmu3, build_python_fmu
+    from tests.fmu_models import FIRST_ORDER_C, IEPB_C, IEPB_WRAPPED
+
+    out, notes = {}, []
+    try:
+        out["iepb_c"] = build_c_fmu3(IEPB_C, folder)
+        out["first_order_c"] = build_c_fmu3(FIRST_ORDER_C, folder)
+    except (RuntimeError, OSError) as exc:
+        notes.append(f"FMU rows: the C FMUs need gcc ({exc})")
+    try:
+        out["iepb_wrapped"] = build_python_fmu(IEPB_WRAPPED, folder, "IepbWrapped")
+    except Exception as exc:  # pythonfmu missing (the test extra) or its build failing
+        notes.append(f"FMU rows: no pythonfmu FMU ({type(exc).__name__}: pip install pythonfmu)")
+    return out, notes
+
+
+def fmu_rows(r: Result, cfg: dict) -> None:
+    """FMPy's cost per communication step beside the built-in IEPB, and the C IEPB's errors (module doc)."""
+    import tempfile
+    from pathlib import Path
+
+    frames = max(1, round(cfg["iepb"] / FRAME))
+    inputs = _inputs(IEPB_SCHEDULE, frames)
+    with tempfile.TemporaryDirectory(prefix="hil-bench-fmu-") as tmp:
+        folder = Path(tmp)
+        fmus, notes = _build_fmus(folder)
+        r.notes.extend(notes)
+        if not fmus:
+            return
+        outs = {"iepb_c": IEPB_OUTPUTS, "iepb_wrapped": IEPB_OUTPUTS,
+                "first_order_c": 'shaft_angle = "phi_m"\nspeed = "omega_m"'}
+        fns = {"iepb": lambda: step_plant("iepb", inputs)}
+        fns.update({k: (lambda k=k: step_fmu(folder, fmus[k], outs[k], inputs)) for k in fmus})
+        b = best_interleaved(max(1, cfg["rounds"] // 4), fns)
+    us = {k: v[0] / frames * 1e6 for k, v in b.items()}
+    r.add("fmu_builtin_iepb_us", us["iepb"], "us", "the built-in IEPB per 1 ms frame, in the same rounds as the FMUs")
+    if "first_order_c" in us:
+        r.add("fmu_fmpy_us_per_step", us["first_order_c"], "us",
+              "a trivial C FMU (FMI 3.0) per doStep with its inputs set and outputs read: FMPy's and FmuPlant's cost")
+    if "iepb_c" in us:
+        r.add("fmu_iepb_c_us_per_step", us["iepb_c"], "us", f"the IEPB in C (FMI 3.0, 1000 RK4 substeps) per 1 ms "
+              f"step: {us['iepb_c'] / us['iepb']:.2f}x the built-in's frame")
+        ref = solve_reference(IepbReference(IepbParams()), IEPB_SCHEDULE, frames * FRAME)(
+            FRAME * np.arange(1, frames + 1))
+        model = IepbReference(IepbParams())
+        _, angle, force = b["iepb_c"]
+        r.add("fmu_iepb_c_angle_err", float(np.max(np.abs(angle - model.angle(ref)))), "rad",
+              "max |IepbC FMU - Radau reference|")
+        r.add("fmu_iepb_c_force_err", float(np.max(np.abs(force - model.force(ref)))), "N",
+              "max |IepbC FMU - Radau reference|")
+    if "iepb_wrapped" in us:
+        r.add("fmu_pythonfmu_iepb_us_per_step", us["iepb_wrapped"], "us",
+              f"the built-in IEPB inside a pythonfmu FMU (FMI 2.0) per step: +{us['iepb_wrapped'] - us['iepb']:.1f} us "
+              "over the built-in (pythonfmu + FMPy)")

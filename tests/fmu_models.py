@@ -159,7 +159,8 @@ static double force(const double *v, const D *d, double th, double w) {     /* e
     double f = v[KB] * d->c * (th - v[THL]) + v[BB] * d->c * w; return f > 0 ? f : 0.0;
 }
 static double fric(const double *v, double w, int dir) {                   /* eq. 2 (Stribeck) */
-    return dir * (v[TFC] + (v[TFMAX] - v[TFC]) * exp(-pow(fabs(w) / v[WS], v[DS])));
+    double x = fabs(w) / v[WS];
+    return dir * (v[TFC] + (v[TFMAX] - v[TFC]) * exp(v[DS] == 2.0 ? -x * x : -pow(x, v[DS])));
 }
 static double load(const double *v, const D *d, double f, int dir) {        /* eq. 10-13 */
     return f * v[RS] * tan(d->alpha + dir * d->phi) / v[NG];

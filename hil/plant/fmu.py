@@ -27,7 +27,7 @@ from typing import Any
 
 from hil.errors import HilError
 from hil.plant.base import Plant, PlantInput, PlantState
-from hil.plant.fmu_model import FLOAT_TYPES, FmuInfo, read_fmu
+from hil.plant.fmu_model import FmuInfo, read_fmu
 
 #: FMU log messages kept for an error report
 KEEP_MESSAGES = 20
@@ -254,82 +254,91 @@ def _initialise(slave: Any, major: int) -> None:
     slave.exitInitializationMode()
 
 
-class _Io:
-    """Sets and reads the FMU's variables by name; the per-frame inputs and outputs on prepared ctypes arrays."""
+_CTYPES = {"Real": ctypes.c_double, "Float64": ctypes.c_double, "Float32": ctypes.c_float,
+           "Int8": ctypes.c_int8, "UInt8": ctypes.c_uint8, "Int16": ctypes.c_int16, "UInt16": ctypes.c_uint16,
+           "Int32": ctypes.c_int32, "UInt32": ctypes.c_uint32, "Int64": ctypes.c_int64, "UInt64": ctypes.c_uint64}
 
-    def __init__(self, slave: Any, info: FmuInfo, inputs: dict[str, str]):
-        self.slave, self.info, self.major, self.inputs = slave, info, info.major, inputs
-        self._float = "Real" if self.major == 2 else "Float64"
-        self._setters: dict[str, tuple[Any, Any, int]] = {}
-        self._getters: dict[tuple[str, ...], tuple[Any, Any, int]] = {}
 
-    def _typed(self, name: str) -> str:
-        t = self.info.variables[name].type
-        if self.major == 2:
-            return "Integer" if t == "Enumeration" else t
-        return t
+class _Group:
+    """Variables of one type, set or read in one call of the FMU's own function on prepared arrays."""
 
-    def set(self, names: list[str], values: list[Any]) -> None:
-        for name, value in zip(names, values):
-            t = self._typed(name)
-            vr = [self.info.variables[name].vr]
-            if t == "Boolean":
-                getattr(self.slave, "setBoolean")(vr, [bool(value)])
-            elif t in FLOAT_TYPES:
-                getattr(self.slave, "setReal" if self.major == 2 else f"set{t}")(vr, [float(value)])
-            else:
-                getattr(self.slave, "setInteger" if self.major == 2 else f"set{t}")(vr, [int(value)])
+    def __init__(self, slave: Any, major: int, kind: str, vrs: list[int], read: bool):
+        if major == 2:
+            name = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}[kind]
+            ctype = ctypes.c_double if name == "Real" else ctypes.c_int
+        else:
+            name = "Int64" if kind == "Enumeration" else kind
+            ctype = ctypes.c_bool if name == "Boolean" else _CTYPES[name]
+        self.fn = slave._functions[f"fmi{major}{'Get' if read else 'Set'}{name}"]
+        self.comp, self.major, self.n = slave.component, major, len(vrs)
+        self.vrs = (ctypes.c_uint32 * self.n)(*vrs)
+        self.vals = (ctype * self.n)()
+        self.cast = bool if name == "Boolean" else (float if ctype in (ctypes.c_double, ctypes.c_float) else int)
+        self.what = f"fmi{major}{'Get' if read else 'Set'}{name}"
 
-    def get(self, names: list[str]) -> list[float]:
-        out = []
-        for name in names:
-            t = self._typed(name)
-            vr = [self.info.variables[name].vr]
-            if t == "Boolean":
-                out.append(float(self.slave.getBoolean(vr)[0]))
-            elif t in FLOAT_TYPES:
-                out.append(float(getattr(self.slave, "getReal" if self.major == 2 else f"get{t}")(vr)[0]))
-            else:
-                out.append(float(getattr(self.slave, "getInteger" if self.major == 2 else f"get{t}")(vr)[0]))
+    def call(self) -> None:
+        args = (self.comp, self.vrs, self.n, self.vals) + ((self.n,) if self.major == 3 else ())
+        status = self.fn(*args)
+        if status > 1:
+            raise RuntimeError(f"{self.what} returned {_STATUS[status] if status < len(_STATUS) else status}")
+
+
+class _Channel:
+    """Named variables of any numeric types, read or written together (a group per type, in one call each)."""
+
+    def __init__(self, slave: Any, info: FmuInfo, names: list[str], read: bool):
+        kinds: dict[str, list[int]] = {}
+        for k, name in enumerate(names):
+            kinds.setdefault(info.variables[name].type, []).append(k)
+        self.groups = [(_Group(slave, info.major, kind, [info.variables[names[k]].vr for k in pos], read), pos)
+                       for kind, pos in kinds.items()]
+        self.n = len(names)
+
+    def read(self) -> list[float]:
+        out = [0.0] * self.n
+        for g, pos in self.groups:
+            g.call()
+            vals = g.vals
+            for j, k in enumerate(pos):
+                out[k] = float(vals[j])
         return out
 
-    def set_inputs(self, u: PlantInput) -> None:
-        self._set_float(self.inputs["duty"], u.duty)
-        en = self.inputs.get("enable")
-        if en is not None:
-            if self._typed(en) in FLOAT_TYPES:
-                self._set_float(en, 1.0 if u.enable else 0.0)
-            else:
-                self.set([en], [bool(u.enable) if self._typed(en) == "Boolean" else int(u.enable)])
+    def write(self, values: list[Any]) -> None:
+        for g, pos in self.groups:
+            vals, cast = g.vals, g.cast
+            for j, k in enumerate(pos):
+                vals[j] = cast(values[k])
+            g.call()
 
-    def _set_float(self, name: str, value: float) -> None:
-        got = self._setters.get(name)
-        if got is None:
-            if self._typed(name) != self._float:  # Float32: the plain path
-                self.set([name], [value])
-                return
-            got = self._setters[name] = ((ctypes.c_uint32 * 1)(self.info.variables[name].vr), (ctypes.c_double * 1)(), 1)
-        vrs, vals, n = got
-        vals[0] = value
-        if self.major == 2:
-            self.slave.fmi2SetReal(self.slave.component, vrs, n, vals)
-        else:
-            self.slave.fmi3SetFloat64(self.slave.component, vrs, n, vals, n)
+
+class _Io:
+    """Sets and reads the FMU's variables by name, on channels prepared once (the per-frame inputs and outputs)."""
+
+    def __init__(self, slave: Any, info: FmuInfo, inputs: dict[str, str]):
+        self.slave, self.info, self.inputs = slave, info, inputs
+        self._channels: dict[tuple[bool, tuple[str, ...]], _Channel] = {}
+        self._in = [inputs["duty"], *([inputs["enable"]] if "enable" in inputs else [])]
+
+    def _channel(self, names: list[str], read: bool) -> _Channel:
+        key = (read, tuple(names))
+        ch = self._channels.get(key)
+        if ch is None:
+            ch = self._channels[key] = _Channel(self.slave, self.info, list(names), read)
+        return ch
+
+    def set(self, names: list[str], values: list[Any]) -> None:
+        if names:
+            self._channel(names, False).write(values)
+
+    def get(self, names: list[str]) -> list[float]:
+        return self._channel(names, True).read() if names else []
+
+    def set_inputs(self, u: PlantInput) -> None:
+        """The signed duty and, where mapped, the bridge's enable (Boolean, or a number 1/0)."""
+        self._channel(self._in, False).write([u.duty, u.enable] if len(self._in) == 2 else [u.duty])
 
     def get_outputs(self, names: list[str]) -> list[float]:
-        key = tuple(names)
-        got = self._getters.get(key)
-        if got is None:
-            if any(self._typed(n) != self._float for n in names):
-                return self.get(names)
-            got = self._getters[key] = ((ctypes.c_uint32 * len(names))(*(self.info.variables[n].vr for n in names)),
-                                       (ctypes.c_double * len(names))(), len(names))
-        vrs, vals, n = got
-        if self.major == 2:
-            self.slave.fmi2GetReal(self.slave.component, vrs, n, vals)
-        else:
-            self.slave.fmi3GetFloat64(self.slave.component, vrs, n, vals, n)
-        return list(vals)
+        return self._channel(names, True).read()
 
 
 __all__ = ["FmuParams", "FmuPlant", "FmuStepError"]
