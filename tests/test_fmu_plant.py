@@ -460,3 +460,23 @@ def test_an_fmu_over_the_attach_limit_is_kept_by_its_sha256(fmus, tmp_path, monk
     attachments, meta = plant_log.fmu_log_parts(p)
     assert attachments == [] and meta["fmu.attached"] == "false"
     assert meta["fmu.sha256"] == hashlib.sha256(fmus["fmi2"].read_bytes()).hexdigest()
+
+
+def test_a_log_that_keeps_only_the_sha256_re_runs_from_the_original_path_while_it_matches(fmus, tmp_path,
+                                                                                            monkeypatch, capsys):
+    """Above the attach limit (here lowered to 1 kB) the log keeps the FMU's SHA-256 and path: a re-run from
+    the log alone takes the file there while its SHA-256 matches, and says which file is missing once not."""
+    profile = first_order_profile(tmp_path, fmus["fmi3"])
+    monkeypatch.setattr(plant_log, "ATTACH_LIMIT", 1000)
+    log = tmp_path / "run.mcap"
+    assert main(["run", str(profile), "--lockstep", "--no-live", "--log", str(log)]) == 0
+    capsys.readouterr()
+    with RunLogReader(log) as r:
+        assert r.metadata["hil"]["fmu.attached"] == "false"
+        assert not [n for n, m, _ in r.attachments if m == "application/x-fmu"]
+    with open_logged_run(log) as run:
+        assert run.profile.plant.fmu.info.sha256 == hashlib.sha256(fmus["fmi3"].read_bytes()).hexdigest()
+    (tmp_path / fmus["fmi3"].name).write_bytes(fmus["fmi2"].read_bytes())  # another FMU at that path now
+    with pytest.raises(ProfileError, match="does not exist"):
+        with open_logged_run(log):
+            pass

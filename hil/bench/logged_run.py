@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -109,7 +110,7 @@ def _fmu_home(reader: RunLogReader, folder: Path) -> Path:
 
 def _put_fmu(reader: RunLogReader, home: Path) -> None:
     """An FMU plant's run: its FMU where the profile names it, from the log's attachment; a log that keeps only
-    its SHA-256 (an FMU over 16 MB) links the original path if the file there still has that SHA-256."""
+    its SHA-256 (an FMU over 16 MB) takes a copy of the original path's file if it still has that SHA-256."""
     meta = reader.metadata.get("hil", {})
     name = meta.get("fmu.attachment")
     if not name:
@@ -122,8 +123,8 @@ def _put_fmu(reader: RunLogReader, home: Path) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
     if data is not None:
         target.write_bytes(data)
-    else:
-        target.symlink_to(original)
+    else:  # a copy, not a link: the profile's path must resolve inside its folder
+        shutil.copyfile(original, target)
 
 
 def logged_overrides(meta: dict[str, str], log: Path) -> list[str]:
