@@ -74,6 +74,7 @@ class FmuPlant(Plant):
         try:
             fmpy.extract(str(info.path), self._dir)
             self._slave = _instantiate(info, self._dir, self._logged)
+            _quiet(self._slave, info)
             self._io = _Io(self._slave, info, dict(s.inputs))
             self._do_step = _stepper(self._slave, info.major)
             for name, value in s.start.items():
@@ -243,6 +244,18 @@ def _stepper(slave: Any, major: int) -> Any:
         if terminate.value:
             raise RuntimeError("the FMU asked to terminate the simulation (fmi3DoStep terminateSimulation)")
     return step3
+
+
+#: words in a log category's name that make it one the bench keeps (FMI's logStatusError, Dymola's, ...)
+_KEPT_CATEGORIES = ("error", "warning", "fatal", "discard")
+
+
+def _quiet(slave: Any, info: FmuInfo) -> None:
+    """Logging on (so the FMU's own error message reaches the bench) for the error and warning categories only,
+    where the FMU declares categories: a chatty FMU's debug messages would cost every step."""
+    kept = [c for c in info.log_categories if any(w in c.lower() for w in _KEPT_CATEGORIES)]
+    if kept:
+        slave.setDebugLogging(True, kept)
 
 
 def _initialise(slave: Any, major: int) -> None:

@@ -66,6 +66,8 @@ class FmuInfo:
     default_step: float | None
     size: int
     sha256: str
+    #: the log categories the FMU declares (the plant asks for the error and warning ones only)
+    log_categories: tuple[str, ...] = ()
 
     @property
     def major(self) -> int:
@@ -125,7 +127,8 @@ def read_fmu(path: Path) -> FmuInfo:
     return FmuInfo(path=path, fmi_version=md.fmiVersion, model_name=md.modelName or identifier,
                    identifier=identifier, generator=md.generationTool or "-", guid=md.guid or "-",
                    variables={v.name: _variable(v) for v in md.modelVariables}, platforms=tuple(platforms),
-                   default_step=step, size=path.stat().st_size, sha256=sha256_of(path))
+                   default_step=step, size=path.stat().st_size, sha256=sha256_of(path),
+                   log_categories=tuple(str(c.name) for c in md.logCategories or ()))
 
 
 def _zip_names(path: Path) -> list[str]:
