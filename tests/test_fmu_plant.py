@@ -429,14 +429,15 @@ def test_an_fmi3_fmu_runs_in_lockstep_in_both_engines_and_a_failing_one_ends_as_
         assert res.returncode == 0, res.stdout + res.stderr
     assert _final_angle(tmp_path / "turns.mcap") == _final_angle(tmp_path / "processes.mcap")
     before = set(Path("/tmp").glob("hil-fmu-*"))
-    res = hil("run", "fmu.toml", "--lockstep", "--set", "plant.fmu.start.fail_at=0.3", "--log", "fail.mcap",
-              cwd=tmp_path)
-    assert res.returncode == 3, res.stdout + res.stderr
-    assert "winding model diverged at t = 0.3000 s" in res.stdout + res.stderr
-    with RunLogReader(tmp_path / "fail.mcap") as r:
-        assert r.complete
-        verdict = [o for _, o in r.iter_json("/bench/verdict")][-1]
-    assert verdict["outcome"] == "ERROR" and verdict["exit_code"] == 3 and "diverged" in verdict["error"]
+    for engine in ("turns", "processes"):  # in the bench's process, and in the plant's own
+        res = hil("run", "fmu.toml", "--lockstep", "--engine", engine, "--set", "plant.fmu.start.fail_at=0.3",
+                  "--log", f"fail-{engine}.mcap", cwd=tmp_path)
+        assert res.returncode == 3, res.stdout + res.stderr
+        assert "winding model diverged at t = 0.3000 s" in " ".join((res.stdout + res.stderr).split())
+        with RunLogReader(tmp_path / f"fail-{engine}.mcap") as r:
+            assert r.complete
+            verdict = [o for _, o in r.iter_json("/bench/verdict")][-1]
+        assert verdict["outcome"] == "ERROR" and verdict["exit_code"] == 3 and "diverged" in verdict["error"]
     assert set(Path("/tmp").glob("hil-fmu-*")) <= before  # the instance freed, its folder removed
 
 
