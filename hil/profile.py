@@ -49,6 +49,7 @@ from hil.sections import (
     declared,
 )
 from hil.toml_in import key_line, parse_toml, read_text
+from hil.typos import did_you_mean, stray_for
 from hil.units import UnitError, parse_quantity
 
 #: the top-level tables of a profile
@@ -111,6 +112,10 @@ class _Reader:
         return f"{self.prefix}.{k}" if self.prefix else k
 
     def err(self, k: str, message: str, expected: str | None = None) -> ProfileError:
+        stray = stray_for(k, self.table, self.used | self.known) if message == "missing" else None
+        if stray is not None:  # the required key was written with a typo: name the typo (hil/typos.py)
+            why = f"required '{self.key(k)}' is missing" + (f": {expected}" if expected else "")
+            return self.loader.error(self.key(stray), f"unknown key; did you mean '{k}'? ({why})")
         return self.loader.error(self.key(k), message, expected)
 
     def has(self, k: str) -> bool:
@@ -202,10 +207,10 @@ class _Reader:
                       ) -> dict[str, Any]:
         """Every scalar key a section declares, in order; each value also goes into ctx as prefix.key."""
         out: dict[str, Any] = {}
+        self.known.update(k.name for k in declared(section) if k.kind != "tables")  # before any read can fail
         for k in declared(section):
             if k.kind == "tables":
                 continue  # [section.<name>] tables: the caller reads them and names them
-            self.known.add(k.name)
             if k.kind in ("path", "table", "list"):
                 continue  # the caller reads these
             out[k.name] = ctx[f"{prefix}.{k.name}"] = self.read(k, ctx, dims, (defaults or {}).get(k.name))
@@ -229,7 +234,8 @@ class _Reader:
         if unknown:
             k = unknown[0]
             known = sorted(self.used | self.known)
-            raise self.err(k, "unknown key", f"one of {', '.join(known)}" if known else "no keys here")
+            raise self.err(k, "unknown key" + did_you_mean(k, known),
+                           f"one of {', '.join(known)}" if known else "no keys here")
 
 
 def default_dbc() -> Any:
