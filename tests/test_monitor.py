@@ -204,11 +204,68 @@ def test_a_foreign_dbc_keeps_the_roles_that_fit(tmp_path):
 
 # ---------------------------------------------------------------- the command
 
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 @pytest.mark.skipif(vcan_exists("vcan0"), reason="this machine has a vcan0, the monitor's default")
-def test_no_bus_and_no_vcan0_is_a_usage_error(capsys):
+def test_no_bus_and_no_vcan0_is_a_usage_error(capsys, monkeypatch):
+    port = _free_port()  # nothing serves there (the default port may be another run's)
+    monkeypatch.setattr("hil.cli.monitor.SERVE_PORT", port)
     assert main(["monitor", "--duration", "0.1", "--no-live"]) == 2
     err = capsys.readouterr().err
-    assert "--bus" in err and "hil bus serve" in err and "remote:ws://127.0.0.1:" in err
+    assert f"no `hil bus serve` on 127.0.0.1:{port}" in err
+    assert f"run the bench on it (`hil run PROFILE --bus remote:ws://127.0.0.1:{port}/`)" in err
+
+
+@pytest.mark.skipif(vcan_exists("vcan0"), reason="this machine has a vcan0, the monitor's default")
+def test_no_bus_watches_a_hil_bus_serve_on_its_default_port(capsys, monkeypatch):
+    """What the hints promise: with no vcan0, `hil monitor` alone watches the bus `hil bus serve` serves."""
+    port = _free_port()
+    with EmbeddedBusServer(port=port) as server:
+        monkeypatch.setattr("hil.cli.monitor.SERVE_PORT", port)
+        with open_bus(server.spec) as client:
+            done = threading.Event()
+
+            def send() -> None:
+                while not done.is_set():
+                    client.send(sensors(0, 0.0))
+                    time.sleep(0.01)
+
+            th = threading.Thread(target=send, daemon=True)
+            th.start()
+            try:
+                rc = main(["monitor", "--duration", "0.5", "--no-live"])
+            finally:
+                done.set()
+                th.join(5)
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert f"watching remote:ws://127.0.0.1:{port}/" in cap.err
+    assert "PLANT_Sensors" in cap.out
+
+
+def test_the_default_port_is_hil_bus_serves():
+    from can_remote import DEFAULT_PORT
+
+    import hil.cli.monitor
+
+    assert hil.cli.monitor.SERVE_PORT == DEFAULT_PORT
+
+
+def test_a_missing_vcan_says_what_naming_no_bus_does_for_each_command(capsys):
+    """The monitor only listens: its hint is not the bench's ("its embedded bus"), and both are true."""
+    assert main(["monitor", "--bus", "socketcan:vcan9", "--duration", "0.1", "--no-live"]) == 2
+    err = capsys.readouterr().err
+    assert "sudo ip link add dev vcan9 type vcan" in err
+    assert "embedded bus" not in err
+    assert "Or name no bus: `hil monitor` then watches vcan0 where it exists, else the bus of a `hil bus serve`" in err
+    assert main(["run", str(PROFILE), "--bus", "socketcan:vcan9", "--no-live"]) == 2
+    assert "Or name no bus: the bench then uses its embedded bus" in capsys.readouterr().err
 
 
 def test_dbc_and_profile_together_are_a_usage_error(capsys):

@@ -269,14 +269,18 @@ def default_bus_spec() -> BusSpec | None:
     return BusSpec("socketcan", DEFAULT_VCAN) if vcan_exists(DEFAULT_VCAN) else None
 
 
-def _missing_socketcan(channel: str) -> BusNotFoundError:
+#: what naming no bus does for a command that starts its embedded bus then (`hil run`, `hil replay`, ...)
+EMBEDDED_FALLBACK = f"Or name no bus: the bench then uses its embedded bus, the default when {DEFAULT_VCAN} is absent."
+
+
+def _missing_socketcan(channel: str, fallback: str = EMBEDDED_FALLBACK) -> BusNotFoundError:
+    """fallback: the last sentence, what the command does with no bus named (it differs: `hil monitor` only listens)."""
     return BusNotFoundError(
         f"SocketCAN interface '{channel}' does not exist on this machine. Create it (as a virtual CAN "
         f"interface) with:\n"
         f"    sudo ip link add dev {channel} type vcan\n"
         f"    sudo ip link set up {channel}\n"
-        f"(if the first command fails, load the module first: sudo modprobe vcan). "
-        f"Or name no bus: the bench then uses its embedded bus, the default when {DEFAULT_VCAN} is absent.")
+        f"(if the first command fails, load the module first: sudo modprobe vcan). " + fallback)
 
 
 def _down_socketcan(channel: str) -> BusNotFoundError:
@@ -285,17 +289,19 @@ def _down_socketcan(channel: str) -> BusNotFoundError:
         f"Bring it up with:\n    sudo ip link set up {channel}")
 
 
-def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC:
+def open_bus(spec: BusSpec, *, receive_own_messages: bool = False,
+             if_missing: str = EMBEDDED_FALLBACK) -> can.BusABC:
     """Open the bus with ``can.Bus(...)``; close it with ``with`` (or ``.shutdown()``).
 
     ``spec.fd``: CAN FD (``fd=True`` to the interface; the embedded bus carries FD frames either way).
 
     Raises BusNotFoundError (exit 2) for a SocketCAN channel that does not exist
-    here, BusError from the vendor's error for any other failure.
+    here (its last sentence `if_missing`: what the command does with no bus named),
+    BusError from the vendor's error for any other failure.
     """
     if spec.interface == "socketcan":
         if not vcan_exists(spec.channel):
-            raise _missing_socketcan(spec.channel)
+            raise _missing_socketcan(spec.channel, if_missing)
         if interface_is_up(spec.channel) is False:
             raise _down_socketcan(spec.channel)
     config: dict[str, Any] = dict(spec.kwargs)
@@ -311,7 +317,7 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
                           receive_own_messages=receive_own_messages, **config)
     except Exception as exc:  # vendor errors are of every kind; re-raised as BusError from the original
         if spec.interface == "socketcan" and isinstance(exc, OSError) and exc.errno == errno.ENODEV:
-            raise _missing_socketcan(spec.channel) from exc
+            raise _missing_socketcan(spec.channel, if_missing) from exc
         hint = " (is the embedded bus running? `hil bus serve` starts one)" if spec.interface == "remote" else ""
         raise BusError(f"cannot open CAN bus interface '{spec.interface}' channel '{spec.channel}': "
                        f"{type(exc).__name__}: {exc}{hint}") from exc

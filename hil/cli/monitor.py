@@ -69,25 +69,60 @@ def _setup(args: argparse.Namespace):
     return role_codec_for(load_dbc(path), dbc_path=str(path)), DEFAULT_BITRATE, path
 
 
-def _no_bus_error() -> InputError:
-    from can_remote import DEFAULT_PORT
+#: where `hil bus serve` listens by default: the bus `hil monitor` watches when none is named and there is no vcan0
+SERVE_HOST = "127.0.0.1"
+SERVE_PORT = 54701  # python-can-remote's DEFAULT_PORT, `hil bus serve`'s default (tests point it elsewhere)
 
+
+def _serve_url() -> str:
+    return f"ws://{SERVE_HOST}:{SERVE_PORT}/"
+
+
+def _serving() -> bool:
+    """Something accepts connections where `hil bus serve` listens by default (127.0.0.1 only)."""
+    import socket
+
+    try:
+        with socket.create_connection((SERVE_HOST, SERVE_PORT), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
+def _default_spec():
+    """No bus named: vcan0 where it exists, else a `hil bus serve` on its default port, else None."""
+    from hil.can.bus import BusSpec, default_bus_spec
+
+    spec = default_bus_spec()
+    if spec is None and _serving():
+        spec = BusSpec("remote", _serve_url())
+    return spec
+
+
+def _if_missing() -> str:
+    """The missing-SocketCAN error's last sentence for the monitor: what naming no bus does here."""
+    return (f"Or name no bus: `hil monitor` then watches vcan0 where it exists, else the bus of a `hil bus serve` "
+            f"on {SERVE_HOST}:{SERVE_PORT} (start it, and run the bench with --bus remote:{_serve_url()}).")
+
+
+def _no_bus_error() -> InputError:
+    url = _serve_url()
     return InputError(
-        "no bus to watch: none was given and there is no vcan0 here. The embedded bus a `hil run` starts lives "
-        "only as long as its run, so the monitor cannot start one of its own (nothing would be on it). Pass the "
-        f"bus, e.g. --bus remote:ws://127.0.0.1:{DEFAULT_PORT}/ (the URL `hil bus serve` prints) or "
-        "-i INTERFACE -c CHANNEL", key="--bus")
+        f"no bus to watch: none was given, there is no vcan0 here and no `hil bus serve` on {SERVE_HOST}:"
+        f"{SERVE_PORT} (the embedded bus a `hil run` starts for itself is its own, gone with the run). Start "
+        f"`hil bus serve`, run the bench on it (`hil run PROFILE --bus remote:{url}`) and `hil monitor` with no "
+        f"bus watches it; or name the bus: --bus remote:ws://HOST:PORT/, -i INTERFACE -c CHANNEL", key="--bus")
 
 
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.live import Live
 
-    from hil.can.bus import bus_spec_from_args, default_bus_spec, open_bus
+    from hil.can.bus import bus_spec_from_args, open_bus
     from hil.monitor import BusMonitor
 
     codec, bitrate, dbc_path = _setup(args)
-    spec = bus_spec_from_args(args) or default_bus_spec()
+    spec = bus_spec_from_args(args) or _default_spec()
     if spec is None:
         raise _no_bus_error()
     if spec.bitrate:
@@ -101,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
         console = Console(width=1000) if not console.is_terminal else console
     view = _View(mon, spec.describe(), Path(dbc_path).name)
     err = Console(stderr=True)
-    with open_bus(spec) as bus:
+    with open_bus(spec, if_missing=_if_missing()) as bus:
         if not live:
             until = f"for {args.duration:g} s" if args.duration else "until Ctrl-C"
             err.print(f"hil monitor: watching {spec.describe()} {until}", highlight=False)
