@@ -657,7 +657,9 @@ def _request(rr: _Reader, ld: _Loader, i: int) -> RequestStep:
     if ctrl is not None and (not isinstance(ctrl, str) or ctrl not in CONTROLLER_LABELS):
         raise rr.err("controller", f"got {ctrl!r}", f"one of {', '.join(CONTROLLER_LABELS)}")
     at = rr.read(K["at"], {})
-    return RequestStep(at=at, mode=mode, target=target, target_type=ttype, controller=ctrl, signal=signal)
+    text = rr.table.get("target")
+    return RequestStep(at=at, mode=mode, target=target, target_type=ttype, controller=ctrl, signal=signal,
+                       target_text=text if isinstance(text, str) else None)
 
 
 def _signal(r: _Reader, dimension: str, limit: float) -> DemandSignal:

@@ -311,6 +311,8 @@ class RequestStep:
                                  readers=("requests", "ecu"), choices=tuple(CONTROLLER_LABELS))
     signal: DemandSignal | None = key(None, "table", "a demand waveform instead of the constant target "
                                       "([requests.signal], below)", readers=("requests",))
+    #: the target as the profile wrote it ("492 deg"; None: not a string), so `hil check` can say what it became
+    target_text: str | None = field(default=None, compare=False)
 
     def target_at(self, t: float) -> float:
         """The demand t seconds after the run started (this request in force)."""

@@ -9,6 +9,7 @@ and what each verdict needs. IDs above 0x7FF are 29-bit; FD frames show their le
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,10 @@ from hil.can.codec import FrameCodec, RoleCodec, load_station_dbc
 from hil.diag.dtc import format_dtc
 from hil.lockstep import REQUEST_PERIOD
 from hil.measures import METRICS
+from hil.plant.registry import PLANTS
 from hil.profile import Profile, load_profile
+from hil.sections import TARGET_TYPES
+from hil.units import SI_UNIT, split_quantity
 
 #: who sends each role's frames in a run
 BENCH_ROLES = ("request",)
@@ -74,6 +78,8 @@ def check_lines(p: Profile) -> list[str]:
                            plant_cycles)]
     lines += ["", *_frames("it expects to receive (the ECU)", codec, ECU_ROLES, {})]
     lines += _diag(getattr(p, "diag", None))
+    lines += ["", "requests:", *(_request(p, i, rq) for i, rq in enumerate(p.requests))]
+    lines += [note for i, rq in enumerate(p.requests) if (note := _target_note(p, i, rq))]
     lines += ["", "faults:", *(_fault(f, codec, rest) for f in p.faults)] if p.faults else []
     lines += ["", "verdicts:", *(_verdict(v, codec) for v in p.verdicts)]
     return lines
@@ -132,6 +138,51 @@ def _values(entry: Any, rc: RoleCodec) -> str:
     if entry.counter and rc.e2e:
         parts.append(f"{entry.counter} alive counter, {entry.crc} CRC")
     return ", ".join(parts) + "; other signals at their start value" if parts else "every signal at its start value"
+
+
+def _request(p: Profile, i: int, rq: Any) -> str:
+    """One request: when, what, the target in the bench's unit (and as written, where that differs)."""
+    unit = SI_UNIT[TARGET_TYPES[rq.target_type]]
+    ctrl = rq.controller or f"{p.ecu.controller} (the [ecu] default)"
+    head = f"  [{i}] at {rq.at:g} s  {rq.mode:<8}"
+    if rq.mode not in ("apply", "hold"):
+        return f"{head} controller {ctrl}" if rq.controller else head.rstrip()
+    def q(v: float) -> str:  # the FIXEWB's shaft angles are the paper's deg: both
+        return f"{v:.6g} {unit}" + (f" ({math.degrees(v):.6g} deg)" if rq.target_type == "shaft_angle" else "")
+
+    sig = rq.signal
+    if sig is None:
+        written = split_quantity(rq.target_text or "")
+        what = f"target {q(rq.target)}" + (f' (written "{rq.target_text}")' if written and written[1] != unit else "")
+    elif sig.shape == "step":
+        what = f"step to {q(sig.peak())}"
+    elif sig.shape == "multistep":
+        what = f"multistep {', '.join(q(v) for v in sig.levels)}, {sig.step_time:g} s each"
+    else:
+        what = f"{sig.shape} between {q(sig.trough())} and {q(sig.peak())}, period {sig.period:g} s"
+    return f"{head} {rq.target_type} {what}, controller {ctrl}"
+
+
+def _target_note(p: Profile, i: int, rq: Any) -> str | None:
+    """A motor-angle target written in another angle unit than rad: the paper and every shipped IEPB profile
+    give the motor angle in rad (492 rad), so "492 deg" is most likely a slip that the run then fails on."""
+    q = split_quantity(rq.target_text or "")
+    if rq.target_type != "motor_angle" or q is None or q[1] == "rad":
+        return None
+    number, unit = q
+    gap = _iepb_gap(p)
+    scale = (f"the IEPB's gap alone is ~{gap:.3g} rad" if gap is not None
+             else "the bench's motor angles are given in rad")
+    return (f'note: requests[{i}].target "{rq.target_text}" = {rq.target:.3g} rad of motor angle; {scale} '
+            f'(did you mean "{number:g} rad"?)')
+
+
+def _iepb_gap(p: Profile) -> float | None:
+    """The IEPB's gap (motor rad) as this profile's plant has it; None for another actuator."""
+    if p.actuator != "iepb":
+        return None
+    gap = p.plant.params.get("gap_angle")
+    return float(gap) if gap is not None else float(PLANTS.lookup("iepb").params_type().gap_angle)
 
 
 def _fault(f: Any, codec: FrameCodec, rest: dict[str, RoleCodec]) -> str:
