@@ -8,7 +8,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-RULES = ("classic", "some-overshoot", "no-overshoot")
+RULES = ("auto", "no-overshoot", "some-overshoot", "classic")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -19,8 +19,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("profile", type=Path, help="a FIXEWB profile, e.g. bench_profiles/fixewb_step_400.toml")
     p.add_argument("--write", type=Path, metavar="OUT.toml",
                    help="write the profile with the tuned torque-PID gains here")
-    p.add_argument("--rule", choices=RULES, default="no-overshoot",
-                   help="Ziegler-Nichols rule for the gains (default: no-overshoot)")
+    p.add_argument("--rule", choices=RULES, default="auto",
+                   help="Ziegler-Nichols rule for the gains; each is checked by a run of the tuned profile against "
+                        "its verdicts and written only if it passes. auto (default): no-overshoot, some-overshoot, "
+                        "classic in turn, the first that passes")
     p.add_argument("--level", type=float, default=400.0, metavar="NM",
                    help="brake torque the relay oscillates around [N m] (default 400)")
     p.add_argument("--relay", type=float, default=None, metavar="D",
@@ -28,7 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--hysteresis", type=float, default=None, metavar="NM",
                    help="relay hysteresis [N m] (default: the ECU's relay default)")
     p.add_argument("--duration", type=float, default=30.0, metavar="S", help="length of the relay run [s] (default 30)")
-    p.add_argument("--out", type=Path, default=Path("runs"), help="folder for the relay run's log and profile")
+    p.add_argument("--out", type=Path, default=Path("runs"),
+                   help="folder for the logs of the relay run and of the tuned profile's passing check")
     p.add_argument("--lockstep", action="store_true",
                    help="run the relay experiment in lockstep (virtual ECU and plant only): deterministic, "
                         "not bound to the wall clock")
@@ -60,6 +63,17 @@ def run(args: argparse.Namespace) -> int:
         t.add_row(name, value)
     out.print(t)
     out.print(f"relay run log: {res.run.log_path}")
+    for c in res.checks:
+        verdict = (f"passes its {len(c.result.verdicts)} verdicts (log: {c.result.log_path})" if c.passed
+                   else f"fails: {c.failures()}")
+        out.print(f"rule {c.rule}: the tuned profile {verdict}", highlight=False, soft_wrap=True)
     if res.written:
-        out.print(f"tuned profile: {res.written}")
-    return 0
+        out.print(f"tuned profile: {res.written} (name {res.name}, rule {res.rule})", highlight=False, soft_wrap=True)
+        return 0
+    if res.passed:
+        return 0
+    tried = ", ".join(c.rule for c in res.checks)
+    hint = "" if args.rule == "auto" else "; --rule auto tries the other rules"
+    out.print(f"[red]no tuned profile passes its verdicts[/red] (rule {tried})"
+              + (f": {args.write} not written" if args.write else "") + hint, highlight=False, soft_wrap=True)
+    return 1
