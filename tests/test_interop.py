@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from datetime import datetime
+
 import can
 import pytest
 
@@ -93,3 +95,65 @@ def test_an_imported_candump_or_asc_log_is_read_by_info_and_report(run_log, tmp_
     pngs = list(out.glob("*.png"))
     assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     assert "PLANT_Sensors" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("fmt", ["asc", "blf"])
+def test_an_imported_asc_keeps_absolute_time_as_blf_does(run_log, tmp_path, fmt):
+    """ASC holds offsets from its trigger block's date (to the ms): the import stamps the frames absolutely."""
+    path, frames = run_log
+    exported, _ = export_log(path, fmt, tmp_path / f"bench.{fmt}")
+    mcap, stats = import_log(exported, tmp_path / "imported.mcap")
+    assert not stats.problems
+    with RunLogReader(mcap) as r:
+        got = [f for f, _ in r.iter_frames()]
+    assert abs(got[0].timestamp - frames[0].timestamp) <= 1e-3  # ASC's date has milliseconds
+    same_frames([f for f in got], [f for f in frames], 1e-3 if fmt == "asc" else 1e-5)
+    offsets = [g.timestamp - got[0].timestamp - (f.timestamp - frames[0].timestamp) for g, f in zip(got, frames)]
+    assert max(map(abs, offsets)) <= 2e-6  # the frames' spacing is exact
+
+
+def test_the_asc_export_writes_header_dates_with_three_digit_milliseconds(tmp_path):
+    """python-can 4.6 writes 01:30:31.041 as "01:30:31.41", which any reader takes for .410 s."""
+    t = datetime(2026, 12, 25, 1, 30, 31, 41093).timestamp()
+    path = tmp_path / "run.mcap"
+    codec = FrameCodec.from_file()
+    with RunLogWriter(path, load_dbc()) as w:
+        w.write_frame(codec["command"].encode({"duty": 5.0, "enable": 1}, 0, timestamp=t), "ecu")
+    out, _ = export_log(path, "asc", tmp_path / "x.asc")
+    head = out.read_text().splitlines()
+    assert head[0] == "date Fri Dec 25 01:30:31.041 2026"  # the measurement's date, not the export's
+    assert "Begin Triggerblock Fri Dec 25 01:30:31.041 2026" in head
+
+
+def test_an_asc_from_python_cans_own_writer_imports_at_its_real_time(tmp_path):
+    t = datetime(2026, 12, 25, 1, 30, 31, 41093).timestamp()
+    src = tmp_path / "pc.asc"
+    with can.ASCWriter(str(src)) as w:  # python-can's writer, its 2-digit milliseconds
+        for k in range(3):
+            w.on_message_received(can.Message(arbitration_id=0x7FF, data=b"\x01", is_extended_id=False,
+                                              timestamp=t + k * 1e-3))
+    assert "01:30:31.41 2026" in src.read_text()
+    mcap, stats = import_log(src, tmp_path / "pc.mcap")
+    with RunLogReader(mcap) as r:
+        got = [f.timestamp for f, _ in r.iter_frames()]
+    assert got == pytest.approx([t + k * 1e-3 for k in range(3)], abs=1e-3) and not stats.problems
+
+
+def test_an_asc_without_a_date_says_its_times_are_relative(tmp_path):
+    src = tmp_path / "nodate.asc"
+    src.write_text("base hex  timestamps absolute\ninternal events logged\n"
+                   " 0.001000 1  7FF             Rx   d 1 01\n 0.002000 1  7FF             Rx   d 1 02\n")
+    mcap, stats = import_log(src, tmp_path / "nodate.mcap")
+    assert stats.frames == 2
+    assert any("no date in the ASC header" in p for p in stats.problems)
+
+
+def test_report_on_an_imported_log_says_imported_not_unfinished(run_log, tmp_path, capsys):
+    path, _ = run_log
+    dump, _ = export_log(path, "blf", tmp_path / "bench.blf")
+    assert main(["import", str(dump), "-o", str(tmp_path / "imported.mcap")]) == 0
+    capsys.readouterr()
+    assert main(["report", str(tmp_path / "imported.mcap"), "--out", str(tmp_path / "report")]) == 0
+    out = capsys.readouterr().out
+    assert "imported log: no verdict" in out and "did not finish" not in out
+    assert f"imported log (blf from {dump}): no verdict, no metrics" in " ".join(out.split())

@@ -13,12 +13,22 @@ TRC: python-can's TRC writer skips FD frames, so the export writes them itself a
 has them (types FD, FB, FE, BI; the L column the DLC code), which python-can's reader reads.
 CSV (python-can's columns) has no place for the flags: those frames read back as classic
 ones, and the export says so in its problems.
+
+Absolute time: MCAP, BLF, candump `.log` and TRC keep each frame's absolute timestamp. ASC keeps
+offsets from the date of its `Begin Triggerblock` line (local time, to the millisecond, as Vector
+writes it): the export writes that date with 3-digit milliseconds and its `date` line at the
+measurement's start (python-can 4.6's writer gives 31.041 s as "31.41", and the export's own
+time), and the import reads the frames at that date plus their offsets, as `BLF` frames are read,
+taking python-can's 1- and 2-digit milliseconds for what they are.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import can
 
@@ -56,9 +66,54 @@ class _TrcWriter(can.TRCWriter):
         self.log_event(line, msg.timestamp)
 
 
-def _writer(out: Path, fmt: str) -> can.Listener:
+class _AscWriter(can.ASCWriter):
+    """python-can's ASC writer, its header dates with 3-digit milliseconds, its `date` line the measurement's
+    start (`start`, epoch s) where python-can writes the time of the export."""
+
+    def __init__(self, file: str, start: float | None = None) -> None:
+        self._date = start
+        super().__init__(file)
+
+    def _format_header_datetime(self, dt: datetime) -> str:
+        if self._date is not None:  # the first call: the `date` line, written as the file opens
+            dt, self._date = datetime.fromtimestamp(self._date), None
+        return f"{dt:%a %b %d %H:%M:%S}.{dt.microsecond // 1000:03d} {dt:%Y}"
+
+
+class _AscReader(can.ASCReader):
+    """python-can's ASC reader with absolute timestamps (each trigger block's date plus the frames' offsets).
+    Header dates with 1 or 2 digits of milliseconds (python-can's writer: "31.41" for 31.041 s; Vector writes
+    3) are read as those milliseconds; a date it cannot read leaves the times relative (`undated`)."""
+
+    undated = False
+
+    def __init__(self, file: str) -> None:
+        super().__init__(file, relative_timestamp=False)
+
+    def _datetime_to_timestamp(self, datetime_string: str) -> float:  # python-can calls it on the instance
+        padded = re.sub(r"(\d{1,2}:\d{2}:\d{2})\.(\d{1,2})(?=\s)", lambda m: f"{m[1]}.{int(m[2]):03d}",
+                        datetime_string)
+        try:
+            return can.ASCReader._datetime_to_timestamp(padded)
+        except ValueError:
+            self.undated = True
+            return 0.0
+
+
+def _reader(src: Path) -> Any:
+    if src.suffix.lower() == ".asc":
+        return _AscReader(str(src))
+    try:
+        return can.LogReader(str(src))
+    except ImportError as exc:
+        raise InputError(f"python-can cannot read {src.suffix} here: {exc}", file=str(src)) from exc
+
+
+def _writer(out: Path, fmt: str, start: float | None = None) -> can.Listener:
     if fmt == "trc":
         return _TrcWriter(str(out))
+    if fmt == "asc":
+        return _AscWriter(str(out), start)
     try:
         return can.Logger(str(out))
     except ImportError as exc:  # MF4 needs asammdf
@@ -83,7 +138,8 @@ def export_log(src: Path, fmt: str, out: Path | None = None) -> tuple[Path, Tran
     stats = Transfer()
     fd_frames = 0
     with RunLogReader(src) as reader:
-        with _writer(out, fmt) as writer:
+        start = reader.time_range()[0] / 1e9 if reader.topics().get("/can/frames") else None
+        with _writer(out, fmt, start) as writer:
             for frame, _sender in reader.iter_frames():
                 writer.on_message_received(frame)
                 stats.frames += 1
@@ -114,10 +170,7 @@ def import_log(src: Path, out: Path | None = None, dbc: Path = DEFAULT_DBC) -> t
     stats = Transfer()
     metadata = {"mode": "imported", "source": str(src), "source_format": src.suffix.lower().lstrip("."),
                 "dbc": str(dbc)}
-    try:
-        reader = can.LogReader(str(src))
-    except ImportError as exc:
-        raise InputError(f"python-can cannot read {src.suffix} here: {exc}", file=str(src)) from exc
+    reader = _reader(src)
     with RunLogWriter(out, db, metadata=metadata, attachments=[(Path(dbc).name, "text/x-dbc", Path(dbc).read_bytes())],
                       topic_aliases={n: t for n, t in (("PLANT_Truth", "/plant/truth"),
                                                       ("ECU_Internals", "/ecu/internals"))
@@ -133,4 +186,7 @@ def import_log(src: Path, out: Path | None = None, dbc: Path = DEFAULT_DBC) -> t
             stats.problems.append(f"{src}: stopped reading after {stats.frames} frames: {exc}")
         finally:
             reader.stop()
+    if isinstance(reader, _AscReader) and stats.frames and (reader.undated or not reader.start_time):
+        stats.problems.append(f"{src}: no date in the ASC header that could be read: the frames' times are "
+                              "offsets from 0 s, not absolute")
     return out, stats

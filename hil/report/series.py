@@ -121,7 +121,7 @@ class RunData:
     metadata: dict[str, str]  # the `hil` record
     profile: str
     actuator: str
-    mode: str  # realtime | lockstep | ""
+    mode: str  # realtime | lockstep | imported (`hil import`: a log from outside the bench) | ""
     controller: str | None  # the profile's name for it (smc, bangbang, ...), None if unknown
     verdict: dict[str, Any] | None
     t0_ns: int
@@ -134,8 +134,15 @@ class RunData:
     notes: list[str] = field(default_factory=list)  # what could not be drawn, and why
 
     @property
+    def imported(self) -> bool:
+        """A log `hil import` made of another tool's: no run of the bench, so no verdict by nature."""
+        return self.mode == "imported"
+
+    @property
     def outcome(self) -> str:
-        return str(self.verdict.get("outcome", "?")) if self.verdict else "no verdict"
+        if self.verdict:
+            return str(self.verdict.get("outcome", "?"))
+        return "imported log: no verdict" if self.imported else "no verdict"
 
     @property
     def tracked(self) -> str | None:

@@ -96,6 +96,9 @@ def run_tables(run: RunData) -> RenderableType:
         for n in rows:
             table.add_row(n, fmt(metrics[n].get("value"), str(metrics[n].get("unit") or "")))
         parts.append(table)
+    elif not verdict and run.imported:  # nothing went wrong: a log from outside the bench has no verdict
+        parts.append(Text(f"imported log ({run.metadata.get('source_format', '?')} from "
+                          f"{run.metadata.get('source', '?')}): no verdict, no metrics"))
     elif not verdict:
         parts.append(Text("no verdict in the log (the run did not finish): no metrics", style="yellow"))
     return Group(*parts)
