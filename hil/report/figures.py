@@ -8,7 +8,8 @@ A run log gives:
 - `<stem>_timeseries.png`: the quantities on one time axis, one panel each, the
   tracked one first with its target dashed (IEPB: motor angle, speed, duty, current,
   clamp force; FIXEWB: brake torque with its demand, then the same), the ECU's states
-  shaded (apply, hold, release, fault).
+  shaded (apply, hold, release, fault), an injected fault's active interval hatched red,
+  a stretch without data left as a gap (hil.report.marks), never bridged by a line.
 - `<stem>_tracking.png` (when the requests set a target): the tracked quantity and its
   target (a); for a set-point step a zoom on it, as the paper's Fig. 6(b), with the
   final error written in (b); measured minus target over time (c).
@@ -28,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from hil.errors import InputError
+from hil.report.marks import gapped
 from hil.report.series import (
     RunData,
     Series,
@@ -51,7 +53,9 @@ INSTALL_HINT = "pip install 'brake-hil[plot]'"
 
 STYLE = {"font.size": 9, "axes.grid": True, "grid.alpha": 0.35, "grid.linestyle": ":", "axes.spines.top": False,
          "axes.spines.right": False, "legend.fontsize": 8, "legend.framealpha": 0.85, "axes.titlesize": 10,
-         "axes.titleweight": "bold", "lines.linewidth": 1.3, "savefig.dpi": 130, "figure.dpi": 100}
+         "axes.titleweight": "bold", "lines.linewidth": 1.3, "savefig.dpi": 130, "figure.dpi": 100,
+         "axes.formatter.useoffset": False}
+FAULT_STYLE = {"facecolor": "none", "edgecolor": "tab:red", "hatch": "////", "linewidth": 0.0, "alpha": 0.55}
 STATE_COLORS = {"APPLY": "#cfe3f7", "HOLD": "#d6efd0", "RELEASE": "#fde2c6", "FAULT": "#f6c4c4"}
 CONTROLLER_COLORS = {"bangbang": "tab:blue", "np": "tab:orange", "smc": "tab:green", "cascade": "tab:purple",
                      "position": "tab:brown", "relay": "tab:gray"}
@@ -126,10 +130,31 @@ def controller_color(name: str | None, index: int = 0) -> str:
 
 # -- pieces ------------------------------------------------------------------------------
 def _shade_states(ax: Any, run: RunData) -> None:
+    """The ECU's states shaded, and over them each injected fault's active interval hatched red."""
     for span in run.states:
         color = STATE_COLORS.get(span.state)
         if color:
             ax.axvspan(span.start, span.end, color=color, alpha=0.6, linewidth=0, zorder=0)
+    for f in run.faults:
+        ax.axvspan(f.start, f.end, zorder=0.5, gid=f"fault:{f.label}", **FAULT_STYLE)
+
+
+def _line(ax: Any, s: Series, **kw: Any) -> Any:
+    """A measured series as a line, broken where it has no data (hil.report.marks.gapped)."""
+    return ax.plot(*gapped(s.t, s.y), **kw)
+
+
+def _plain(fig: Any) -> Any:
+    """Every axis labelled with its values as they are: no "+1.3692e4" offset (STYLE says so for the files; this
+    holds for a figure made outside the style too)."""
+    from matplotlib.ticker import ScalarFormatter
+
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            fmt = axis.get_major_formatter()
+            if isinstance(fmt, ScalarFormatter):
+                fmt.set_useOffset(False)
+    return fig
 
 
 def _state_legend(fig: Any, runs: Sequence[RunData]) -> None:
@@ -140,9 +165,11 @@ def _state_legend(fig: Any, runs: Sequence[RunData]) -> None:
         for span in run.states:
             if span.state in STATE_COLORS and span.state not in seen:
                 seen.append(span.state)
-    if seen:
-        handles = [Patch(facecolor=STATE_COLORS[s], alpha=0.6, label=f"ECU {s.lower()}") for s in seen]
-        fig.legend(handles=handles, loc="outside lower right", ncols=len(handles), frameon=False, fontsize=8)
+    handles = [Patch(facecolor=STATE_COLORS[s], alpha=0.6, label=f"ECU {s.lower()}") for s in seen]
+    faults = list(dict.fromkeys(f"fault: {f.label} {f.start:g}-{f.end:g} s" for run in runs for f in run.faults))
+    handles += [Patch(label=text, **FAULT_STYLE) for text in faults]
+    if handles:
+        fig.legend(handles=handles, loc="outside lower right", ncols=min(len(handles), 4), frameon=False, fontsize=8)
 
 
 def _data_end(run: RunData) -> float:
@@ -178,10 +205,11 @@ def _subtitle(run: RunData) -> str:
     return ", ".join(parts)
 
 
-def _degrees_axis(ax: Any) -> None:
-    """A right-hand axis in degrees beside one in rad (the FIXEWB paper gives the drive-shaft angle in deg)."""
+def _degrees_axis(ax: Any, series: Series | None) -> None:
+    """A right-hand axis in degrees beside one in rad (the FIXEWB paper gives the drive-shaft angle in deg),
+    named like the left one."""
     sec = ax.secondary_yaxis("right", functions=(np.degrees, np.radians))
-    sec.set_ylabel("[deg]")
+    sec.set_ylabel(f"{series.label if series is not None else 'angle'} [deg]")
 
 
 def _plot_target(ax: Any, run: RunData, q: str, label: str | None = None) -> None:
@@ -259,18 +287,18 @@ def timeseries_figure(run: RunData) -> Any:
     for ax, q in zip(axes, panels):
         s = run.series[q]
         _shade_states(ax, run)
-        ax.plot(s.t, s.y, color="tab:blue", label=s.label)
+        _line(ax, s, color="tab:blue", label=s.label)
         if q in run.targets:
             _plot_target(ax, run, q)
             ax.legend(loc="best")
         ax.set_ylabel(axis_label(s))
         ax.set_xlim(0.0, end)
         if q == "angle" and run.actuator == "fixewb" and s.unit == "rad":
-            _degrees_axis(ax)
+            _degrees_axis(ax, s)
     axes[-1].set_xlabel("Time since run start [s]")
     fig.suptitle(f"{_title(run)}\n{_subtitle(run)}" if _subtitle(run) else _title(run))
     _state_legend(fig, [run])
-    return fig
+    return _plain(fig)
 
 
 def tracking_figure(run: RunData, q: str) -> Any:
@@ -283,7 +311,7 @@ def tracking_figure(run: RunData, q: str) -> Any:
     end = _data_end(run)
     ax = axes[0]
     _shade_states(ax, run)
-    ax.plot(measured.t, measured.y, color="tab:blue", label=measured.label)
+    _line(ax, measured, color="tab:blue", label=measured.label)
     _plot_target(ax, run, q)
     ax.set_xlim(0.0, end)
     ax.set_ylabel(axis_label(measured))
@@ -293,7 +321,7 @@ def tracking_figure(run: RunData, q: str) -> Any:
     _shade_states(ax, run)
     if zoom:
         x0, x1, y0, y1, value = zoom
-        ax.plot(measured.t, measured.y, color="tab:blue", label=measured.label)
+        _line(ax, measured, color="tab:blue", label=measured.label)
         _plot_target(ax, run, q, label=f"{'demand' if q == 'torque' else 'target'} {value:g} "
                                        f"{unit_text(measured.unit)}".rstrip())
         ax.set_xlim(x0, x1)
@@ -304,7 +332,7 @@ def tracking_figure(run: RunData, q: str) -> Any:
     else:
         err = tracking_error(measured, target)
         ax.axhline(0.0, color="0.4", linewidth=0.8)
-        ax.plot(err.t, err.y, color="tab:red", label=f"{measured.label} − target")
+        _line(ax, err, color="tab:red", label=f"{measured.label} − target")
         ax.set_xlim(0.0, end)
         ax.set_ylabel(f"Error [{unit_text(measured.unit)}]" if measured.unit else "Error")
         ax.set_title("(b) tracking error (positive: beyond the target)", loc="left")
@@ -312,7 +340,7 @@ def tracking_figure(run: RunData, q: str) -> Any:
     ax.set_xlabel("Time since run start [s]")
     fig.suptitle(_title(run))
     _state_legend(fig, [run])
-    return fig
+    return _plain(fig)
 
 
 # -- a suite ---------------------------------------------------------------------------------
@@ -394,7 +422,7 @@ def error_figure(plan: Experiment, title: str, x_key: str, metric: str) -> Any:
     ax.set_ylabel(metric.replace("_", " ").capitalize() + (f" [{y_unit}]" if y_unit else ""))
     ax.set_title(f"{title}: {metric.replace('_', ' ')} vs {x_name}")
     ax.legend(loc="best")
-    return fig
+    return _plain(fig)
 
 
 def bar_cases(plan: Experiment) -> list[CaseInfo]:
@@ -470,18 +498,27 @@ def bars_figure(plan: Experiment, title: str) -> Any:
             for x in missing:
                 ax.text(x, 0, "n/a", ha="center", va="bottom", fontsize=7, color=color)
         unit = unit_text(metric_unit(plan.infos, metric))
+        every = [v for vals in values.values() for v in vals]
+        if every and all(v == every[0] for v in every):  # no bar to compare: say so, on a readable axis
+            half = max(0.1 * abs(every[0]), 1.0)
+            ax.set_ylim(min(0.0, every[0]) - 0.1 * half, max(0.0, every[0]) + half)
+            ax.text(0.5, 0.6, f"all {len(every)} cases: {every[0]:g}" + (f" {unit}" if unit else ""),
+                    transform=ax.transAxes, ha="center", fontsize=9, fontweight="bold", gid="all-alike")
         ax.set_ylabel(metric.replace("_", " ").capitalize() + (f" [{unit}]" if unit else ""))
         ax.set_xticks(range(len(groups)), groups, rotation=30 if long_labels else 0,
                       ha="right" if long_labels else "center", fontsize=8)
         ax.set_xlim(-0.6, len(groups) - 0.4)
-        ax.margins(y=0.15)
+        if not (every and all(v == every[0] for v in every)):
+            ax.margins(y=0.15)
         ax.grid(axis="x", visible=False)
-        if len(ctrls) > 1:
-            ax.legend(loc="best")
     for ax in axes[len(metrics):]:
         ax.set_visible(False)
+    handles = {h.get_label(): h for ax in axes for h in ax.get_legend_handles_labels()[0]}
+    if handles:  # which colour is which controller, also where there is one
+        fig.legend(handles=list(handles.values()), loc="outside upper right", ncols=min(len(handles), 6),
+                   frameon=False, title="controller")
     fig.suptitle(f"{title}: step response metrics by case" + (" (red edge: verdict failed)" if any_failed else ""))
-    return fig
+    return _plain(fig)
 
 
 def controllers_overlay(overlay: Overlay, runs: Sequence[tuple[CaseInfo, RunData]]) -> Any:
@@ -514,7 +551,7 @@ def controllers_overlay(overlay: Overlay, runs: Sequence[tuple[CaseInfo, RunData
             if s is None:
                 continue
             unit_series = unit_series or s
-            ax.plot(s.t, s.y, color=controller_color(info.controller, j), label=info.label)
+            _line(ax, s, color=controller_color(info.controller, j), label=info.label)
         if quantity in first.targets:
             _plot_target(ax, first, quantity)
         if q == "zoom":
@@ -526,12 +563,12 @@ def controllers_overlay(overlay: Overlay, runs: Sequence[tuple[CaseInfo, RunData
             ax.set_title(f"({letters[n]}) {unit_series.label if unit_series else q}", loc="left")
         ax.set_ylabel(axis_label(unit_series, q))
         if quantity == "angle" and first.actuator == "fixewb" and unit_series is not None and unit_series.unit == "rad":
-            _degrees_axis(ax)
+            _degrees_axis(ax, unit_series)
         if n == 0 or q == "zoom":
             ax.legend(loc="best", ncols=2 if len(runs) > 3 else 1)
     axes[-1].set_xlabel("Time since run start [s]")
     fig.suptitle(f"{overlay.title}: " + ", ".join(i.label for i, _ in runs))
-    return fig
+    return _plain(fig)
 
 
 def family_overlay(overlay: Overlay, runs: Sequence[tuple[CaseInfo, RunData]]) -> Any:
@@ -546,7 +583,7 @@ def family_overlay(overlay: Overlay, runs: Sequence[tuple[CaseInfo, RunData]]) -
             ax.set_visible(False)
             continue
         _shade_states(ax, run)
-        ax.plot(s.t, s.y, color="tab:blue", label=s.label)
+        _line(ax, s, color="tab:blue", label=s.label)
         _plot_target(ax, run, q)
         ax.set_xlim(0.0, _data_end(run))
         ax.set_ylabel(axis_label(s))
@@ -557,7 +594,7 @@ def family_overlay(overlay: Overlay, runs: Sequence[tuple[CaseInfo, RunData]]) -
     axes[-1].set_xlabel("Time since run start [s]")
     fig.suptitle(overlay.title)
     _state_legend(fig, [r for _, r in runs])
-    return fig
+    return _plain(fig)
 
 
 __all__ = ["run_figures", "suite_figures", "timeseries_figure", "tracking_figure", "error_figure", "bars_figure",

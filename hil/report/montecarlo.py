@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.report.figures import _draw, _new_figure, slug
+from hil.report.figures import _draw, _new_figure, _plain, slug
 from hil.report.suite import param_number, unit_text
 from hil.report.summary import Case, Summary
 
@@ -102,9 +102,13 @@ def _label(j: Judged) -> str:
 
 def view(values: Sequence[float], j: Judged) -> tuple[float, float]:
     """The metric's axis range: its values, and a limit only where it is near them (within twice their
-    spread): a limit far off would squeeze the cases into a line."""
+    spread): a limit far off would squeeze the cases into a line. Values all alike (no spread: every case
+    0 ECU faults) get a range of +-10 % of the value, at least +-0.5 (a count's neighbours), not a sliver."""
     lo, hi = float(min(values)), float(max(values))
-    span = hi - lo or max(abs(hi), 1.0) * 0.1
+    if hi == lo:
+        half = max(0.1 * abs(hi), 0.5)
+        lo, hi = lo - half, hi + half
+    span = hi - lo
     for lim in (j.lo, j.hi):
         if lim is not None and lo - 2 * span <= lim <= hi + 2 * span:
             lo, hi = min(lo, lim), max(hi, lim)
@@ -121,8 +125,25 @@ def _limits(ax: Any, j: Judged, shown: tuple[float, float], *, vertical: bool) -
     (ax.set_xlim if vertical else ax.set_ylim)(*shown)
 
 
+def constant(values: Sequence[float]) -> float | None:
+    """The value every case has, or None where they differ (a distribution to draw)."""
+    vs = [float(v) for v in values]
+    return vs[0] if vs and all(v == vs[0] for v in vs) else None
+
+
+def _all_alike(ax: Any, values: Sequence[float], j: Judged) -> None:
+    """Say what a degenerate distribution is, on the axes: every case has the same value."""
+    v = constant(values)
+    if v is not None:
+        unit = unit_text(j.unit)
+        ax.text(0.5, 0.5, f"all {len(values)} cases: {j.metric} = {v:g}" + (f" {unit}" if unit else ""),
+                transform=ax.transAxes, ha="center", va="center", fontsize=10, fontweight="bold",
+                bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.6"}, gid="all-alike")
+
+
 def distribution_figure(name: str, block: Mapping[str, Any], cases: Sequence[Case], j: Judged) -> Any:
-    """(a) histogram, failed cases stacked in red; (b) empirical CDF; the verdict's limits on both."""
+    """(a) histogram, failed cases stacked in red; (b) empirical CDF; the verdict's limits on both. A metric
+    every case has the same value of is said so on both, over a readable axis (`view`)."""
     ok = np.array([c.metric(j.metric) for c in cases if c.outcome == "PASS" and c.metric(j.metric) is not None])
     bad = np.array([c.metric(j.metric) for c in cases if c.outcome == "FAIL" and c.metric(j.metric) is not None])
     every = np.sort(np.concatenate([ok, bad]))
@@ -130,7 +151,7 @@ def distribution_figure(name: str, block: Mapping[str, Any], cases: Sequence[Cas
     ax_h, ax_c = fig.subplots(1, 2)
     shown = view(every, j)
     span = float(every[-1] - every[0])
-    bins = np.linspace(every[0] - 0.5, every[0] + 0.5, 11) if span == 0 else min(30, max(5, int(every.size ** 0.5) * 2))
+    bins = np.linspace(*shown, 11) if span == 0 else min(30, max(5, int(every.size ** 0.5) * 2))
     ax_h.hist([ok, bad], bins=bins, stacked=True, color=["tab:green", "tab:red"], label=["PASS", "FAIL"])
     _limits(ax_h, j, shown, vertical=True)
     ax_h.set_xlabel(_label(j))
@@ -144,8 +165,10 @@ def distribution_figure(name: str, block: Mapping[str, Any], cases: Sequence[Cas
     ax_c.set_ylim(0.0, 1.02)
     ax_c.set_title("(b) empirical CDF")
     ax_c.legend(loc="best")
+    for ax in (ax_h, ax_c):
+        _all_alike(ax, every, j)
     fig.suptitle(f"{_yield_title(name, block)}: {j.metric.replace('_', ' ')}", fontweight="bold")
-    return fig
+    return _plain(fig)
 
 
 def key_values(cases: Sequence[Case], key: str) -> tuple[list[float | None], list[str]]:
@@ -187,8 +210,9 @@ def scatter_figure(name: str, cases: Sequence[Case], j: Judged, key: str, unit: 
     ax.set_ylabel(_label(j))
     ax.set_title(f"Monte Carlo {name}: {j.metric.replace('_', ' ')} vs {key}")
     ax.legend(loc="best")
-    return fig
+    _all_alike(ax, ys, j)
+    return _plain(fig)
 
 
-__all__ = ["Judged", "distribution_figure", "entry_cases", "judged_metrics", "key_values", "montecarlo_figures",
+__all__ = ["Judged", "constant", "view", "distribution_figure", "entry_cases", "judged_metrics", "key_values", "montecarlo_figures",
            "scatter_figure"]

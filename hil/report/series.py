@@ -19,7 +19,8 @@ wedge brake: clamp force x the metadata value `torque_per_newton_m`, 2·mu·R_ef
 Targets (`RunData.targets`, by quantity angle / force / torque): the Target signal of
 the brake requests while their Mode is APPLY or HOLD and their TargetType is of that
 quantity, NaN otherwise. ECU states (`RunData.states`): spans from the `ecu_state`
-events, else from the ECU_Status frames.
+events, else from the ECU_Status frames. Injected faults (`RunData.faults`): their active intervals
+from the `fault` / `fault_end` events (hil.report.marks).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ import numpy as np
 from hil.can.roles import DEFAULT_ROLES
 from hil.log.reader import RunLogReader
 from hil.plant.fixewb import FixewbParams
+from hil.report.marks import FaultSpan, fault_spans
 from hil.sections import CONTROLLER_LABELS
 from hil.units import UnitError, parse_quantity
 
@@ -130,6 +132,7 @@ class RunData:
     targets: dict[str, Series] = field(default_factory=dict)
     states: list[StateSpan] = field(default_factory=list)
     requests: list[dict[str, Any]] = field(default_factory=list)  # request events, "t" in run time
+    faults: list[FaultSpan] = field(default_factory=list)  # the injected faults while active (hil.report.marks)
     torque_per_newton: float | None = None
     notes: list[str] = field(default_factory=list)  # what could not be drawn, and why
 
@@ -491,6 +494,7 @@ def load_run(path: str | Path, *, series: bool = True) -> RunData:
         if not changes and state_frames is not None:
             changes = state_changes_from_frames(*state_frames)
         run.states = state_spans(changes, run.end_s)
+        run.faults = fault_spans([(event_time(lt, ev, t0), ev) for lt, ev in events], run.end_s)
 
         _read_targets(reader, run, channels)
         if series:

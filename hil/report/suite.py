@@ -23,7 +23,9 @@ families). Within an experiment:
 - Overlays of the cases' time series: cases that share everything but the controller
   give one figure with a line per controller (IEPB Fig. 6-8: Bb, NP, SMC at 492 rad).
   Cases left over that differ in set-point give one figure with a panel per set-point
-  (FIXEWB Fig. 14: a) 400, b) 800, c) 1200 Nm). At most MAX_OVERLAYS in all.
+  (FIXEWB Fig. 14: a) 400, b) 800, c) 1200 Nm), one per controller and condition beside the
+  set-point (SMC at screw friction 0.25, SMC at 0.4), so that every case is in one.
+  At most MAX_OVERLAYS in all.
 An experiment of one case gets its time series (hil.report.figures).
 """
 
@@ -314,17 +316,20 @@ def _experiment(title_head: str, label: str, infos: list[CaseInfo]) -> Experimen
                 cond = f"{chosen[0].setpoint:g} {unit_text(chosen[0].setpoint_unit)}".rstrip()
             e.overlays.append(Overlay("controllers", f"{title_head}: {cond}" if cond else title_head, chosen))
             used.update(id(i) for i in chosen)
-    by_controller: dict[str | None, list[CaseInfo]] = {}
+    # the rest: a figure per controller and condition beside the set-point (screw friction 0.25, 0.4, ...), a
+    # panel per set-point, so that every case is in one (cases of the same set-point again are replicates)
+    by_family: dict[tuple[str | None, str], list[CaseInfo]] = {}
     for i in with_logs:
         if id(i) not in used:
-            by_controller.setdefault(i.controller, []).append(i)
-    for controller, group in by_controller.items():
+            by_family.setdefault((i.controller, e.condition(i, without=(SETPOINT, *TARGET_KEYS))), []).append(i)
+    for (controller, cond), group in by_family.items():
         by_setpoint: dict[float | None, CaseInfo] = {}
         for i in group:
             by_setpoint.setdefault(i.setpoint, i)
         if len(by_setpoint) >= 2:
             chosen = sorted(by_setpoint.values(), key=lambda i: (i.setpoint is None, i.setpoint or 0.0))
-            e.overlays.append(Overlay("family", f"{title_head}, {controller_display(controller)}", chosen))
+            title = f"{title_head}, {controller_display(controller)}" + (f", {cond}" if cond else "")
+            e.overlays.append(Overlay("family", title, chosen))
     return e
 
 
