@@ -13,13 +13,20 @@ a corrupt, repeated or stale frame exactly as they reject it.
   :func:`hil.can.busload.wire_bits`; a CAN FD frame's data phase at the data bit rate when it
   is bit-rate switched) over the same span, at the bitrate;
 - last signals: decoded with the DBC on demand (physical values with units, enums by
-  label), so a fast bus costs one E2E check per frame, not one full decode.
+  label), so a fast bus costs one E2E check per frame, not one full decode;
+- the bench's own UDS frames (the end-of-run DTC read, on the IDs of a profile's [diag] or the
+  virtual ECU's): no DBC has them, so they are given by (ID, 29-bit) -> "UDS request" / "UDS
+  response" (`raw_frames`) and shown as such (role diag, the ISO-TP frame and its service), not
+  as unknown IDs;
+- E2E figures are per run of a sender: a stream silent for RESTART_SILENCE (longer than any
+  run lets a stream pause) that starts again is a new run (a new `hil run`, its counters from 0),
+  so its checker starts afresh instead of counting the restart as a counter error.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 import can
@@ -33,6 +40,14 @@ from hil.can.roles import DEFAULT_ROLES, RoleMap
 
 DEFAULT_WINDOW = 1.0  # s
 DEFAULT_BITRATE = 1_000_000  # bit/s, the bench's nominal bus
+#: s of silence after which a stream is another run's (the bench ends a run whose stream is silent for 1 s)
+RESTART_SILENCE = 1.0
+#: who sends the bench's UDS frames
+RAW_SENDERS = {"UDS request": "tester", "UDS response": "ECU"}
+#: UDS services by request SID (responses: SID + 0x40; 0x7F: negative response)
+UDS_SERVICES = {0x10: "DiagnosticSessionControl", 0x11: "ECUReset", 0x14: "ClearDiagnosticInformation",
+                0x19: "ReadDTCInformation", 0x22: "ReadDataByIdentifier", 0x27: "SecurityAccess",
+                0x2E: "WriteDataByIdentifier", 0x31: "RoutineControl", 0x3E: "TesterPresent"}
 
 
 def role_codec_for(db: Database, roles: RoleMap | None = None, *, dbc_path: str = "") -> FrameCodec:
@@ -67,15 +82,17 @@ class MessageStats:
     last_time: float | None = None
     last_data: bytes = b""
     is_fd: bool = False  # CAN FD frames of this ID seen
+    kind: str | None = None  # a frame the bench knows without a DBC message: "UDS request", "UDS response"
+    restarts: int = 0  # times the stream started again after RESTART_SILENCE (a new run)
     _times: deque[float] = field(default_factory=deque, repr=False)
 
     @property
     def name(self) -> str | None:
-        return self.dbc.name if self.dbc is not None else None
+        return self.dbc.name if self.dbc is not None else self.kind
 
     @property
     def known(self) -> bool:
-        return self.dbc is not None
+        return self.dbc is not None or self.kind is not None
 
     @property
     def crc_errors(self) -> int:
@@ -120,7 +137,8 @@ class BusMonitor:
     """Per-message statistics of a stream of frames (see the module's docstring)."""
 
     def __init__(self, codec: FrameCodec, *, bitrate: float = DEFAULT_BITRATE, window: float = DEFAULT_WINDOW,
-                 e2e_max_delta: int = 3, data_bitrate: float | None = None):
+                 e2e_max_delta: int = 3, data_bitrate: float | None = None,
+                 raw_frames: Mapping[tuple[int, bool], str] | None = None):
         if window <= 0:
             raise ValueError(f"window must be > 0 s, not {window}")
         if bitrate <= 0:
@@ -128,6 +146,7 @@ class BusMonitor:
         if data_bitrate is not None and data_bitrate <= 0:
             raise ValueError(f"data bitrate must be > 0 bit/s, not {data_bitrate}")
         self.codec = codec
+        self.raw_frames = dict(raw_frames or {})
         self.db: Database = codec.db
         self.bitrate = float(bitrate)
         #: the CAN FD data phase's bit rate (None: not known, taken as the nominal one)
@@ -158,6 +177,9 @@ class BusMonitor:
         st = self.messages.get(key)
         if st is None:
             st = self.messages[key] = self._new_stats(*key)
+        elif st.e2e is not None and st.last_time is not None and t - st.last_time > RESTART_SILENCE:
+            st.e2e = self._new_e2e(st.role)  # another run's stream: its counters start again
+            st.restarts += 1
         st.count += 1
         st.last_time = t
         st._times.append(t)
@@ -192,9 +214,13 @@ class BusMonitor:
         if dbc is not None and dbc.is_extended_frame != is_extended:
             dbc = None  # same number, other ID format: not this message
         rc = self.codec.by_id.get((frame_id, is_extended))
-        e2e = E2EReceiver(rc.name, timeout=max(rc.cycle_time_s * 10, 0.1), max_delta=self.e2e_max_delta) \
-            if rc is not None and rc.e2e else None
-        return MessageStats(frame_id, is_extended, dbc=dbc, role=rc, e2e=e2e)
+        kind = self.raw_frames.get((frame_id, is_extended)) if dbc is None else None
+        return MessageStats(frame_id, is_extended, dbc=dbc, role=rc, e2e=self._new_e2e(rc), kind=kind)
+
+    def _new_e2e(self, rc: RoleCodec | None) -> E2EReceiver | None:
+        if rc is None or not rc.e2e:
+            return None
+        return E2EReceiver(rc.name, timeout=max(rc.cycle_time_s * 10, 0.1), max_delta=self.e2e_max_delta)
 
     # ------------------------------------------------------------ figures
     def _span(self, now: float) -> float:
@@ -266,8 +292,9 @@ class BusMonitor:
         for key in sorted(self.messages, key=lambda k: (not self.messages[k].known, k[1], k[0])):
             st = self.messages[key]
             e2e = st.e2e is not None
-            out.append(Row(st.frame_id, st.is_extended, st.name, st.role.role if st.role else None,
-                           (st.dbc.senders[0] if st.dbc is not None and st.dbc.senders else None),
+            sender = st.dbc.senders[0] if st.dbc is not None and st.dbc.senders else RAW_SENDERS.get(st.kind or "")
+            out.append(Row(st.frame_id, st.is_extended, st.name,
+                           st.role.role if st.role else ("diag" if st.kind else None), sender,
                            st.count, self.rate(key, now), st.dlc_errors,
                            st.crc_errors if e2e else None, st.counter_errors if e2e else None,
                            st.lost if e2e else None, self._signals_text(st), st.is_fd))
@@ -276,6 +303,8 @@ class BusMonitor:
     def _signals_text(self, st: MessageStats) -> str:
         if st.count == st.remote_frames:
             return "(remote frames)"
+        if st.kind is not None:
+            return isotp_text(st.last_data)
         if st.dbc is None:
             return st.last_data.hex(" ")
         if len(st.last_data) != st.dbc.length:
@@ -299,6 +328,38 @@ class BusMonitor:
         return ", ".join(parts)
 
 
+def isotp_text(data: bytes) -> str:
+    """An ISO-TP frame as a diagnostician reads it: "SF 19 02 ff: ReadDTCInformation" (single, first,
+    consecutive frame, flow control; the UDS service of a single or first frame)."""
+    if not data:
+        return "(empty)"
+    kind = data[0] >> 4
+    if kind == 0:  # single frame: length in the low nibble (0: CAN FD, the length in the next byte)
+        n, body = (data[0] & 0xF, data[1:]) if data[0] & 0xF else (data[1] if len(data) > 1 else 0, data[2:])
+        payload = body[:n]
+        return f"SF {payload.hex(' ')}" + _service(payload)
+    if kind == 1:  # first frame: 12-bit length
+        length = ((data[0] & 0xF) << 8) | (data[1] if len(data) > 1 else 0)
+        return f"FF {length} B: {data[2:].hex(' ')}" + _service(data[2:])
+    if kind == 2:
+        return f"CF {data[0] & 0xF}: {data[1:].hex(' ')}"
+    if kind == 3:
+        status = data[0] & 0xF
+        return "FC " + (("CTS", "WAIT", "OVFLW")[status] if status < 3 else str(status))
+    return data.hex(" ")
+
+
+def _service(payload: bytes) -> str:
+    if not payload:
+        return ""
+    sid = payload[0]
+    if sid == 0x7F:
+        asked = UDS_SERVICES.get(payload[1], "?") if len(payload) > 1 else "?"
+        return f": negative response to {asked}" + (f" (NRC 0x{payload[2]:02X})" if len(payload) > 2 else "")
+    name = UDS_SERVICES.get(sid) or (UDS_SERVICES.get(sid - 0x40) and f"{UDS_SERVICES[sid - 0x40]} response")
+    return f": {name}" if name else ""
+
+
 def _prune(items: deque, older_than: float, key: int | None = None) -> None:
     """Drop items (times, or tuples with the time at index key) at or before older_than."""
     if key is None:
@@ -316,4 +377,5 @@ def _decode(dbc: DbcMessage, data: bytes) -> dict | None:
         return None
 
 
-__all__ = ["BusMonitor", "MessageStats", "Row", "role_codec_for", "DEFAULT_WINDOW", "DEFAULT_BITRATE"]
+__all__ = ["BusMonitor", "MessageStats", "Row", "role_codec_for", "isotp_text", "DEFAULT_WINDOW", "DEFAULT_BITRATE",
+           "RESTART_SILENCE"]

@@ -288,6 +288,12 @@ class DiagSection:
                                "streams running, so the verdicts judge this run's DTCs (the virtual ECU starts "
                                "empty and is not asked)", readers=("bench",))
 
+    def frames(self) -> dict[tuple[int, bool], str]:
+        """The UDS link's frames by (CAN ID, 29-bit): the bench's own diagnostics, which no DBC describes, so
+        the log, the record and the monitor name them instead of counting them as unknown."""
+        return {(self.request_id, self.request_id > 0x7FF): "UDS request",
+                (self.response_id, self.response_id > 0x7FF): "UDS response"}
+
 
 def uds_ids(diag: DiagSection | None) -> dict[str, int]:
     """The virtual ECU's UDS IDs as EcuProcess takes them: the profile's [diag], its defaults without one."""

@@ -47,6 +47,9 @@ def test_hil_check_of_the_foreign_ecus_profiles(name, capsys):
     assert "ACT_Feedback" in text and "FD BRS   16 B" in text
     assert not re.search(r"^\s+force\s", text, re.M) and "ECU_Status" not in text  # absent roles: not listed
     assert "PLANT_Truth          0x300" in text  # the bench's own frame beside the foreign DBC
+    # the bench's ECU_Internals, merged into the foreign DBC for its virtual ECU, is not expected of EPB-X7
+    assert not re.search(r"^\s+internals\s+ECU_Internals", text, re.M)
+    assert "(internals: none expected; parking_brake.dbc has no ECU_Internals" in text
 
 
 def test_each_request_is_listed_with_its_target_and_unit(capsys):

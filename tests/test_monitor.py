@@ -14,7 +14,7 @@ import pytest
 
 from hil.can.bus import open_bus, vcan_exists
 from hil.can.busload import frame_bits
-from hil.can.codec import FrameCodec, enum_value
+from hil.can.codec import FrameCodec, enum_value, load_dbc
 from hil.can.embedded import EmbeddedBusServer
 from hil.cli.main import main
 from hil.monitor import BusMonitor, role_codec_for
@@ -188,8 +188,6 @@ def test_bus_load_falls_when_the_bus_goes_quiet():
 
 
 def test_a_foreign_dbc_keeps_the_roles_that_fit(tmp_path):
-    from hil.can.codec import load_dbc
-
     dbc = tmp_path / "foreign.dbc"
     dbc.write_text('VERSION ""\n\nNS_ :\n\nBS_:\n\nBU_: ECU\n\n'
                    'BO_ 512 ECU_Status: 2 ECU\n SG_ State : 0|4@1+ (1,0) [0|4] "" Vector__XXX\n\n'
@@ -382,3 +380,59 @@ def test_ctrl_c_ends_the_monitor_cleanly_with_its_table():
             client.shutdown()
     assert proc.returncode == 0, err
     assert _table(out)["PLANT_Sensors"][4] == "20"
+
+
+# ---------------------------------------------------------------- the bench's UDS frames, runs one after another
+
+def test_the_benchs_uds_frames_are_diagnostics_not_unknown():
+    """The end-of-run DTC read of the virtual ECU (0x18DA10F1 -> 0x18DAF110): named, its service read."""
+    from hil.sections import DiagSection
+
+    mon = BusMonitor(role_codec_for(load_dbc()), raw_frames=DiagSection().frames())
+    mon.add(can.Message(arbitration_id=0x18DA10F1, data=bytes.fromhex("031902ff"), is_extended_id=True,
+                        timestamp=1.0))
+    mon.add(can.Message(arbitration_id=0x18DAF110, data=bytes.fromhex("035902ff"), is_extended_id=True,
+                        timestamp=1.001))
+    mon.add(can.Message(arbitration_id=0x7FF, data=b"\x01", is_extended_id=False, timestamp=1.002))
+    assert mon.unknown_frames == 1 and mon.unknown_ids == 1  # only the 0x7FF
+    rows = {r.name: r for r in mon.rows()}
+    req, resp = rows["UDS request"], rows["UDS response"]
+    assert (req.role, req.sender, req.signals) == ("diag", "tester", "SF 19 02 ff: ReadDTCInformation")
+    assert (resp.sender, resp.signals) == ("ECU", "SF 59 02 ff: ReadDTCInformation response")
+    assert req.id_text == "0x18DA10F1"
+
+
+def test_a_stream_that_starts_again_after_a_silence_is_a_new_run_not_a_counter_error():
+    codec = FrameCodec(load_dbc())
+    mon = BusMonitor(codec)
+    for k in range(8):  # one run: counters 0..7
+        mon.add(sensors(k, 1.0 + k * 1e-3))
+    for k in range(5):  # the next run, 3 s later, its counters from 0 again
+        mon.add(sensors(k, 4.0 + k * 1e-3))
+    st = mon.counts("PLANT_Sensors")
+    assert st.counter_errors == 0 and st.lost == 0 and st.restarts == 1
+    mon.add(sensors(9, 4.006))  # within a run a jump is still an error
+    assert mon.counts("PLANT_Sensors").counter_errors == 1
+
+
+def test_the_monitor_shows_the_uds_frames_of_a_run_as_diagnostics(capsys):
+    done = threading.Event()
+
+    def send() -> None:
+        with can.Bus(interface="virtual", channel="hil-monitor-uds") as bus:
+            while not done.is_set():
+                bus.send(can.Message(arbitration_id=0x18DA10F1, data=bytes.fromhex("031902ff"), is_extended_id=True))
+                time.sleep(0.02)
+
+    th = threading.Thread(target=send, daemon=True)
+    th.start()
+    try:
+        rc = main(["monitor", "--bus", "virtual:hil-monitor-uds", "--duration", "0.4", "--no-live"])
+    finally:
+        done.set()
+        th.join(5)
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "unknown IDs: 0 (0 frames)" in out
+    assert re.search(r"0x18DA10F1\s+UDS request\s+diag\s+tester\s", out), out
+    assert "SF 19 02 ff: ReadDTCInformation" in out

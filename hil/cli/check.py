@@ -14,7 +14,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from hil.can.codec import FrameCodec, RoleCodec, load_station_dbc
+from hil.can.codec import DEFAULT_DBC, FrameCodec, RoleCodec, load_dbc, load_station_dbc
 from hil.diag.dtc import format_dtc
 from hil.lockstep import REQUEST_PERIOD
 from hil.measures import METRICS
@@ -76,13 +76,30 @@ def check_lines(p: Profile) -> list[str]:
                     "truth": _ms(p.plant.truth_period)}
     lines += ["", *_frames("its plant sends (the plant emulator; --plant external: the rig)", codec, PLANT_ROLES,
                            plant_cycles)]
-    lines += ["", *_frames("it expects to receive (the ECU)", codec, ECU_ROLES, {})]
+    own = _own_messages(p)
+    expected = [r for r in ECU_ROLES if own is None or _message(codec, r) in own or _message(codec, r) is None]
+    lines += ["", *_frames("it expects to receive (the ECU)", codec, expected, {})]
+    for role in (r for r in ECU_ROLES if r not in expected):  # a bench frame merged into a foreign DBC
+        lines.append(f"  ({role}: none expected; {st.dbc.name} has no {_message(codec, role)}, which only the "
+                     "bench's virtual ECU sends)")
     lines += _diag(getattr(p, "diag", None))
     lines += ["", "requests:", *(_request(p, i, rq) for i, rq in enumerate(p.requests))]
     lines += [note for i, rq in enumerate(p.requests) if (note := _target_note(p, i, rq))]
     lines += ["", "faults:", *(_fault(f, codec, rest) for f in p.faults)] if p.faults else []
     lines += ["", "verdicts:", *(_verdict(v, codec) for v in p.verdicts)]
     return lines
+
+
+def _own_messages(p: Profile) -> set[str] | None:
+    """The messages of the station's own DBC file (None: the bench's DBC, nothing merged into it)."""
+    if p.station.dbc.resolve() == DEFAULT_DBC.resolve():
+        return None
+    return {m.name for m in load_dbc(p.station.dbc).messages}
+
+
+def _message(codec: FrameCodec, role: str) -> str | None:
+    spec = codec.roles.roles.get(role)
+    return None if spec is None or getattr(spec, "present", True) is False else spec.message
 
 
 def _frames(title: str, codec: FrameCodec, roles: Iterable[str], cycles: dict[str, str]) -> list[str]:

@@ -50,9 +50,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _setup(args: argparse.Namespace):
-    """(FrameCodec, bitrate, DBC path) from --profile / --dbc / the defaults."""
+    """(FrameCodec, bitrate, DBC path, the bench's UDS frames) from --profile / --dbc / the defaults.
+
+    The UDS frames: the profile's [diag] IDs, else the virtual ECU's (where `hil run` reads its DTCs)."""
     from hil.can.codec import DEFAULT_DBC, FrameCodec, load_dbc
     from hil.monitor import DEFAULT_BITRATE, role_codec_for
+    from hil.sections import DiagSection
 
     if args.profile is not None and args.dbc is not None:
         raise InputError(f"--dbc {args.dbc} conflicts with --profile {args.profile}", key="--dbc",
@@ -64,9 +67,9 @@ def _setup(args: argparse.Namespace):
         profile = load_profile(args.profile)
         st = profile.station
         codec = FrameCodec(load_dbc(st.dbc), st.role_map(), dbc_path=str(st.dbc))
-        return codec, st.bitrate, st.dbc
+        return codec, st.bitrate, st.dbc, (profile.diag or DiagSection()).frames()
     path = args.dbc or DEFAULT_DBC
-    return role_codec_for(load_dbc(path), dbc_path=str(path)), DEFAULT_BITRATE, path
+    return role_codec_for(load_dbc(path), dbc_path=str(path)), DEFAULT_BITRATE, path, DiagSection().frames()
 
 
 #: where `hil bus serve` listens by default: the bus `hil monitor` watches when none is named and there is no vcan0
@@ -121,14 +124,14 @@ def run(args: argparse.Namespace) -> int:
     from hil.can.bus import bus_spec_from_args, open_bus
     from hil.monitor import BusMonitor
 
-    codec, bitrate, dbc_path = _setup(args)
+    codec, bitrate, dbc_path, uds = _setup(args)
     spec = bus_spec_from_args(args) or _default_spec()
     if spec is None:
         raise _no_bus_error()
     if spec.bitrate:
         bitrate = spec.bitrate
     data_bitrate = spec.kwargs.get("data_bitrate")  # python-can's --data-bitrate (CAN FD)
-    mon = BusMonitor(codec, bitrate=bitrate, window=args.window,
+    mon = BusMonitor(codec, bitrate=bitrate, window=args.window, raw_frames=uds,
                      data_bitrate=data_bitrate if isinstance(data_bitrate, (int, float)) and data_bitrate > 0 else None)
     console = Console()
     live = not args.no_live and console.is_terminal
@@ -237,8 +240,11 @@ class _View:
             head.append("ECU: ")
             head.append(f"{st.get('state', '?')}", style=style)
             head.append(f"  ·  fault {fault}  ·  controller {st.get('active_controller', '?')}\n")
+        restarted = sum(1 for st in mon.messages.values() if st.restarts)
+        again = f"  ·  {restarted} streams started again (a new run: E2E counted afresh)" if restarted else ""
         head.append(f"unknown IDs: {mon.unknown_ids} ({mon.unknown_frames} frames)  ·  error frames "
-                    f"{mon.error_frames}  ·  DBC {self.dbc_name} (roles: {', '.join(mon.codec.by_role) or 'none'})")
+                    f"{mon.error_frames}  ·  DBC {self.dbc_name} (roles: {', '.join(mon.codec.by_role) or 'none'})"
+                    + again)
 
         table = Table(box=box.SIMPLE_HEAD, pad_edge=False)
         for name, justify in (("ID", "left"), ("message", "left"), ("role", "left"), ("from", "left"),
