@@ -58,6 +58,7 @@ METRICS: dict[str, MetricDef] = dict([
     _m("final_angle_error", "rad", "angle", "measured angle minus target at the end of the apply/hold phase"),
     _m("overshoot", "rad", "angle", "peak angle beyond the target during the apply/hold phase (0 if never beyond)"),
     _m("settling_time", "s", "time", "apply request to the last entry into the 2 % band around the target"),
+    _m("rise_time", "s", "time", "10-90 % rise time of the angle, from its value at the apply request to the target"),
     _m("time_to_contact", "s", "time", "apply request to the first clamp force above 50 N (gap cleared)",
        needs=FORCE),
     _m("power_cut_time", "s", "time", "apply request to the ECU entering HOLD (motor power cut)"),

@@ -52,9 +52,11 @@ def db():
 
 
 def _pick(sig, rng: random.Random):
-    """A valid physical value of a signal (an enum's value as a number)."""
-    if sig.choices:
-        return int(rng.choice(sorted(sig.choices)))
+    """A valid physical value of a signal (an enum's value as a number; a number in the range of a signal whose
+    value table only names its SNA, the raw value outside the range that means not available)."""
+    labels = [v for v, name in (sig.choices or {}).items() if str(name) != "SNA"]
+    if labels:
+        return int(rng.choice(sorted(labels)))
     lo, hi = sig.minimum, sig.maximum
     k = rng.randint(math.ceil((lo - sig.offset) / sig.scale), math.floor((hi - sig.offset) / sig.scale))
     return min(max(k * sig.scale + sig.offset, lo), hi)
@@ -169,7 +171,8 @@ def test_message_schemas_list_every_signal_with_unit_and_labels(log_path, db):
             assert set(schema["properties"]) == {s.name for s in m.signals}
             for sig in m.signals:
                 prop = schema["properties"][sig.name]
-                assert prop["type"] == "number"
+                sna = "SNA" in {str(label) for label in (sig.choices or {}).values()}
+                assert prop["type"] == (["number", "null"] if sna else "number")  # SNA: logged as null
                 assert f"unit: {sig.unit or '-'}" in prop["description"]
                 for value, label in (sig.choices or {}).items():
                     assert f"{int(value)}={label}" in prop["description"]

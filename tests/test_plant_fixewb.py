@@ -154,6 +154,30 @@ def test_stages_through_apply_release_and_return():
     assert seen == [Stage.GAP_TRAVEL, Stage.RETURN, Stage.REST]
 
 
+def test_the_stage_in_contact_follows_the_clamp_force_not_the_shafts_direction():
+    """G(s)'s force lags the shaft by seconds: the shaft runs back (as under the cascade, after overshooting)
+    while the force still rises, and the brake is applying all that time: clamping, not releasing. Releasing
+    is the force falling RELEASE_FRACTION (20 %) below its peak; it is clamping again once the force has risen
+    as far above its low."""
+    from hil.plant.fixewb import RELEASE_FRACTION
+
+    plant = FixewbPlant()
+    gap = plant.params.gap_angle
+    frames = []
+    for k in range(20000):
+        u = FULL if k < 300 else PlantInput(-0.3, True) if k < 400 else PlantInput(0.0, True)
+        s = plant.step(u, DT)
+        frames.append((s.stage, s.shaft_angle, s.speed, s.clamp_force))
+    back = [st for k, (st, th, w, f) in enumerate(frames[1:], 1) if th > gap and w < -1.0 and f > frames[k - 1][3]]
+    assert len(back) > 30 and set(back) == {Stage.CLAMPING}  # running back, the force rising
+    first = next(k for k, (st, th, _, _) in enumerate(frames) if st == Stage.RELEASING and th > gap)
+    peak = max(f for _, _, _, f in frames[:first])
+    assert frames[first][3] < (1 - RELEASE_FRACTION) * peak <= frames[first - 1][3]
+    again = next(k for k in range(first, len(frames)) if frames[k][0] == Stage.CLAMPING)
+    low = min(f for _, _, _, f in frames[first:again])
+    assert frames[again][3] > (1 + RELEASE_FRACTION) * low >= frames[again - 1][3]
+
+
 def _profile(dt: float, substep: float, mu: float) -> np.ndarray:
     plant = FixewbPlant(FixewbParams(max_substep=substep, pad_friction=mu))
     out = []

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import can
@@ -33,8 +33,9 @@ from hil.log.writer_process import Frame, WriterProcess, frame_fields
 class RecordingSink:
     """In the log process: a BusLogger (no bus, no thread) that takes the frames the bench hands over."""
 
-    def __init__(self, writer: RunLogWriter, codec: FrameCodec, senders: dict[int, str], states: EcuStates):
-        self.record = RunRecord()
+    def __init__(self, writer: RunLogWriter, codec: FrameCodec, senders: dict[int, str], states: EcuStates,
+                 diag_frames: Mapping[tuple[int, bool], str] | None = None):
+        self.record = RunRecord(diag_frames=diag_frames)
         self.record.t0 = 0.0  # lockstep: record times are simulated time from tick 0
         self.logger = BusLogger(None, codec, writer, self.record, senders, threading.Lock(), states)
         self.logger.t0 = 0.0
@@ -47,9 +48,10 @@ class RecordingSink:
         return self.record, lg.state_changes, lg.latest
 
 
-def recording_sink(codec: FrameCodec, senders: dict[int, str], states: EcuStates) -> Callable[[RunLogWriter], Any]:
+def recording_sink(codec: FrameCodec, senders: dict[int, str], states: EcuStates,
+                   diag_frames: Mapping[tuple[int, bool], str] | None = None) -> Callable[[RunLogWriter], Any]:
     """The sink factory WriterProcess calls in the child."""
-    return lambda writer: RecordingSink(writer, codec, senders, states)
+    return lambda writer: RecordingSink(writer, codec, senders, states, diag_frames)
 
 
 class ForkedLogger:

@@ -94,7 +94,7 @@ def compute_metrics(rec: RunRecord, requests: list[tuple], *, start: float, end:
     out["ecu_faults"] = float(np.count_nonzero(states.mask(state, "FAULT")))
     out["e2e_rejected_bench"] = float(rec.e2e_rejected)
     out["e2e_rejected_ecu"] = float(rejected[-1]) if rejected.size else 0.0
-    out["frames_total"] = float(sum(rec.frame_counts.values()) + rec.unknown_frames)
+    out["frames_total"] = float(sum(rec.frame_counts.values()) + rec.unknown_frames + rec.diag_frames)
     out["frames_unknown"] = float(rec.unknown_frames)
     out["sensor_frames"] = float(len(ts))
     tc, = window("command")
@@ -159,6 +159,7 @@ def _apply_metrics(out: dict[str, float], requests: list[tuple], duration: float
         tt = ts[sel]
         out["final_angle_error"] = float(a[-1] - target)
         out["overshoot"] = max(0.0, float(a.max() - target))
+        out["rise_time"] = rise_time(tt, a, float(a[0]), target)
         band = 0.02 * abs(target)
         outside = np.nonzero(np.abs(a - target) > band)[0]
         if outside.size == 0:
@@ -182,6 +183,17 @@ def _apply_metrics(out: dict[str, float], requests: list[tuple], duration: float
             out["force_hold_drift"] = _at(tf, force, end_phase) - _at(tf, force, t_ref)
             out["angle_hold_drift"] = _at(ts, ang, end_phase) - _at(ts, ang, t_ref)
     return end_phase
+
+
+def rise_time(t: np.ndarray, y: np.ndarray, start: float, target: float) -> float:
+    """10-90 % rise time of y from `start` to `target` (the first samples at 10 % and at 90 % of the way);
+    NaN where it never gets to 90 %, or there is no way to go."""
+    step = target - start
+    if step == 0.0:
+        return math.nan
+    frac = (y - start) / step
+    at10, at90 = np.flatnonzero(frac >= 0.1), np.flatnonzero(frac >= 0.9)
+    return float(t[at90[0]] - t[at10[0]]) if at90.size else math.nan
 
 
 def duty_phases(tc: np.ndarray, duty: np.ndarray, t_apply: float, end_phase: float) -> dict[str, float]:

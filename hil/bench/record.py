@@ -8,6 +8,7 @@ seconds relative to the run's start (t0).
 from __future__ import annotations
 
 from collections import Counter, defaultdict
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,7 +39,9 @@ class Series:
 class RunRecord:
     """Frames of one run, by role, plus counts, bits on the wire and the bench's own E2E checks."""
 
-    def __init__(self, e2e_timeouts: dict[str, float] | None = None):
+    def __init__(self, e2e_timeouts: dict[str, float] | None = None,
+                 diag_frames: Mapping[tuple[int, bool], str] | None = None):
+        """diag_frames: the (ID, 29-bit) of the run's UDS frames (DiagSection.frames): counted as diagnostics."""
         self.t0: float | None = None
         self.series: dict[str, Series] = defaultdict(Series)
         self.frame_counts: Counter[str] = Counter()
@@ -48,6 +51,8 @@ class RunRecord:
         self._wire: list[tuple[int, bytes, bool]] = []
         self.unknown_frames = 0
         self.undecodable_frames = 0
+        self._diag_ids = frozenset(diag_frames or ())
+        self.diag_frames = 0  # the bench's own UDS exchange (the DTC read), no DBC message and not unknown
         self.first_time: float | None = None
         self.last_time: float | None = None
         self._e2e: dict[str, E2EReceiver] = {}
@@ -66,7 +71,10 @@ class RunRecord:
         self._wire_t.append(self.rel(timestamp))
         self._wire.append((arbitration_id, data, is_extended))
         if name is None:
-            self.unknown_frames += 1
+            if (arbitration_id, bool(is_extended)) in self._diag_ids:
+                self.diag_frames += 1
+            else:
+                self.unknown_frames += 1
             return
         self.frame_counts[name] += 1
         if decoded is None:

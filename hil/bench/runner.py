@@ -240,7 +240,7 @@ class BenchRun:
         self._last_request_t: float | None = None
         self.request_gap_max = 0.0  # the longest the bench went without sending its request (run time)
         self.lock = threading.Lock()
-        self.record = RunRecord()
+        self.record = RunRecord(diag_frames=self._diag_frames())
         self.placement = None if self.hub else placement_for(opts.ecu, opts.plant, opts.chain_cpu, opts.cpu_slot)
         self.torque_per_newton = torque_per_newton(profile)
         self.embedded = None  # the embedded bus's process, where the bench started one
@@ -488,6 +488,10 @@ class BenchRun:
         self._bus = stack.enter_context(open_bus(spec))
         return spec
 
+    def _diag_frames(self) -> dict[tuple[int, bool], str]:
+        """The run's UDS frames by (ID, 29-bit), where it reads DTCs: logged and counted as diagnostics."""
+        return self.diag.frames() if self.diag is not None else {}
+
     def _open_log(self, stack: contextlib.ExitStack, log_path: Path, spec: BusSpec, result: RunResult) -> None:
         """The MCAP writer; the stack writes the verdict (result, as it is then) and finishes the log."""
         p, o = self.p, self.o
@@ -502,11 +506,13 @@ class BenchRun:
         aliases = {self.codec[r].name: topic for r, topic in (("truth", "/plant/truth"),
                                                                ("internals", "/ecu/internals"),
                                                                ("thermal", "/plant/thermal")) if self.codec.get(r)}
-        kw = dict(metadata=metadata, attachments=attachments, topic_aliases=aliases, profile_name=p.name)
+        kw = dict(metadata=metadata, attachments=attachments, topic_aliases=aliases, profile_name=p.name,
+                  raw_frames=self._diag_frames())
         with self.interrupts.deferred():  # a Ctrl-C now comes once the log that it must finish (ABORTED) has its finisher
             if self.hub is not None and hasattr(os, "fork"):  # the turns engine: logged and recorded on another CPU
                 self.writer = WriterProcess(log_path, self.db, sink=recording_sink(self.codec, self._senders(),
-                                                                                   self.states), **kw)
+                                                                                   self.states, self._diag_frames()),
+                                            **kw)
             else:
                 self.writer = RunLogWriter(log_path, self.db, **kw)
             stack.callback(self._finish_log, result)
@@ -888,7 +894,7 @@ def print_result(console: Console, profile: Profile, res: RunResult) -> None:
             value = "not read" if v.codes is None else ", ".join(v.codes) or "none"
         table.add_row(v.metric, value, v.limits_text(), "[green]PASS[/]" if v.passed else "[red]FAIL[/]")
     judged = {v.metric for v in res.verdicts}
-    for name in ("final_angle_error", "overshoot", "settling_time", "time_to_contact", "power_cut_time",
+    for name in ("final_angle_error", "overshoot", "rise_time", "settling_time", "time_to_contact", "power_cut_time",
                  "final_torque", "torque_overshoot", "torque_rise_time", "torque_time_to_target",
                  "torque_settling_time", "torque_steady_state_error", "torque_rms_error", "torque_max_error",
                  "peak_current", "peak_speed", "final_force", "force_hold_drift", "release_final_angle",

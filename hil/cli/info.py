@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 from typing import Any
 
 from rich.console import Console
@@ -79,8 +80,20 @@ def _head(log: RunLogReader, topics: dict[str, int], start: int, end: int) -> Ta
     stats = log.metadata.get("hil.log.stats")
     if stats:
         head.add_row("Frames", f"{stats.get('frames', '?')} logged, "
-                               f"{stats.get('undecodable', '?')} not decodable with the DBC")
+                               f"{stats.get('undecodable', '?')} not decodable with the DBC" + _raw_frames(stats))
     return head
+
+
+def _raw_frames(stats: dict[str, str]) -> str:
+    """", 2 the bench's diagnostics (UDS request 1, UDS response 1)" from the stats' raw frames, if any."""
+    try:
+        raw = json.loads(stats.get("raw_frames") or "{}")
+    except ValueError:
+        return ""
+    if not isinstance(raw, dict) or not raw:
+        return ""
+    parts = ", ".join(f"{k} {v}" for k, v in raw.items())
+    return f", {sum(v for v in raw.values() if isinstance(v, int))} the bench's diagnostics ({parts})"
 
 
 def _print_metadata(console: Console, metadata: dict[str, dict[str, str]]) -> None:

@@ -41,7 +41,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -98,6 +98,8 @@ _TOPIC_DESCRIPTIONS = {
 }
 
 _JSON_BOOL = ("false", "true")
+#: the value-table label of a raw value that means "signal not available" (logged as null)
+SNA = "SNA"
 
 
 def _dist_version(name: str) -> str:
@@ -133,8 +135,11 @@ def message_schema(message: Any) -> dict[str, Any]:
         description.append(str(message.comment))
     properties = {}
     required = []
+    sna = sna_values(message)
     for sig in message.signals:
-        properties[sig.name] = {"type": "number", "description": signal_description(sig)}
+        properties[sig.name] = {"type": ["number", "null"] if sig.name in sna else "number",
+                                "description": signal_description(sig)
+                                + ("; null: not available (SNA)" if sig.name in sna else "")}
         if not sig.multiplexer_ids:  # a multiplexed signal is present only with its selector value
             required.append(sig.name)
     return {
@@ -204,7 +209,8 @@ class _Decoded:
     decode) where every value is a finite number. Otherwise the values (compiled, or cantools'
     decode for a multiplexed or container message) go through the JSON encoder. A float signal's
     NaN or inf becomes null there. Any other value JSON cannot hold raises, and the frame is logged
-    raw.
+    raw. A signal at the raw value its value table calls SNA (signal not available: ECU_Internals'
+    sliding surfaces under a controller that has none) is null, not the number the raw value scales to.
     """
 
     __slots__ = ("name", "length", "to_json", "channel_ids")
@@ -222,7 +228,32 @@ class _Decoded:
             else:
                 def to_json(data: bytes) -> bytes:
                     return _compact(decode(data)).encode()
-        self.to_json = to_json
+        sna = sna_values(message)
+        self.to_json = to_json if not sna else _with_sna(message, sna, to_json)
+
+
+def sna_values(message: Any) -> dict[str, int]:
+    """signal -> the raw value its value table labels SNA (signal not available), for the signals that have one."""
+    return {sig.name: int(raw) for sig in message.signals for raw, label in (sig.choices or {}).items()
+            if str(label) == SNA}
+
+
+def _with_sna(message: Any, sna: Mapping[str, int], to_json: Callable[[bytes], bytes]) -> Callable[[bytes], bytes]:
+    """to_json, with null for a signal at its SNA raw value (the same bytes where none is)."""
+    raw_of = functools.partial(message.decode, decode_choices=False, scaling=False)
+    values_of = functools.partial(message.decode, decode_choices=False)
+
+    def json_with_sna(data: bytes) -> bytes:
+        raw = raw_of(data)
+        gone = [name for name, value in sna.items() if raw.get(name) == value]
+        if not gone:
+            return to_json(data)
+        values = dict(values_of(data))
+        for name in gone:
+            values[name] = None
+        return _dumps(values)
+
+    return json_with_sna
 
 
 class RunLogWriter:
@@ -236,6 +267,9 @@ class RunLogWriter:
     flush_interval_s: the longest a message stays unflushed, in log time or wall time.
     profile_name: the MCAP header's `profile` field.
     fsync: also fsync after each periodic flush (power-loss safety; costs disk syncs).
+    raw_frames: (CAN ID, 29-bit) -> what they are, for frames the bench knows that no DBC message
+        describes (its UDS exchange): logged raw like the others, counted in the stats by that name
+        (`raw_frames`), not as undecodable.
     """
 
     def __init__(self, path: str | os.PathLike[str], db: cantools.database.can.Database, *,
@@ -244,7 +278,8 @@ class RunLogWriter:
                  topic_aliases: dict[str, str] | None = None,
                  flush_interval_s: float = 0.1,
                  profile_name: str = "",
-                 fsync: bool = False):
+                 fsync: bool = False,
+                 raw_frames: Mapping[tuple[int, bool], str] | None = None):
         if not (isinstance(flush_interval_s, (int, float)) and 0 < flush_interval_s <= 10):
             raise ValueError(f"flush_interval_s must be in (0, 10] seconds, got {flush_interval_s!r}")
         self.path = Path(path)
@@ -252,6 +287,8 @@ class RunLogWriter:
         self.frames = 0  # frames written to /can/frames
         self.undecodable = 0  # frames logged raw only: unknown ID, wrong length, decode error
         self.undecodable_reasons: Counter[str] = Counter()
+        self._raw_frames = dict(raw_frames or {})
+        self.raw_counts: Counter[str] = Counter()  # frames of raw_frames logged, by what they are
         self._interval_s = float(flush_interval_s)
         self._interval_ns = int(flush_interval_s * 1e9)
         self._fsync = bool(fsync)
@@ -374,10 +411,12 @@ class RunLogWriter:
         decoded_json = None
         reason = None  # why a data frame was not decoded
         entry = None
+        raw_kind = None  # a frame the bench knows without a DBC message (UDS)
         if not (msg.is_remote_frame or msg.is_error_frame):
             entry = self._by_id.get((msg.arbitration_id, bool(msg.is_extended_id)))
             if entry is None:
-                reason = f"unknown frame ID 0x{msg.arbitration_id:X}"
+                raw_kind = self._raw_frames.get((msg.arbitration_id, bool(msg.is_extended_id)))
+                reason = None if raw_kind is not None else f"unknown frame ID 0x{msg.arbitration_id:X}"
             elif len(data) != entry.length:
                 reason = f"{entry.name}: {len(data)} data bytes, the DBC says {entry.length}"
             else:
@@ -395,6 +434,8 @@ class RunLogWriter:
             elif reason is not None:
                 self.undecodable += 1
                 self.undecodable_reasons[reason] += 1
+            elif raw_kind is not None:
+                self.raw_counts[raw_kind] += 1
             self._maybe_flush(log_time)
 
     def write_json(self, topic: str, log_time_ns: int, obj: Mapping[str, Any]) -> None:
@@ -463,6 +504,7 @@ class RunLogWriter:
                     "frames": str(self.frames),
                     "undecodable": str(self.undecodable),
                     "undecodable_reasons": json.dumps(dict(self.undecodable_reasons.most_common(20))),
+                    "raw_frames": json.dumps(dict(self.raw_counts)),
                 })
                 self._mcap.finish()
                 self._file.flush()

@@ -66,6 +66,10 @@ from hil.plant.thermal import MotorDrive, Winding, drive_report, papers_motor
 DEG = math.pi / 180.0
 #: the clamp-force models a FIXEWB plant can run: the paper's identified G(s), or the wedge's statics
 WEDGE_MODELS = ("gs", "physical")
+#: the stage says releasing once the clamp force has fallen this fraction of its peak since it was last clamping
+#: (and clamping again once it has risen as far above its low): past a step's overshoot (23 % of 1.23 is 19 %)
+RELEASE_FRACTION = 0.2
+RELEASE_BAND = 50.0  # N, the least fall (or rise) that changes the stage: ~4 N m of brake torque
 
 
 @dataclass(frozen=True)
@@ -378,6 +382,7 @@ class FixewbPlant(MotorDrive, Plant):
         self._stuck = True
         self._dir = 1
         self._stage = int(Stage.REST)
+        self._f_peak = self._f_low = 0.0  # clamp force's peak while clamping, its low while releasing [N]
         self._voltage = 0.0
         self.force_model.reset()
         #: G(s) beyond its identified force: [first time, peak force, time beyond] (None: never)
@@ -676,21 +681,36 @@ class FixewbPlant(MotorDrive, Plant):
             self._th, self._w, self._stuck = self._hi_stop, 0.0, True
 
     def _stage_now(self) -> int:
-        """Stages from the shaft's position and motion (IEPB numbering, docs/fixewb.md):
-        0 REST (no force, standing), 1 gap travel (no force, forward), 4 return (no force,
-        backward), 2 clamping (past contact, forward, or standing clamped), 3 releasing (past
-        contact backward, or back in the gap while G(s)'s force is still relaxing)."""
-        force = self.force_model.force > 0.0
-        moving = not self._stuck and self._w != 0.0
-        if self._th > self._gap:
-            if not moving:
-                return self._stage if self._stage in (Stage.CLAMPING, Stage.RELEASING) else int(Stage.CLAMPING)
-            return int(Stage.CLAMPING) if self._w > 0.0 else int(Stage.RELEASING)
-        if force:
-            return int(Stage.RELEASING)
-        if not moving:
-            return int(Stage.REST)
-        return int(Stage.GAP_TRAVEL) if self._w > 0.0 else int(Stage.RETURN)
+        """Stages (IEPB numbering, docs/fixewb.md): out of contact from the shaft's motion, 0 REST (no force,
+        standing), 1 gap travel (forward), 4 return (backward); in contact from what the clamp force does,
+        2 clamping (built or held) and 3 releasing (fallen by RELEASE_FRACTION of its peak since it was
+        last clamping, at least RELEASE_BAND; clamping again once it has risen as far above its low); and 3
+        back in the gap while G(s)'s force still relaxes.
+
+        Not the shaft's direction: under the cascade the shaft overshoots and runs back while G(s)'s force
+        still rises (it lags the shaft by seconds), and a held brake's shaft creeps both ways; the brake is
+        applying all that time, as the ECU is."""
+        f = self.force_model.force
+        if self._th <= self._gap:
+            if f > 0.0:
+                self._f_low = f
+                return int(Stage.RELEASING)
+            if self._stuck or self._w == 0.0:
+                return int(Stage.REST)
+            return int(Stage.GAP_TRAVEL) if self._w > 0.0 else int(Stage.RETURN)
+        f = max(f, 0.0)
+        if self._stage == Stage.CLAMPING:
+            self._f_peak = max(self._f_peak, f)
+            if f < self._f_peak - max(RELEASE_BAND, RELEASE_FRACTION * self._f_peak):
+                self._f_low = f
+                return int(Stage.RELEASING)
+            return int(Stage.CLAMPING)
+        if self._stage == Stage.RELEASING:
+            self._f_low = min(self._f_low, f)
+            if f <= self._f_low + max(RELEASE_BAND, RELEASE_FRACTION * self._f_low):
+                return int(Stage.RELEASING)
+        self._f_peak = f  # into contact (or clamping again): the peak counts from here
+        return int(Stage.CLAMPING)
 
     # -- checks ----------------------------------------------------------------------------
     def brake_torque(self) -> float:

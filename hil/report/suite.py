@@ -48,8 +48,8 @@ CONTROLLER_KEYS = ("controller", "ecu.controller")
 TARGET_KEYS = ("request.target", "target")
 SETPOINT = "set-point"  # the pseudo-parameter of set-points read from the logs
 ERROR_METRICS = ("final_angle_error", "torque_steady_state_error")
-BAR_METRICS = ("overshoot", "settling_time", "torque_overshoot", "torque_rise_time", "torque_time_to_target",
-               "torque_settling_time")
+BAR_METRICS = ("overshoot", "rise_time", "settling_time", "torque_overshoot", "torque_rise_time",
+               "torque_time_to_target", "torque_settling_time")
 MAX_OVERLAYS = 12
 
 _QUANTITY = re.compile(r"^\s*[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?\s*([A-Za-z%/.]+)\s*$")

@@ -24,7 +24,7 @@ SUITE_METRICS = ("final_force", "final_torque", "torque_rms_error")
 #: figure metrics the suite table leaves out (so that it fits a terminal; --metric adds them back)
 TABLE_SKIPS = ("torque_time_to_target",)
 #: a run's metrics in this order first (the rest after them, by name)
-RUN_METRICS = ("final_angle_error", "overshoot", "settling_time", "time_to_contact", "power_cut_time",
+RUN_METRICS = ("final_angle_error", "overshoot", "rise_time", "settling_time", "time_to_contact", "power_cut_time",
                "final_torque", "torque_overshoot", "torque_rise_time", "torque_time_to_target",
                "torque_settling_time", "torque_steady_state_error", "torque_rms_error", "torque_max_error",
                "peak_current", "peak_speed", "final_force", "force_hold_drift", "angle_hold_drift",
