@@ -214,5 +214,5 @@ def scatter_figure(name: str, cases: Sequence[Case], j: Judged, key: str, unit: 
     return _plain(fig)
 
 
-__all__ = ["Judged", "constant", "view", "distribution_figure", "entry_cases", "judged_metrics", "key_values", "montecarlo_figures",
-           "scatter_figure"]
+__all__ = ["Judged", "constant", "view", "distribution_figure", "entry_cases", "judged_metrics", "key_values",
+           "montecarlo_figures", "scatter_figure"]
