@@ -97,7 +97,8 @@ def _case(name: str, params: dict, log: Path, metrics: dict, outcome: str = "PAS
     return {"name": name, "profile": "bench_profiles/iepb_smc_492.toml", "profile_name": "iepb_smc_492",
             "actuator": "iepb", "params": params, "overrides": [], "outcome": outcome, "exit_code": 0,
             "error": None, "log": str(log), "wall_s": 1.0, "metrics": metrics,
-            "units": {"overshoot": "rad", "settling_time": "s", "final_angle_error": "rad"}, "verdicts": []}
+            "units": {"overshoot": "rad", "settling_time": "s", "final_angle_error": "rad", "rise_time": "s"},
+            "verdicts": []}
 
 
 def test_every_case_of_a_grid_over_target_and_friction_is_in_an_overlay(smc_log):
@@ -117,12 +118,15 @@ def test_every_case_of_a_grid_over_target_and_friction_is_in_an_overlay(smc_log)
 
 def test_step_metrics_have_a_legend_with_one_controller_and_say_when_a_metric_never_varies(smc_log):
     cases = [_case(f"smc-{t}", {"request.target": t}, smc_log,
-                   {"final_angle_error": -0.01, "overshoot": 0.0, "settling_time": t / 1000})
+                   {"final_angle_error": -0.01, "overshoot": 0.0, "rise_time": t / 1500, "settling_time": t / 1000})
              for t in (300, 492)]
     summary = _summary("example", cases)
     p = plan(summary, lambda case: rs.load_run(case.log, series=False))
     (e,) = p.experiments
+    assert e.bar_metrics == ["overshoot", "rise_time", "settling_time"]
     fig = bars_figure(e, "example")
+    assert [ax.get_ylabel() for ax in fig.axes if ax.get_visible()] == ["Overshoot [rad]", "Rise time [s]",
+                                                                        "Settling time [s]"]
     labels = [t.get_text() for legend in fig.legends for t in legend.get_texts()]
     assert labels == ["SMC"]
     overshoot = next(ax for ax in fig.axes if ax.get_ylabel().startswith("Overshoot"))
