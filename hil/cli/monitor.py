@@ -50,9 +50,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _setup(args: argparse.Namespace):
-    """(FrameCodec, bitrate, DBC path) from --profile / --dbc / the defaults."""
+    """(FrameCodec, bitrate, DBC path, the bench's UDS frames) from --profile / --dbc / the defaults.
+
+    The UDS frames: the profile's [diag] IDs, else the virtual ECU's (where `hil run` reads its DTCs)."""
     from hil.can.codec import DEFAULT_DBC, FrameCodec, load_dbc
     from hil.monitor import DEFAULT_BITRATE, role_codec_for
+    from hil.sections import DiagSection
 
     if args.profile is not None and args.dbc is not None:
         raise InputError(f"--dbc {args.dbc} conflicts with --profile {args.profile}", key="--dbc",
@@ -64,36 +67,71 @@ def _setup(args: argparse.Namespace):
         profile = load_profile(args.profile)
         st = profile.station
         codec = FrameCodec(load_dbc(st.dbc), st.role_map(), dbc_path=str(st.dbc))
-        return codec, st.bitrate, st.dbc
+        return codec, st.bitrate, st.dbc, (profile.diag or DiagSection()).frames()
     path = args.dbc or DEFAULT_DBC
-    return role_codec_for(load_dbc(path), dbc_path=str(path)), DEFAULT_BITRATE, path
+    return role_codec_for(load_dbc(path), dbc_path=str(path)), DEFAULT_BITRATE, path, DiagSection().frames()
+
+
+#: where `hil bus serve` listens by default: the bus `hil monitor` watches when none is named and there is no vcan0
+SERVE_HOST = "127.0.0.1"
+SERVE_PORT = 54701  # python-can-remote's DEFAULT_PORT, `hil bus serve`'s default (tests point it elsewhere)
+
+
+def _serve_url() -> str:
+    return f"ws://{SERVE_HOST}:{SERVE_PORT}/"
+
+
+def _serving() -> bool:
+    """Something accepts connections where `hil bus serve` listens by default (127.0.0.1 only)."""
+    import socket
+
+    try:
+        with socket.create_connection((SERVE_HOST, SERVE_PORT), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
+def _default_spec():
+    """No bus named: vcan0 where it exists, else a `hil bus serve` on its default port, else None."""
+    from hil.can.bus import BusSpec, default_bus_spec
+
+    spec = default_bus_spec()
+    if spec is None and _serving():
+        spec = BusSpec("remote", _serve_url())
+    return spec
+
+
+def _if_missing() -> str:
+    """The missing-SocketCAN error's last sentence for the monitor: what naming no bus does here."""
+    return (f"Or name no bus: `hil monitor` then watches vcan0 where it exists, else the bus of a `hil bus serve` "
+            f"on {SERVE_HOST}:{SERVE_PORT} (start it, and run the bench with --bus remote:{_serve_url()}).")
 
 
 def _no_bus_error() -> InputError:
-    from can_remote import DEFAULT_PORT
-
+    url = _serve_url()
     return InputError(
-        "no bus to watch: none was given and there is no vcan0 here. The embedded bus a `hil run` starts lives "
-        "only as long as its run, so the monitor cannot start one of its own (nothing would be on it). Pass the "
-        f"bus, e.g. --bus remote:ws://127.0.0.1:{DEFAULT_PORT}/ (the URL `hil bus serve` prints) or "
-        "-i INTERFACE -c CHANNEL", key="--bus")
+        f"no bus to watch: none was given, there is no vcan0 here and no `hil bus serve` on {SERVE_HOST}:"
+        f"{SERVE_PORT} (the embedded bus a `hil run` starts for itself is its own, gone with the run). Start "
+        f"`hil bus serve`, run the bench on it (`hil run PROFILE --bus remote:{url}`) and `hil monitor` with no "
+        f"bus watches it; or name the bus: --bus remote:ws://HOST:PORT/, -i INTERFACE -c CHANNEL", key="--bus")
 
 
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.live import Live
 
-    from hil.can.bus import bus_spec_from_args, default_bus_spec, open_bus
+    from hil.can.bus import bus_spec_from_args, open_bus
     from hil.monitor import BusMonitor
 
-    codec, bitrate, dbc_path = _setup(args)
-    spec = bus_spec_from_args(args) or default_bus_spec()
+    codec, bitrate, dbc_path, uds = _setup(args)
+    spec = bus_spec_from_args(args) or _default_spec()
     if spec is None:
         raise _no_bus_error()
     if spec.bitrate:
         bitrate = spec.bitrate
     data_bitrate = spec.kwargs.get("data_bitrate")  # python-can's --data-bitrate (CAN FD)
-    mon = BusMonitor(codec, bitrate=bitrate, window=args.window,
+    mon = BusMonitor(codec, bitrate=bitrate, window=args.window, raw_frames=uds,
                      data_bitrate=data_bitrate if isinstance(data_bitrate, (int, float)) and data_bitrate > 0 else None)
     console = Console()
     live = not args.no_live and console.is_terminal
@@ -101,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         console = Console(width=1000) if not console.is_terminal else console
     view = _View(mon, spec.describe(), Path(dbc_path).name)
     err = Console(stderr=True)
-    with open_bus(spec) as bus:
+    with open_bus(spec, if_missing=_if_missing()) as bus:
         if not live:
             until = f"for {args.duration:g} s" if args.duration else "until Ctrl-C"
             err.print(f"hil monitor: watching {spec.describe()} {until}", highlight=False)
@@ -202,8 +240,11 @@ class _View:
             head.append("ECU: ")
             head.append(f"{st.get('state', '?')}", style=style)
             head.append(f"  ·  fault {fault}  ·  controller {st.get('active_controller', '?')}\n")
+        restarted = sum(1 for st in mon.messages.values() if st.restarts)
+        again = f"  ·  {restarted} streams started again (a new run: E2E counted afresh)" if restarted else ""
         head.append(f"unknown IDs: {mon.unknown_ids} ({mon.unknown_frames} frames)  ·  error frames "
-                    f"{mon.error_frames}  ·  DBC {self.dbc_name} (roles: {', '.join(mon.codec.by_role) or 'none'})")
+                    f"{mon.error_frames}  ·  DBC {self.dbc_name} (roles: {', '.join(mon.codec.by_role) or 'none'})"
+                    + again)
 
         table = Table(box=box.SIMPLE_HEAD, pad_edge=False)
         for name, justify in (("ID", "left"), ("message", "left"), ("role", "left"), ("from", "left"),

@@ -38,6 +38,9 @@ def run_tables(run: RunData) -> RenderableType:
         parts.append(Text(f"bench error: {verdict['error']}", style="red"))
     if verdict.get("verdicts") or verdict.get("metrics"):
         parts.append(run_table(verdict, "verdicts and metrics"))
+    elif not verdict and run.imported:  # nothing went wrong: a log from outside the bench has no verdict
+        parts.append(Text(f"imported log ({run.metadata.get('source_format', '?')} from "
+                          f"{run.metadata.get('source', '?')}): no verdict, no metrics"))
     elif not verdict:
         parts.append(Text("no verdict in the log (the run did not finish): no metrics", style="yellow"))
     return Group(*parts)
