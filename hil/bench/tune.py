@@ -38,6 +38,7 @@ from hil.bench.runner import BenchRun, RunOptions, RunResult
 from hil.bench.tuning import relay_oscillation, zn_gains_from_relay
 from hil.errors import EXIT_PASS, HilError, InputError
 from hil.faults import realtime_only
+from hil.outputs import claim
 from hil.profile import Profile, load_profile
 from hil.toml_out import dumps
 
