@@ -93,7 +93,7 @@ def parse_quantity(value: object, dimension: str) -> float:
 
 def split_quantity(text: str) -> tuple[float, str] | None:
     """'492 deg' -> (492.0, 'deg'): the number and the unit as written (None: not a quantity's text)."""
-    m = _QUANTITY.match(text) if isinstance(text, str) else None
+    m = QUANTITY.match(text) if isinstance(text, str) else None
     return (float(m.group(1)), m.group(2)) if m else None
 
 

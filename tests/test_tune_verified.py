@@ -36,7 +36,7 @@ def test_a_named_rule_whose_profile_fails_its_verdicts_is_not_written(tmp_path):
     assert not out.exists() and res.written is None and not res.passed
     [check] = res.checks
     assert check.rule == "no-overshoot" and not check.passed
-    assert "torque_settling_time" in check.failures() and check.failures().endswith("<= 6 FAIL")
+    assert "torque_settling_time" in check.failures() and check.failures().endswith("<= 6 s FAIL")
     assert not list((tmp_path / "runs").iterdir())  # a failing check's log is not kept
 
 
