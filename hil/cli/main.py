@@ -13,7 +13,7 @@ from hil.errors import EXIT_BENCH, EXIT_INTERRUPTED, EXIT_USAGE, HilError
 
 # Each module has register(subparsers) which adds its parser and sets func(args) -> int.
 _SUBCOMMANDS = ("run", "suite", "tune", "info", "report", "export", "import_log", "bus", "replay", "monitor",
-                "log", "diag", "check")
+                "log", "diag", "check", "identify")
 
 
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:

@@ -156,6 +156,28 @@ class RunLogReader:
                 continue
             yield log_time, obj
 
+    def iter_json_topics(self, topics: Iterable[str]) -> Iterator[tuple[str, int, dict[str, Any]]]:
+        """(topic, log_time_ns, object) of each message on any of `topics`, in log-time order, in one pass.
+
+        As `iter_json` for each topic, but the chunks are read once for all of them: a chunk's cost is
+        parsing all its records, so reading three decoded channels this way costs what one does.
+        """
+        wanted = set(topics)
+        by_id = {cid: ch.topic for cid, ch in self._channels.items() if ch.topic in wanted}
+        if not by_id:
+            return
+        for log_time, channel_id, message in self._iter_messages(by_id):
+            topic = by_id[channel_id]
+            try:
+                obj = json.loads(message.data)
+            except ValueError as exc:
+                self._problem(f"{topic} message at {log_time} ns is not JSON ({exc}); skipped")
+                continue
+            if not isinstance(obj, dict):
+                self._problem(f"{topic} message at {log_time} ns is not a JSON object; skipped")
+                continue
+            yield topic, log_time, obj
+
     def iter_frames(self) -> Iterator[tuple[can.Message, str | None]]:
         """(frame, sender) of each /can/frames message; frame.timestamp = log_time in s; the FD flags
         (`bitrate_switch`, `error_state_indicator`: false where a record has none, as a classic frame's)."""
