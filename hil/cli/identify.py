@@ -50,6 +50,16 @@ def _seconds(text: str) -> float:
     return v
 
 
+def _number(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+    return v
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("identify", help="fit a transfer function or a plant's parameters to a recorded run",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -59,6 +69,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tf.add_argument("--output", metavar="MSG.SIGNAL", help="the output signal, e.g. PLANT_ClampForce.ClampForce")
     tf.add_argument("--poles", type=_count, default=None, metavar="N", help="poles of the model")
     tf.add_argument("--zeros", type=_count, default=0, metavar="M", help="zeros of the model (default 0; < poles)")
+    tf.add_argument("--dead-zone", type=_number, default=None, metavar="U0",
+                    help="the input counted from U0 (its unit), 0 below it: the FIXEWB's G(s) is of the angle past "
+                         "contact, at 5.8623 rad (its gap_angle)")
     tf.add_argument("--intersample", choices=("zoh", "foh"), default="zoh",
                     help="the input between samples: held (zoh, default, as tfest) or linear (foh)")
     tf.add_argument("--initial", choices=("estimate", "zero"), default="estimate",
@@ -146,7 +159,7 @@ def _run_tf(args: argparse.Namespace) -> dict[str, Any]:
     opts = TfOptions(args.poles, args.zeros, args.intersample, args.initial == "estimate", args.offset == "estimate")
     t_read = time.perf_counter()
     u, y = tf_data(args.log, args.input, args.output, args.start, args.stop, args.intersample,
-                   opts.poles + opts.linear_count)
+                   opts.poles + opts.linear_count, args.dead_zone)
     t_fit = time.perf_counter()
     fit = fit_tf(u.t, u.y, y.y, opts)
     done = time.perf_counter()
@@ -157,6 +170,7 @@ def _run_tf(args: argparse.Namespace) -> dict[str, Any]:
         "zeros": [[float(z.real), float(z.imag)] for z in tf.zeros], "offset": fit.offset,
         "num_stderr": list(fit.num_stderr), "den_stderr": list(fit.den_stderr), "offset_stderr": fit.offset_stderr,
         "samples": len(y.t), "window": [float(y.t[0]), float(y.t[-1])], "intersample": args.intersample,
+        "dead_zone": args.dead_zone, "initial": args.initial,
         "input": {"signal": u.name, "unit": u.unit}, "output": {"signal": y.name, "unit": y.unit},
         "_times": (t_fit - t_read, done - t_fit), "_evaluations": fit.evaluations,
     }
@@ -175,7 +189,7 @@ def _validate_tf(args: argparse.Namespace, path: Path, fit: Any, opts: Any) -> d
     from hil.identify.tf import simulate_tf
 
     u2, y2 = tf_data(path, args.input, args.output, args.start, args.stop, args.intersample,
-                     opts.poles + opts.linear_count)
+                     opts.poles + opts.linear_count, args.dead_zone)
     yhat = simulate_tf(fit.tf, fit.offset, u2.t, u2.y, y2.y, opts)
     return {"log": str(path), "fit_percent": fit_percent(y2.y, yhat), "samples": len(y2.t),
             "window": [float(y2.t[0]), float(y2.t[-1])], "_data": (u2, y2, yhat)}

@@ -31,10 +31,15 @@ def _name(role: str, field: str) -> str:
 
 
 def tf_data(path: Path, input_name: str, output_name: str, start: float | None, stop: float | None,
-            intersample: str, coefficients: int) -> tuple[Signal, Signal]:
-    """(input at the output's stamps, output), both in the window [start, stop] s."""
+            intersample: str, coefficients: int, dead_zone: float | None = None) -> tuple[Signal, Signal]:
+    """(input at the output's stamps, output), both in the window [start, stop] s.
+
+    dead_zone: the input counted from this value, and 0 below it (the FIXEWB's pads press only past
+    contact: its G(s) is of the angle past the gap, and nothing moves the force inside the gap)."""
     got = read_signals(path, [("--input", input_name), ("--output", output_name)])
     u, y = got[input_name], got[output_name].window(start, stop)
+    if dead_zone is not None:
+        u = Signal(u.name, u.t, np.maximum(u.y, dead_zone) - dead_zone, u.unit)
     need_samples(y, max(MIN_SAMPLES, SAMPLES_PER_COEFFICIENT * coefficients), path, "--output",
                  f"{coefficients} coefficients")
     if intersample == "foh":
