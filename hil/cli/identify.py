@@ -128,20 +128,31 @@ def _check_args(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hil.identify.command import PhysicalRequest, TfRequest, identify_physical, identify_tf
+    from hil.identify.tf import TfOptions
+
     mode = _check_args(args)
+    common = {"log": args.log, "start": args.start, "stop": args.stop, "validate": tuple(args.validate),
+              "write": args.write, "plot": args.plot, "profile": args.profile}
     t0 = time.perf_counter()
-    out = _run_tf(args) if mode == "tf" else _run_physical(args)
-    out["seconds"] = time.perf_counter() - t0
+    if mode == "tf":
+        opts = TfOptions(args.poles, args.zeros, args.intersample, args.initial == "estimate",
+                         args.offset == "estimate")
+        out = identify_tf(TfRequest(**common, input=args.input, output=args.output, options=opts,
+                                    dead_zone=args.dead_zone, actuator=args.actuator))
+    else:
+        out = identify_physical(PhysicalRequest(**common, actuator=args.actuator, overrides=tuple(args.overrides),
+                                                fit=tuple(n.strip() for n in args.fit.split(",") if n.strip())))
     if args.json:
-        out.pop("seconds")
         print(json.dumps(_finite(out), indent=1))
     else:
-        (_print_tf if mode == "tf" else _print_physical)(out, Console(highlight=False, soft_wrap=True))
+        (_print_tf if mode == "tf" else _print_physical)(out, Console(highlight=False, soft_wrap=True),
+                                                          time.perf_counter() - t0)
     return 0
 
 
 def _finite(obj: Any) -> Any:
-    """NaN/inf as null: the JSON stays strict."""
+    """NaN/inf as null (the JSON stays strict); the keys starting with "_" left out."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
@@ -151,109 +162,6 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
-# -- transfer function ---------------------------------------------------------------------------
-def _run_tf(args: argparse.Namespace) -> dict[str, Any]:
-    from hil.identify.logs import tf_data
-    from hil.identify.tf import TfOptions, fit_tf
-
-    opts = TfOptions(args.poles, args.zeros, args.intersample, args.initial == "estimate", args.offset == "estimate")
-    t_read = time.perf_counter()
-    u, y = tf_data(args.log, args.input, args.output, args.start, args.stop, args.intersample,
-                   opts.poles + opts.linear_count, args.dead_zone)
-    t_fit = time.perf_counter()
-    fit = fit_tf(u.t, u.y, y.y, opts)
-    done = time.perf_counter()
-    tf = fit.tf
-    out: dict[str, Any] = {
-        "num": list(tf.num), "den": list(tf.den), "fit_percent": fit.fit_percent, "dc_gain": tf.dc_gain,
-        "poles": [[float(p.real), float(p.imag)] for p in tf.poles],
-        "zeros": [[float(z.real), float(z.imag)] for z in tf.zeros], "offset": fit.offset,
-        "num_stderr": list(fit.num_stderr), "den_stderr": list(fit.den_stderr), "offset_stderr": fit.offset_stderr,
-        "samples": len(y.t), "window": [float(y.t[0]), float(y.t[-1])], "intersample": args.intersample,
-        "dead_zone": args.dead_zone, "initial": args.initial,
-        "input": {"signal": u.name, "unit": u.unit}, "output": {"signal": y.name, "unit": y.unit},
-        "_times": (t_fit - t_read, done - t_fit), "_evaluations": fit.evaluations,
-    }
-    if args.validate:
-        out["validation"] = [_validate_tf(args, path, fit, opts) for path in args.validate]
-    if args.actuator == "fixewb":
-        out["fixewb"] = _fixewb(args, fit, u.unit, y.unit)
-    if args.plot is not None:
-        out["plot"] = str(_plot_tf(args, fit, u, y, out.get("validation")))
-    return out
-
-
-def _validate_tf(args: argparse.Namespace, path: Path, fit: Any, opts: Any) -> dict[str, Any]:
-    from hil.identify.fitting import fit_percent
-    from hil.identify.logs import tf_data
-    from hil.identify.tf import simulate_tf
-
-    u2, y2 = tf_data(path, args.input, args.output, args.start, args.stop, args.intersample,
-                     opts.poles + opts.linear_count, args.dead_zone)
-    yhat = simulate_tf(fit.tf, fit.offset, u2.t, u2.y, y2.y, opts)
-    return {"log": str(path), "fit_percent": fit_percent(y2.y, yhat), "samples": len(y2.t),
-            "window": [float(y2.t[0]), float(y2.t[-1])], "_data": (u2, y2, yhat)}
-
-
-def _fixewb(args: argparse.Namespace, fit: Any, input_unit: str, output_unit: str) -> dict[str, Any]:
-    from hil.identify.logs import log_profile
-    from hil.identify.profile_out import fixewb_tf_params, profile_data, write_profile
-
-    params = fixewb_tf_params(fit.tf, input_unit, output_unit)
-    out: dict[str, Any] = dict(params)
-    if args.write is not None:
-        base = _base_text(args.profile) if args.profile is not None else log_profile(args.log)
-        data = profile_data(base, "fixewb", params, args.log.name)
-        write_profile(args.write, data, f"G(s) identified by `hil identify` from {args.log.name}: fit "
-                                        f"{fit.fit_percent:.2f} % ({args.input} -> {args.output}).")
-        out["written"] = str(args.write)
-    return out
-
-
-def _base_text(path: Path) -> tuple[str, Path]:
-    from hil.profile import load_profile
-
-    p = load_profile(path)
-    return p.text, p.path
-
-
-def _plot_tf(args: argparse.Namespace, fit: Any, u: Any, y: Any, vals: list[dict[str, Any]] | None) -> Path:
-    from hil.report.identify import Trace, fit_figure
-
-    title = f"hil identify {args.log.name}: G(s) = {_tf_text(fit.tf)}"
-    fit_figure(args.plot, title, [Trace(y.name, y.unit, y.t, y.y, fit.yhat, fit.fit_percent)],
-               input_trace=(u.name, u.unit, u.t, u.y))
-    for i, val in enumerate(vals or []):
-        u2, y2, yhat = val["_data"]
-        fit_figure(_validation_path(args.plot, i), f"validation on {Path(val['log']).name}: G(s) = {_tf_text(fit.tf)}",
-                   [Trace(y2.name, y2.unit, y2.t, y2.y, yhat, val["fit_percent"])],
-                   input_trace=(u2.name, u2.unit, u2.t, u2.y))
-    return args.plot
-
-
-def _validation_path(plot: Path, i: int) -> Path:
-    """FILE.png -> FILE_validation1.png for the first --validate log, and so on."""
-    return plot.with_name(f"{plot.stem}_validation{i + 1}{plot.suffix or '.png'}")
-
-
-def _poly_text(coef: list[float] | tuple[float, ...]) -> str:
-    n = len(coef) - 1
-    parts = []
-    for i, c in enumerate(coef):
-        power = n - i
-        var = "" if power == 0 else ("s" if power == 1 else f"s^{power}")
-        if power and c == 1.0:
-            parts.append(var)
-        else:
-            parts.append(f"{c:.4g}" + (f" {var}" if var else ""))
-    return " + ".join(parts).replace("+ -", "- ")
-
-
-def _tf_text(tf: Any) -> str:
-    num = _poly_text(tf.num)
-    return f"{f'({num})' if len(tf.num) > 1 else num} / ({_poly_text(tf.den)})"
-
-
 def _pole_text(re: float, im: float) -> str:
     if im == 0.0:
         return f"{re:.4g}"
@@ -261,12 +169,13 @@ def _pole_text(re: float, im: float) -> str:
     return f"{re:.4g} ± {abs(im):.4g}j (wn {wn:.4g} rad/s, zeta {-re / wn:.3f})"
 
 
-def _print_tf(out: dict[str, Any], con: Console) -> None:
-    from hil.identify.tf import TransferFunction
+def _print_tf(out: dict[str, Any], con: Console, seconds: float) -> None:
+    from hil.identify.tf import TransferFunction, tf_text
 
     tf = TransferFunction(tuple(out["num"]), tuple(out["den"]))
     per = f" [{out['output']['unit']}/{out['input']['unit']}]" if out["input"]["unit"] else ""
-    con.print(f"G(s) = {_tf_text(tf)}   {out['input']['signal']} -> {out['output']['signal']}", markup=False)
+    dz = f" past {out['dead_zone']:g}" if out.get("dead_zone") is not None else ""
+    con.print(f"G(s) = {tf_text(tf)}   {out['input']['signal']}{dz} -> {out['output']['signal']}", markup=False)
     con.print(f"fit {out['fit_percent']:.2f} % (NRMSE) over {out['samples']} samples, {out['window'][0]:.3f}-"
               f"{out['window'][1]:.3f} s; DC gain {out['dc_gain']:.5g}{per}; offset {out['offset']:.5g} "
               f"{out['output']['unit']}", markup=False)
@@ -284,10 +193,10 @@ def _print_tf(out: dict[str, Any], con: Console) -> None:
     for i, (v, s) in enumerate(zip(out["den"][1:], out["den_stderr"][1:])):
         t.add_row(f"den s^{n - 1 - i}", f"{v:.6g}", f"{s:.2g}")
     con.print(t)
-    _print_common(out, con)
+    _print_common(out, con, seconds)
 
 
-def _print_common(out: dict[str, Any], con: Console) -> None:
+def _print_common(out: dict[str, Any], con: Console, seconds: float) -> None:
     for val in out.get("validation", []):
         fits = val["fit_percent"]
         text = (f"{fits:.2f} %" if isinstance(fits, float) else
@@ -303,84 +212,11 @@ def _print_common(out: dict[str, Any], con: Console) -> None:
     if out.get("plot"):
         con.print(f"figure: {out['plot']}", markup=False)
     read, fitted = out["_times"]
-    con.print(f"took {out['seconds']:.2f} s: {read:.2f} s reading the log, {fitted:.2f} s fitting "
+    con.print(f"took {seconds:.2f} s: {read:.2f} s reading the log, {fitted:.2f} s fitting "
               f"({out['_evaluations']} simulations)", markup=False)
 
 
-# -- physical parameters ---------------------------------------------------------------------------
-def _section(args: argparse.Namespace) -> tuple[Any, tuple[str, Path] | None]:
-    """The plant section the fit starts from, and the base profile for --write (None: the log's)."""
-    from hil.errors import InputError
-    from hil.profile import load_profile
-    from hil.sections import PlantSection
-
-    if args.profile is None:
-        return PlantSection(actuator=args.actuator), None
-    p = load_profile(args.profile, args.overrides)
-    if args.actuator and args.actuator != p.actuator:
-        raise InputError(f"the profile is of actuator {p.actuator!r}", file=str(args.profile), key="--actuator",
-                         expected=f"a {args.actuator} profile, or no --actuator")
-    return p.plant, (p.text, p.path)
-
-
-def _run_physical(args: argparse.Namespace) -> dict[str, Any]:
-    from hil.identify.logs import check_window, log_profile, run_data
-    from hil.identify.physical import fit_physical, validate_physical
-    from hil.identify.profile_out import profile_data, write_profile
-    from hil.identify.targets import chosen, target_for
-
-    section, base = _section(args)
-    target = target_for(section)
-    params = chosen(target, [n.strip() for n in args.fit.split(",") if n.strip()])
-    t_read = time.perf_counter()
-    run_ = run_data(args.log, section.command_timeout)
-    check_window(run_, args.start, args.stop, len(params), args.log)
-    t_fit = time.perf_counter()
-    fit = fit_physical(target, params, run_, args.start, args.stop)
-    done = time.perf_counter()
-    names = {q: sig.name for q, sig in run_.sensors.items()}
-    out: dict[str, Any] = {
-        "params": {p.name: {"value": fit.values[p.name], "stderr": fit.stderr[p.name], "unit": p.unit,
-                            "start": p.start} for p in params},
-        "fit_percent": {names[q]: f for q, f in fit.fit_percent.items()},
-        "solver": "scipy.optimize.least_squares (trust-region reflective, bounds from the declared limits)",
-        "actuator": section.actuator, "at_bound": fit.at_bound, "evaluations": fit.evaluations,
-        "_times": (t_fit - t_read, done - t_fit), "_evaluations": fit.evaluations,
-    }
-    vals = []
-    for path in args.validate:
-        run2 = run_data(path, section.command_timeout)
-        fits2, sim2 = validate_physical(target, fit.values, run2, args.start, args.stop)
-        vals.append((path, run2, fits2, sim2))
-    if vals:
-        out["validation"] = [{"log": str(path), "fit_percent": {r.sensors[q].name: f for q, f in fits2.items()}}
-                             for path, r, fits2, _sim in vals]
-    if args.write is not None:
-        data = profile_data(base if base is not None else log_profile(args.log), section.actuator, fit.values,
-                            args.log.name)
-        write_profile(args.write, data, f"{', '.join(fit.values)} identified by `hil identify` from {args.log.name}.")
-        out["written"] = str(args.write)
-    if args.plot is not None:
-        out["plot"] = str(_plot_physical(args, run_, fit.model, fit.fit_percent, vals))
-    return out
-
-
-def _plot_physical(args: argparse.Namespace, run_: Any, model: Any, fits: Any, vals: list[Any]) -> Path:
-    from hil.report.identify import Trace, fit_figure
-
-    def traces(r: Any, sim: Any, f: Any) -> list[Trace]:
-        return [Trace(sig.name, sig.unit, sig.t, sig.y, sim[q], f[q]) for q, sig in r.sensors.items()]
-
-    window = None
-    if args.start is not None or args.stop is not None:
-        window = (args.start or 0.0, args.stop if args.stop is not None else float(run_.grid[-1]))
-    fit_figure(args.plot, f"hil identify {args.log.name}: {args.fit}", traces(run_, model, fits), window=window)
-    for i, (path, run2, fits2, sim2) in enumerate(vals):
-        fit_figure(_validation_path(args.plot, i), f"validation on {path.name}", traces(run2, sim2, fits2))
-    return args.plot
-
-
-def _print_physical(out: dict[str, Any], con: Console) -> None:
+def _print_physical(out: dict[str, Any], con: Console, seconds: float) -> None:
     t = Table(title=f"{out['actuator']} parameters fitted", title_justify="left")
     for col in ("parameter", "value", "stderr", "unit", "start"):
         t.add_column(col, justify="left" if col in ("parameter", "unit") else "right")
@@ -390,4 +226,4 @@ def _print_physical(out: dict[str, Any], con: Console) -> None:
     con.print(t)
     con.print("fit " + ", ".join(f"{k} {v:.2f} %" for k, v in out["fit_percent"].items()), markup=False)
     con.print(f"solver: {out['solver']}", markup=False)
-    _print_common(out, con)
+    _print_common(out, con, seconds)

@@ -249,5 +249,22 @@ def simulate_tf(tf: TransferFunction, offset: float, t: np.ndarray, u: np.ndarra
     return forced + free @ solve_linear(free, y - forced)
 
 
-__all__ = ["TransferFunction", "TfOptions", "TfFit", "fit_tf", "simulate_tf", "den_of", "theta_at", "basis",
+def poly_text(coef: tuple[float, ...] | list[float]) -> str:
+    """(1, 0.571, 0.7492) -> 's^2 + 0.571 s + 0.7492'."""
+    n = len(coef) - 1
+    parts = []
+    for i, c in enumerate(coef):
+        power = n - i
+        var = "" if power == 0 else ("s" if power == 1 else f"s^{power}")
+        parts.append(var if power and c == 1.0 else f"{c:.4g}" + (f" {var}" if var else ""))
+    return " + ".join(parts).replace("+ -", "- ")
+
+
+def tf_text(tf: TransferFunction) -> str:
+    """'1.508 / (s^2 + 0.571 s + 0.7492)'."""
+    num = poly_text(tf.num)
+    return f"{f'({num})' if len(tf.num) > 1 else num} / ({poly_text(tf.den)})"
+
+
+__all__ = ["poly_text", "tf_text", "TransferFunction", "TfOptions", "TfFit", "fit_tf", "simulate_tf", "den_of", "theta_at", "basis",
            "solve_linear"]
