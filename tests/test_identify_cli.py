@@ -169,6 +169,7 @@ def test_too_few_samples_for_a_physical_fit(iepb_log, capsys):
 
 @pytest.mark.parametrize("args, says", [
     (("--actuator", "iepb", "--fit", "motor_inertial"), "no parameter 'motor_inertial'"),
+    (("--actuator", "iepb", "--fit", " , "), "no parameter named"),
     (("--actuator", "iepb", "--fit", "motor_inertia", "--input", IN), "one of the two"),
     (("--actuator", "nosuch", "--fit", "x"), "no physical model to fit"),
     (("--input", IN, "--output", OUT), "nothing to identify"),

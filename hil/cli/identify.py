@@ -106,6 +106,8 @@ def _check_args(args: argparse.Namespace) -> str:
     if args.overrides and args.profile is None:
         raise InputError("--set changes a profile", key="--set", expected="--profile P.toml with it")
     if args.fit is not None:
+        if not [n for n in args.fit.split(",") if n.strip()]:
+            raise InputError("no parameter named", key="--fit", expected="P1,P2,...: parameters of the plant")
         if args.input or args.output or args.poles is not None:
             raise InputError("--fit fits a plant's parameters; --input/--output/--poles a transfer function",
                              key="--fit", expected="one of the two")
