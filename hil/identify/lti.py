@@ -11,7 +11,8 @@ the better reading of a sensor sampled from a smooth quantity). Nothing is resam
 Cost: each distinct interval (a bench log has a handful of distinct nanosecond intervals, a
 rig's log thousands) gets its matrix exponential, all of them at once (`_exp_many`). The
 recursion x_{k+1} = Phi_k x_k + g_k then runs in blocks (`affine_scan`), vectorised
-across blocks: a 61,000-sample log simulates in milliseconds, not in a Python loop.
+across blocks: a 61,000-sample log simulates in 64-96 ms here (a loaded 2-core machine), states
+and free responses together.
 
 States are the controllable canonical form of 1/A(s): x_1 = U/A, x_{i+1} = x_i', so one
 simulation gives every numerator term s^i/A(s) u (what the fit's linear part needs), and

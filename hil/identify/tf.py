@@ -163,7 +163,7 @@ def _frequencies(t: np.ndarray) -> tuple[float, float]:
 
 
 def _starts(t: np.ndarray, n: int) -> list[np.ndarray]:
-    """Pole frequencies from ~1/record to ~a tenth of the Nyquist frequency, log-spaced."""
+    """Pole frequencies from 0.3 / record to 0.3 x the Nyquist frequency, log-spaced."""
     lo, hi = _frequencies(t)
     return [theta_at(w, n) for w in np.geomspace(0.3 * lo, 0.3 * hi, _GRID)]
 
