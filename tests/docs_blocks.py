@@ -39,7 +39,7 @@ class Figure:
     tol: float
 
     def read(self, output: str) -> float | None:
-        found = re.findall(self.regex, output)
+        found = re.findall(self.regex, output, flags=re.M)
         if not found:
             return None
         last = found[-1]

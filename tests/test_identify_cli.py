@@ -99,7 +99,7 @@ def test_json_is_the_fitted_transfer_function(wedge_log, capsys):
 def test_the_fixewb_form_goes_into_a_profile_the_bench_loads(wedge_log, tmp_path, capsys):
     out_toml = tmp_path / "fitted.toml"
     rc, out, err = _identify(capsys, wedge_log, "--input", IN, "--output", OUT, "--poles", 2, "--from", 1,
-                             "--actuator", "fixewb", "--write", out_toml, "--plot", tmp_path / "fit.png",
+                             "--actuator", "fixewb", "--write", out_toml, "--plot", tmp_path / "figs" / "fit.png",
                              "--validate", wedge_log)
     assert rc == 0, err
     assert "tf_gain = 1.5" in out and f"profile: {out_toml}" in out and "validation on" in out
@@ -107,7 +107,22 @@ def test_the_fixewb_form_goes_into_a_profile_the_bench_loads(wedge_log, tmp_path
     assert plant["tf_gain"] == pytest.approx(1.508, rel=0.01) and plant["tf_a0"] == pytest.approx(0.7492, rel=0.01)
     p = load_profile(out_toml, allow_outside_paths=True)
     assert p.actuator == "fixewb" and p.plant.params["tf_a1"] == pytest.approx(0.571, rel=0.01)
-    assert (tmp_path / "fit.png").stat().st_size > 10_000 and (tmp_path / "fit_validation1.png").exists()
+    figs = tmp_path / "figs"  # a folder that was not there: made, as --out folders are
+    assert (figs / "fit.png").stat().st_size > 10_000 and (figs / "fit_validation1.png").exists()
+
+
+def test_write_refuses_an_existing_file_before_fitting(wedge_log, tmp_path, capsys):
+    """Issue 21, item 1: no command replaces a file without --overwrite."""
+    taken = tmp_path / "mine.toml"
+    taken.write_text("# somebody's profile\n")
+    args = (wedge_log, "--input", IN, "--output", OUT, "--poles", 2, "--from", 1, "--actuator", "fixewb",
+            "--write", taken)
+    rc, _, err = _identify(capsys, *args)
+    assert rc == 2 and taken.read_text() == "# somebody's profile\n"
+    assert "key '--write': already exists" in _one_line(err) and "--overwrite" in err
+    rc, _, err = _identify(capsys, *args, "--overwrite")
+    assert rc == 0, err
+    assert "tf_gain" in tomllib.loads(taken.read_text())["plant"]
 
 
 def test_physical_json(iepb_log, capsys):

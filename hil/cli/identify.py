@@ -92,6 +92,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--validate", type=Path, action="append", default=[], metavar="LOG2.mcap",
                    help="also report the fit on this log (repeatable)")
     p.add_argument("--write", type=Path, metavar="OUT.toml", help="write a profile with the fitted parameters")
+    p.add_argument("--overwrite", action="store_true", help="replace the --write file if it exists (default: refuse)")
     p.add_argument("--plot", type=Path, metavar="FILE.png", help="measured against model and the residual")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
     p.set_defaults(func=run)
@@ -100,7 +101,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _check_args(args: argparse.Namespace) -> str:
     """The mode ("tf" or "physical"); InputError for flags that do not go together."""
     from hil.errors import InputError
+    from hil.outputs import claim
 
+    if args.write is not None:  # before the fit: a file that is there is refused at once
+        claim(args.write, overwrite=args.overwrite, key="--write", source=args.log)
     if args.stop is not None and args.start is not None and args.stop <= args.start:
         raise InputError(f"--to {args.stop:g} is not after --from {args.start:g}", key="--to")
     if args.overrides and args.profile is None:

@@ -68,7 +68,9 @@ def fit_figure(path: Path, title: str, traces: Sequence[Trace], window: tuple[fl
         axes[-1].set_xlabel("Time [s]")
         return fig
 
-    return _draw(make, Path(path))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)  # --plot figs/fit.png: the folder made, as --out folders are
+    return _draw(make, path)
 
 
 __all__ = ["Trace", "fit_figure"]
