@@ -82,7 +82,8 @@ def _limits(rc: RoleCodec, field: str) -> tuple[float, float, float]:
     k = rc.spec.scale.get(field, 1)
     lo = (sig.minimum if sig.minimum is not None else -1e6) * k
     hi = (sig.maximum if sig.maximum is not None else 1e6) * k
-    return min(lo, hi), max(lo, hi), abs(sig.scale * k)
+    # + 0.0: a range 0 .. 0 scaled by a negative factor is 0 .. -0.0, which hypothesis takes for an empty one
+    return min(lo, hi) + 0.0, max(lo, hi) + 0.0, abs(sig.scale * k)
 
 
 def _edges(rc: RoleCodec, field: str) -> list:
@@ -381,7 +382,7 @@ def test_random_layouts_round_trip(made, data):
         lo, hi = max(ends[0], low if low is not None else -math.inf), min(ends[1], high if high is not None else math.inf)
         if not lo <= hi or not math.isfinite(lo) or not math.isfinite(hi) or abs(lo) > 1e12 or abs(hi) > 1e12:
             continue
-        values[f] = data.draw(st.floats(lo, hi, allow_nan=False))
+        values[f] = data.draw(st.floats(lo + 0.0, hi + 0.0, allow_nan=False))  # (+ 0.0: 0 .. -0.0 is 0 .. 0)
     counter = data.draw(st.integers(0, 14)) if rc.e2e else None
     msg = check(rc, values, counter)
     if msg is None:  # a value within its range whose raw value rounds just past the signal's bits

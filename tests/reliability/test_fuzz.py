@@ -329,7 +329,7 @@ def _read_all(path: Path) -> tuple[RunLogReader | None, set[tuple[str, int, byte
 def _recover_and_check(path: Path, out: Path) -> None:
     with time_bound(10, f"recover_log({path.name})"):
         try:
-            rec = recover_log(path, out)
+            rec = recover_log(path, out, overwrite=True)  # (hypothesis: each example recovers to the same file)
         except LogError:
             return
     with open(out, "rb") as f:
