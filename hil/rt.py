@@ -230,6 +230,29 @@ def enter(priority: int, *, reset_on_fork: bool = False, lock: bool = True) -> t
     return True, [f"SCHED_FIFO {priority}", *([lock_memory()] if lock else [])]
 
 
+def demote_process(pid: int) -> int:
+    """Every thread of process `pid` to normal scheduling; how many were changed (0 where not permitted).
+
+    For a process about to be SIGKILLed on purpose (a fault): a process tears down its address space
+    after SIGKILL at the priority it had, and a SCHED_FIFO 80 plant with its memory locked takes 6-8 ms
+    of kernel time doing so here, above the ECU at 79 on the CPU they share. That stall was the bench's,
+    not the ECU's, and it was counted in the ECU's reaction (motor off 26-28 ms after the kill, against
+    20.1-20.5 ms from the ECU's own answer to the last sensor frame; `--rt off`: 20-22 ms).
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return 0
+    try:
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        tids = [pid]
+    changed = 0
+    for tid in tids:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            changed += 1
+    return changed
+
+
 def describe_pid(pid: int) -> str:
     """What process `pid` (its main thread) runs with, read from outside: its class and priority, locked memory."""
     try:
@@ -334,6 +357,6 @@ def in_slack(remaining: float) -> None:
         _loop_gc.in_slack(remaining)
 
 
-__all__ = ["AUTO", "MODES", "OFF", "PRIORITY", "WATCHDOG", "FifoWatchdog", "GcStats", "LoopGc", "ceiling", "describe_pid", "enter",
+__all__ = ["AUTO", "MODES", "OFF", "PRIORITY", "WATCHDOG", "FifoWatchdog", "GcStats", "LoopGc", "ceiling", "demote_process", "describe_pid", "enter",
            "gc_held", "hold_gc", "in_slack", "lock_memory", "parse_mode", "plan", "priority", "set_fifo",
            "unlock_memory"]

@@ -148,6 +148,26 @@ def test_the_bench_thread_gets_its_scheduling_and_memory_back_after_the_run():
         assert got == "SCHED_OTHER" and os.sched_getscheduler(0) == before[0]
 
 
+@needs_fifo
+def test_a_process_about_to_be_killed_is_demoted_thread_by_thread():
+    """hil.rt.demote_process, before the bench SIGKILLs a child on purpose: its teardown (6-8 ms of kernel time
+    for a plant with its memory locked) must not run at SCHED_FIFO 80 above the ECU on their shared CPU."""
+    code = ("import os, sys, threading, time; from hil import rt; rt.enter(80); "
+            "threading.Thread(target=time.sleep, args=(30,), daemon=True).start(); "
+            "print(os.getpid(), flush=True); sys.stdin.read()")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    try:
+        pid = int(proc.stdout.readline())
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+        assert len(tids) >= 2 and all(os.sched_getscheduler(t) == os.SCHED_FIFO for t in tids)
+        assert rt.demote_process(pid) == len(tids)
+        assert all(os.sched_getscheduler(t) == os.SCHED_OTHER for t in tids)
+    finally:
+        proc.kill()
+        proc.communicate(timeout=10)
+
+
 @no_nice
 def test_without_cap_sys_nice_fifo_is_refused_and_said_so():
     out = _python("from hil import rt; print(rt.ceiling(), rt.enter(80))",

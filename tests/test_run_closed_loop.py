@@ -69,11 +69,16 @@ def test_log_reads_back_and_frames_decode_to_the_decoded_channels(smc_run):
     for _, t, fr in frames:
         msg = db.get_message_by_frame_id(fr["id"])
         values = msg.decode(base64.b64decode(fr["data"]), decode_choices=False)
+        raw = msg.decode(base64.b64decode(fr["data"]), decode_choices=False, scaling=False)
         by_name[msg.name] = by_name.get(msg.name, 0) + 1
         if t in decoded.get(msg.name, {}):
             logged = decoded[msg.name][t]
             for k, v in values.items():
-                assert logged[k] == pytest.approx(v), (msg.name, k)
+                sig = msg.get_signal_by_name(k)
+                if (sig.choices or {}).get(raw[k]) == "SNA":  # signal not available: null in the log, never a number
+                    assert logged[k] is None, (msg.name, k, logged[k])
+                else:
+                    assert logged[k] == pytest.approx(v), (msg.name, k)
             checked += 1
     # 1 kHz streams for ~1.6 s, 10 ms streams, both ways, from three senders
     assert by_name["PLANT_Sensors"] > 1200 and by_name["ECU_MotorCommand"] > 1200

@@ -24,6 +24,7 @@ import threading
 import time
 from collections.abc import Sequence
 
+from hil import rt
 from hil.errors import EXIT_USAGE, HilTimeout, InputError, ProcessDied
 from hil.proc import PARENT_PID_ENV, READY_PREFIX, parse_report_lines
 
@@ -128,6 +129,8 @@ class ChildProcess:
             raise ValueError(f"not an injectable signal: {sig!r}")
         if self.proc is None or self.proc.poll() is not None:
             return None
+        if sig == signal.SIGKILL:  # its teardown at normal scheduling: not above the ECU (hil.rt.demote_process)
+            rt.demote_process(self.proc.pid)
         t = time.time()
         try:
             os.kill(self.proc.pid, sig)
