@@ -56,14 +56,16 @@ def die_with_parent() -> bool:
 
 class StopFlag:
     """Set by SIGTERM/SIGINT/SIGHUP (or the parent going away); the loop polls `.set`. SIGHUP: a closed
-    terminal hangs up its whole process group, the bench's children with it; they stop as the bench does."""
+    terminal hangs up its whole process group, the bench's children with it; they stop as the bench does.
+    An ignored SIGHUP stays ignored (`nohup hil run`: the bench keeps running, so must its children)."""
 
     def __init__(self) -> None:
         self.set = False
         self.signal: int | None = None
         self._ppid = expected_parent()
-        for sig in (signal.SIGTERM, signal.SIGINT, getattr(signal, "SIGHUP", None)):
-            if sig is not None:
+        hup = getattr(signal, "SIGHUP", None)
+        for sig in (signal.SIGTERM, signal.SIGINT, hup):
+            if sig is not None and not (sig == hup and signal.getsignal(sig) is signal.SIG_IGN):
                 signal.signal(sig, self._handler)
 
     def _handler(self, signum: int, _frame: object) -> None:

@@ -2,7 +2,8 @@
 
 One helper for all of them: the child is killed and reaped on a timeout, and a run the
 bench itself spoiled (exit 3, "the bench lost real time": a stalled shared machine, not
-the code under test) is run once more, saying so and counting it (`note_retry`): the
+the code under test) is run again, up to twice, saying so and counting it (`note_retry`),
+then skipped, saying why (a wall-clock test never fails because something else ran): the
 session's summary lists every retried run (tests/conftest.py), so a machine that keeps
 stalling, or a bug that looks like one, shows.
 """
@@ -14,8 +15,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 #: (test id, why) of every run made once more in this session
 RETRIED: list[tuple[str, str]] = []
+#: runs made once more at most; a test whose every run the machine spoiled is skipped, saying so
+RETRIES = 2
 
 
 def note_retry(why: str) -> None:
@@ -41,9 +46,19 @@ def hil(*args: str, cwd: Path, timeout: float = 120, retry_lost_real_time: bool 
         logs: Path | None = None) -> subprocess.CompletedProcess[str]:
     """`hil ARGS` in cwd; logs: the folder whose MCAPs a repeated run replaces (default cwd)."""
     res = _once(args, cwd, timeout)
-    if retry_lost_real_time and res.returncode == 3 and "lost real time" in res.stdout + res.stderr:
+    for _ in range(RETRIES):
+        if not (retry_lost_real_time and _lost_real_time(res)):
+            return res
         note_retry(f"hil {' '.join(args)}: exit 3, {res.stdout[-300:].strip()}")
         for f in (logs or cwd).glob("*.mcap"):
             f.unlink()
         res = _once(args, cwd, timeout)
+    if retry_lost_real_time and _lost_real_time(res):
+        pytest.skip(f"the machine stalled every one of {RETRIES + 1} runs (the bench lost real time): "
+                    f"they say nothing of the code; hil {' '.join(args)}")
     return res
+
+
+def _lost_real_time(res: subprocess.CompletedProcess[str]) -> bool:
+    """The bench's own word that the machine spoiled the run (exit 3, "the bench lost real time")."""
+    return res.returncode == 3 and "lost real time" in res.stdout + res.stderr

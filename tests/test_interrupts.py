@@ -11,6 +11,7 @@ import sys
 import pytest
 
 from hil.interrupts import RunInterrupts
+from hil.proc import StopFlag
 
 
 def _sigint() -> None:
@@ -60,14 +61,33 @@ def _signal(sig: int) -> None:
         pass
 
 
+@pytest.fixture
+def terminal_signals():
+    """SIGTERM and SIGHUP at their defaults, as in a terminal, whatever pytest runs under (`nohup pytest`
+    ignores SIGHUP, and RunInterrupts rightly leaves an ignored signal alone)."""
+    previous = {sig: signal.signal(sig, signal.SIG_DFL) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    yield
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
-def test_sigterm_and_sighup_are_taken_as_ctrl_c_with_their_own_exit_code(sig):
+def test_sigterm_and_sighup_are_taken_as_ctrl_c_with_their_own_exit_code(sig, terminal_signals):
     with RunInterrupts() as ints:
         with pytest.raises(KeyboardInterrupt):
             _signal(sig)
         assert ints.signum == sig and ints.exit_code == 128 + sig
         assert ints.reason == f"interrupted ({signal.Signals(sig).name})"
     assert signal.getsignal(sig) is signal.SIG_DFL  # given back as it was
+
+
+def test_an_ignored_sighup_stays_ignored(terminal_signals):
+    """`nohup hil run`: SIGHUP is ignored, and the run must not take a hangup as a stop."""
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    with RunInterrupts() as ints:
+        _signal(signal.SIGHUP)
+        assert ints.signum is None and not ints.pending
+    assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
 
 
 def test_ctrl_c_keeps_its_name_and_130():
@@ -92,3 +112,16 @@ def test_a_second_sigterm_while_stopping_kills_as_before():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
     assert proc.returncode == -signal.SIGTERM, (proc.returncode, proc.stdout, proc.stderr)
     assert proc.stdout.splitlines() == ["stopping"]
+
+
+def test_a_childs_stop_flag_keeps_an_ignored_sighup_ignored(terminal_signals):
+    """The plant's and the ECU's loops stop on SIGHUP (a closed terminal), except under nohup: there the
+    bench runs on, and a child that stopped would end the run as ERROR."""
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    flag = StopFlag()
+    _signal(signal.SIGHUP)
+    assert not flag.set and signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    flag = StopFlag()
+    _signal(signal.SIGHUP)
+    assert flag.set and flag.signal == signal.SIGHUP

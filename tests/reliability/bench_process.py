@@ -118,7 +118,9 @@ class BenchProcess:
     """`hil run PROFILE --no-live --log LOG [--lockstep] [--set duration=D] ARGS...` in its own session."""
 
     def __init__(self, tmp_path: Path, *args: str, lockstep: bool = True, duration: float | None = None,
-                 profile: Path = PROFILE, name: str = "run"):
+                 profile: Path = PROFILE, name: str = "run", sighup: Any = signal.SIG_DFL):
+        """sighup: the SIGHUP disposition the bench starts with: a terminal's default whatever pytest itself
+        runs under (`nohup pytest` would pass SIG_IGN on), or SIG_IGN as `nohup hil run` gives it."""
         self.log = tmp_path / f"{name}.mcap"
         argv = [sys.executable, "-m", "hil.cli.main", "run", str(profile), "--no-live", "--log", str(self.log)]
         if lockstep:
@@ -126,8 +128,12 @@ class BenchProcess:
         if duration is not None:
             argv += ["--set", f"duration={duration}"]
         argv += list(args)
-        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
+        previous = signal.signal(signal.SIGHUP, sighup)  # inherited through exec; ours again at once
+        try:
+            self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                         cwd=tmp_path, stdin=subprocess.DEVNULL, start_new_session=True)
+        finally:
+            signal.signal(signal.SIGHUP, previous)
         self.pid = self.proc.pid
         #: every child of the bench seen, with its command line: ended by the cleanup if still running
         self.known: dict[int, str] = {}

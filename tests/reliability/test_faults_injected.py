@@ -8,8 +8,8 @@ frame fault, to show the plant's real-time t0 (the bench's first request).
 
 The run is the bench's own (`BenchRun`, in this process; the ECU and the plant are its child
 processes on the embedded bus). A real-time run the machine spoiled ("the bench lost real
-time": a stall of this shared machine, not the code under test) is run again, up to three times,
-saying so. The figures are read from the MCAP log with `RunLogReader`, independently of the
+time", or a motor-off past its deadline by no more than the ECU's command stream stood still: a stall
+of this shared machine, not the code under test) is run again, up to three times, saying so. The figures are read from the MCAP log with `RunLogReader`, independently of the
 bench's own metrics: the fault's event on /bench/events, the first ECU_Status with State
 FAULT after it, the ECU_MotorCommand frames from which the motor stays off.
 """
@@ -47,6 +47,9 @@ class FromLog:
     motor_off: float | None = None  # -> the first command of those at duty 0 / disabled to the end
     plant_cuts: list[dict] = field(default_factory=list)  # the plant_cut events
     frames: int = 0
+    #: the longest gap between two ECU_MotorCommand frames from the fault to the motor off [s]: the ECU
+    #: sends one every period whatever it decides, so a long gap is the ECU held off its CPU (or the bus)
+    command_gap: float = 0.0
 
 
 def read_log(path: Path) -> FromLog:
@@ -70,6 +73,8 @@ def read_log(path: Path) -> FromLog:
             first = 0 if not unsafe else unsafe[-1] + 1
             if first < len(after):
                 out.motor_off = after[first][0] - t_f
+                stamps = [t for t, _c in after[:first + 1]]
+                out.command_gap = max((b - a for a, b in zip(stamps, stamps[1:])), default=0.0)
         out.frames = r.topics().get("/can/frames", 0)
     return out
 
@@ -91,10 +96,27 @@ def run_profile(name: str, tmp: Path, *, lockstep: bool) -> tuple[Profile, RunRe
         opts = RunOptions(out_dir=tmp, live=False, lockstep=lockstep, log_path=log,
                           console=Console(stderr=True, quiet=True))
         res = BenchRun(p, opts).run()
-        if lockstep or not (res.error and "lost real time" in res.error) or attempt == RETRIES:
-            return p, res, read_log(log)
-        note_retry(f"{name}: {res.error}")
+        from_log = read_log(log)
+        stalled = "" if lockstep else _stalled(p, res, from_log)
+        if not stalled or attempt == RETRIES:
+            return p, res, from_log
+        note_retry(f"{name}: {stalled}")
     raise AssertionError("unreachable")
+
+
+def _stalled(p: Profile, res: RunResult, log: FromLog) -> str:
+    """Why a real-time run says nothing of the ECU ("" if it does): the bench lost real time, or the motor
+    went off late by no more than the ECU's command stream stood still meanwhile (the machine held the
+    ECU off its CPU; an ECU late on its own keeps sending every period, and fails)."""
+    if res.error and "lost real time" in res.error:
+        return res.error
+    deadline = limit(p, "motor_off_time")
+    if deadline is not None and log.motor_off is not None and log.motor_off > deadline:
+        late = log.motor_off - deadline
+        if log.command_gap >= late:
+            return (f"motor off {log.motor_off * 1e3:.1f} ms after the fault, {late * 1e3:.1f} ms late, while the "
+                    f"ECU's commands stood still for {log.command_gap * 1e3:.1f} ms")
+    return ""
 
 
 

@@ -166,6 +166,22 @@ def test_sigterm_and_sighup_end_the_run_as_ctrl_c_does(tmp_path, sig, group, loc
                                           f"({'lockstep' if lockstep else 'real time'}): exit {rc}, log ABORTED")
 
 
+def test_under_nohup_a_hangup_leaves_the_run_and_its_children_running(tmp_path):
+    """`nohup hil run ...` then the terminal closed: the whole group gets SIGHUP, which nohup set to ignored.
+    The bench left it ignored, but its plant and ECU put their own handler in and stopped, and the run
+    ended as ERROR (exit 3, "plant process exited with code 0"). Now the children keep it ignored too."""
+    with BenchProcess(tmp_path, lockstep=False, duration=1.5, sighup=signal.SIG_IGN) as bench:
+        bench.wait_running()
+        bench.wait_logged(100)  # mid-run
+        bench.signal(signal.SIGHUP, group=True)
+        rc = bench.finish(60)
+    if rc == 3 and "lost real time" in bench.out + bench.err:
+        pytest.skip("the machine stalled the run: its verdict says nothing of the hangup")
+    assert rc == 0, bench.out + bench.err
+    with RunLogReader(bench.log) as log:
+        assert _verdict(log)["outcome"] == "PASS"
+
+
 # ---------------------------------------------------------------- SIGKILL of the bench
 
 def _observe(spec: BusSpec, frames: list[tuple[int, int, bytes]], stop: threading.Event) -> None:
