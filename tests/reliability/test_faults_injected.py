@@ -7,11 +7,13 @@ stalling a process and flooding the bus need the wall clock and run in real time
 frame fault, to show the plant's real-time t0 (the bench's first request).
 
 The run is the bench's own (`BenchRun`, in this process; the ECU and the plant are its child
-processes on the embedded bus). A real-time run the machine spoiled ("the bench lost real
-time", or a motor-off past its deadline by no more than the ECU's command stream stood still: a stall
-of this shared machine, not the code under test) is run again, up to three times, saying so. The figures are read from the MCAP log with `RunLogReader`, independently of the
-bench's own metrics: the fault's event on /bench/events, the first ECU_Status with State
-FAULT after it, the ECU_MotorCommand frames from which the motor stays off.
+processes on the embedded bus). A real-time run the machine spoiled ("the bench lost real time"; a
+motor-off past its deadline by no more than the ECU's command stream stood still meanwhile; a plant cut
+past its deadline by no more than the plant's latest wake-up: a stall of this shared machine, not the
+code under test) is run again, up to three times, saying so; the last try is judged
+whatever happened. The figures are read from the MCAP log with `RunLogReader`, independently of the
+bench's own metrics: the fault's event on /bench/events, the first ECU_Status with State FAULT after
+it, the ECU_MotorCommand frames from which the motor stays off.
 """
 
 from __future__ import annotations
@@ -105,9 +107,10 @@ def run_profile(name: str, tmp: Path, *, lockstep: bool) -> tuple[Profile, RunRe
 
 
 def _stalled(p: Profile, res: RunResult, log: FromLog) -> str:
-    """Why a real-time run says nothing of the ECU ("" if it does): the bench lost real time, or the motor
+    """Why a real-time run says nothing of the code ("" if it does): the bench lost real time; the motor
     went off late by no more than the ECU's command stream stood still meanwhile (the machine held the
-    ECU off its CPU; an ECU late on its own keeps sending every period, and fails)."""
+    ECU off its CPU; an ECU late on its own keeps sending every period, and fails); the plant's own cut
+    came late by no more than the plant's latest wake-up (the kernel woke it late, it did not dawdle)."""
     if res.error and "lost real time" in res.error:
         return res.error
     deadline = limit(p, "motor_off_time")
@@ -116,6 +119,13 @@ def _stalled(p: Profile, res: RunResult, log: FromLog) -> str:
         if log.command_gap >= late:
             return (f"motor off {log.motor_off * 1e3:.1f} ms after the fault, {late * 1e3:.1f} ms late, while the "
                     f"ECU's commands stood still for {log.command_gap * 1e3:.1f} ms")
+    deadline = limit(p, "plant_cut_time")
+    if deadline is not None and log.plant_cuts and log.plant_cuts[0]["after_s"] > deadline:
+        late = log.plant_cuts[0]["after_s"] - deadline
+        woke = res.metrics.get("plant_loop_worst_wake_s", 0.0)  # the plant's own latest wake-up in the run
+        if woke >= late:
+            return (f"plant cut {late * 1e3:.1f} ms past its deadline, and the plant's loop woke up to "
+                    f"{woke * 1e3:.1f} ms late in the run")
     return ""
 
 
