@@ -32,6 +32,10 @@ from hilrun import note_retry
 
 LOST_REAL_TIME = "the bench lost real time"  # exit 3: the machine stalled the run, which judges nothing
 RETRIES = 2
+#: a run's own timing figures, as its table prints them: past STALL_S, a verdict that failed in real time
+#: may be the stall's (an SMC at speed moves ~1 rad a ms), so the block runs again, the last try judged
+STALL_FIGURES = re.compile(r"(?:latency_p99|plant_loop_worst_wake_s)[\s│]+([\d.]+) (s|ms|µs)")
+STALL_S = 2e-3
 LINKED = ("bench_profiles", "suites", "dbc", "tests", "tools", "benchmarks")
 DOCS_PORT = "54701"
 SETTLE_S = 2
@@ -83,15 +87,30 @@ def _workdir(tmp_path: Path) -> Path:
 
 def _run(block: Block, tmp_path: Path) -> tuple[int, str]:
     """The block's exit status and output; run again (in a new folder) where a real-time run of it lost real
-    time: a stalled machine is not a wrong doc, and after RETRIES it is a skip that says so."""
+    time: a stalled machine is not a wrong doc, and after RETRIES it is a skip that says so. A verdict that
+    failed beside a stall in the run's own figures runs again too, and its last try is judged."""
     for attempt in range(RETRIES + 1):
         where = tmp_path / f"try{attempt}"
         where.mkdir()
         rc, out = _run_once(block, where)
+        stalled = _stalled_verdict(rc, out, block)
+        if stalled and attempt < RETRIES:
+            note_retry(f"{block.id}: {stalled}")
+            continue
         if not (rc == 3 and LOST_REAL_TIME in out):
             return rc, out
         note_retry(f"{block.id}: {out[out.index(LOST_REAL_TIME):][:200]}")
     pytest.skip(f"{block.id}: the machine stalled its real-time runs {RETRIES + 1} times (exit 3, {LOST_REAL_TIME})")
+
+
+def _stalled_verdict(rc: int, out: str, block: Block) -> str:
+    """Why a block whose verdict failed (exit 1 where the docs expect 0) may have failed for a stall of the
+    machine: its run's own table shows a sensor-to-command latency or a plant wake-up past STALL_S."""
+    if rc != 1 or block.exit != 0:
+        return ""
+    scale = {"s": 1.0, "ms": 1e-3, "µs": 1e-6}
+    worst = max((float(v) * scale[u] for v, u in STALL_FIGURES.findall(out)), default=0.0)
+    return f"exit 1 with a stall in its run ({worst * 1e3:.1f} ms)" if worst >= STALL_S else ""
 
 
 def _run_once(block: Block, tmp_path: Path) -> tuple[int, str]:

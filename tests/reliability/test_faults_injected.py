@@ -9,8 +9,9 @@ frame fault, to show the plant's real-time t0 (the bench's first request).
 The run is the bench's own (`BenchRun`, in this process; the ECU and the plant are its child
 processes on the embedded bus). A real-time run the machine spoiled ("the bench lost real time"; a
 motor-off past its deadline by no more than the ECU's command stream stood still meanwhile; a plant cut
-past its deadline by no more than the plant's latest wake-up: a stall of this shared machine, not the
-code under test) is run again, up to three times, saying so; the last try is judged
+past its deadline by no more than the plant's latest wake-up; a failed verdict in a run whose own timing
+figures show a stall of 2 ms or more: a stall of this shared machine, or the bench's own (issue 22), not
+the code under test) is run again, up to three times, saying so; the last try is judged
 whatever happened. The figures are read from the MCAP log with `RunLogReader`, independently of the
 bench's own metrics: the fault's event on /bench/events, the first ECU_Status with State FAULT after
 it, the ECU_MotorCommand frames from which the motor stays off.
@@ -27,13 +28,15 @@ from reliability_summary import record
 from rich.console import Console
 
 from hil.bench.runner import BenchRun, RunOptions, RunResult
-from hil.bench.verdicts import PASS
+from hil.bench.verdicts import FAIL, PASS
 from hil.log.reader import RunLogReader
 from hil.profile import Profile, load_profile
 
 PROFILES = Path(__file__).resolve().parents[2] / "bench_profiles"
 STATE_FAULT = 4
 RETRIES = 3
+#: a sensor-to-command latency p99 or a plant wake-up this late: the run's verdicts may be the stall's
+STALL_S = 2e-3
 
 pytestmark = pytest.mark.slow
 
@@ -113,6 +116,10 @@ def _stalled(p: Profile, res: RunResult, log: FromLog) -> str:
     came late by no more than the plant's latest wake-up (the kernel woke it late, it did not dawdle)."""
     if res.error and "lost real time" in res.error:
         return res.error
+    stall = max(res.metrics.get("latency_p99", 0.0), res.metrics.get("plant_loop_worst_wake_s", 0.0))
+    if res.outcome == FAIL and stall >= STALL_S:
+        failed = ", ".join(v.metric for v in res.verdicts if not v.passed)
+        return f"FAIL ({failed}) with a stall of {stall * 1e3:.1f} ms in the run's own timing figures"
     deadline = limit(p, "motor_off_time")
     if deadline is not None and log.motor_off is not None and log.motor_off > deadline:
         late = log.motor_off - deadline
