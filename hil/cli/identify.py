@@ -29,35 +29,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{text} is negative")
-    return v
-
-
-def _seconds(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
-    if not (v >= 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"{text} is not a number of seconds >= 0")
-    return v
-
-
-def _number(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text} is not a finite number")
-    return v
+from hil.cli import argtypes
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -67,9 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tf = p.add_argument_group("transfer function")
     tf.add_argument("--input", metavar="MSG.SIGNAL", help="the input signal, e.g. PLANT_Sensors.ShaftAngle")
     tf.add_argument("--output", metavar="MSG.SIGNAL", help="the output signal, e.g. PLANT_ClampForce.ClampForce")
-    tf.add_argument("--poles", type=_count, default=None, metavar="N", help="poles of the model")
-    tf.add_argument("--zeros", type=_count, default=0, metavar="M", help="zeros of the model (default 0; < poles)")
-    tf.add_argument("--dead-zone", type=_number, default=None, metavar="U0",
+    tf.add_argument("--poles", type=argtypes.count, default=None, metavar="N", help="poles of the model")
+    tf.add_argument("--zeros", type=argtypes.count, default=0, metavar="M", help="zeros of the model (default 0; < poles)")
+    tf.add_argument("--dead-zone", type=argtypes.number, default=None, metavar="U0",
                     help="the input counted from U0 (its unit), 0 below it: the FIXEWB's G(s) is of the angle past "
                          "contact, at 5.8623 rad (its gap_angle)")
     tf.add_argument("--intersample", choices=("zoh", "foh"), default="zoh",
@@ -85,9 +57,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     help="the plant's other parameters from this profile's [plant] (and the base of --write)")
     ph.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="with --profile: override a profile key, as hil run --set")
-    p.add_argument("--from", dest="start", type=_seconds, default=None, metavar="T",
+    p.add_argument("--from", dest="start", type=argtypes.nonneg, default=None, metavar="T",
                    help="fit from T s after the log's first frame")
-    p.add_argument("--to", dest="stop", type=_seconds, default=None, metavar="T",
+    p.add_argument("--to", dest="stop", type=argtypes.nonneg, default=None, metavar="T",
                    help="fit up to T s after the log's first frame")
     p.add_argument("--validate", type=Path, action="append", default=[], metavar="LOG2.mcap",
                    help="also report the fit on this log (repeatable)")

@@ -25,22 +25,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-
-def _nonneg(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (v >= 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"{text} is not a number >= 0")
-    return v
-
-
-def _positive(text: str) -> float:
-    v = _nonneg(text)
-    if v == 0:
-        raise argparse.ArgumentTypeError("must be > 0")
-    return v
+from hil.cli import argtypes
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -51,10 +36,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", type=Path, help="an MCAP run log")
     add_bus_arguments(p)
-    p.add_argument("--speed", type=_positive, default=1.0, help="time factor (2 = twice as fast; default 1)")
-    p.add_argument("--from", dest="start", type=_nonneg, default=None, metavar="T",
+    p.add_argument("--speed", type=argtypes.positive, default=1.0, help="time factor (2 = twice as fast; default 1)")
+    p.add_argument("--from", dest="start", type=argtypes.nonneg, default=None, metavar="T",
                    help="start at T s after the log's first frame")
-    p.add_argument("--to", dest="stop", type=_nonneg, default=None, metavar="T",
+    p.add_argument("--to", dest="stop", type=argtypes.nonneg, default=None, metavar="T",
                    help="stop at T s after the log's first frame")
     p.add_argument("--sender", action="append", choices=SENDERS, default=None,
                    help="replay only this sender's frames (repeatable; default: all frames)")
@@ -63,11 +48,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="auto (default): the player at SCHED_FIFO where permitted (the plant's priority; an "
                         "embedded bus started here above it), memory locked, the collector in its slack; off: "
                         "normal scheduling")
-    p.add_argument("--wait", type=_nonneg, default=2.0, metavar="S",
+    p.add_argument("--wait", type=argtypes.nonneg, default=2.0, metavar="S",
                    help="when the embedded bus is started here: seconds to wait for listeners (default 2)")
     p.add_argument("--against-ecu", choices=("internal",), default=None,
                    help="re-run the virtual ECU on the logged inputs and compare its commands")
-    p.add_argument("--tolerance", type=_nonneg, default=1.0, metavar="PCT",
+    p.add_argument("--tolerance", type=argtypes.nonneg, default=1.0, metavar="PCT",
                    help="with --against-ecu: duty difference (percent points) allowed (default 1)")
     p.add_argument("--profile", type=Path, default=None,
                    help="with --against-ecu: re-run with this profile instead of the log's own")

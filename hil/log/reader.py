@@ -146,15 +146,9 @@ class RunLogReader:
         damaged elsewhere in the file then goes unnoticed, so what reports on a log reads all.
         """
         for log_time, data in self._iter_payloads(topic, indexed):
-            try:
-                obj = json.loads(data)
-            except ValueError as exc:
-                self._problem(f"{topic} message at {log_time} ns is not JSON ({exc}); skipped")
-                continue
-            if not isinstance(obj, dict):
-                self._problem(f"{topic} message at {log_time} ns is not a JSON object; skipped")
-                continue
-            yield log_time, obj
+            obj = self._json_object(topic, log_time, data)
+            if obj is not None:
+                yield log_time, obj
 
     def iter_json_topics(self, topics: Iterable[str]) -> Iterator[tuple[str, int, dict[str, Any]]]:
         """(topic, log_time_ns, object) of each message on any of `topics`, in log-time order, in one pass.
@@ -168,15 +162,21 @@ class RunLogReader:
             return
         for log_time, channel_id, message in self._iter_messages(by_id):
             topic = by_id[channel_id]
-            try:
-                obj = json.loads(message.data)
-            except ValueError as exc:
-                self._problem(f"{topic} message at {log_time} ns is not JSON ({exc}); skipped")
-                continue
-            if not isinstance(obj, dict):
-                self._problem(f"{topic} message at {log_time} ns is not a JSON object; skipped")
-                continue
-            yield topic, log_time, obj
+            obj = self._json_object(topic, log_time, message.data)
+            if obj is not None:
+                yield topic, log_time, obj
+
+    def _json_object(self, topic: str, log_time: int, data: bytes) -> dict[str, Any] | None:
+        """A message's JSON object, or None (a problem noted) where it is not one."""
+        try:
+            obj = json.loads(data)
+        except ValueError as exc:
+            self._problem(f"{topic} message at {log_time} ns is not JSON ({exc}); skipped")
+            return None
+        if not isinstance(obj, dict):
+            self._problem(f"{topic} message at {log_time} ns is not a JSON object; skipped")
+            return None
+        return obj
 
     def iter_frames(self) -> Iterator[tuple[can.Message, str | None]]:
         """(frame, sender) of each /can/frames message; frame.timestamp = log_time in s; the FD flags
